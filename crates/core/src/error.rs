@@ -1,0 +1,97 @@
+//! The error type of the core crate: every variant names the file (or the operation) and what is wrong.
+
+use std::path::PathBuf;
+
+/// An error from reading, writing or validating images, depth maps and prior files.
+#[derive(Debug, thiserror::Error)]
+pub enum CoreError {
+    /// The file could not be opened, read or written.
+    #[error("{}: {action} failed: {source}", path.display())]
+    Io {
+        /// The file.
+        path: PathBuf,
+        /// What was being done ("open", "read", "write", "rename", ...).
+        action: &'static str,
+        /// The operating system's error.
+        source: std::io::Error,
+    },
+    /// The file exists but holds nothing.
+    #[error("{}: file is empty", path.display())]
+    Empty {
+        /// The file.
+        path: PathBuf,
+    },
+    /// The file is not a valid file of its format (corrupt, truncated, wrong magic).
+    #[error("{}: not a valid {format} file: {reason}", path.display())]
+    Decode {
+        /// The file.
+        path: PathBuf,
+        /// The format it was read as.
+        format: &'static str,
+        /// The decoder's message.
+        reason: String,
+    },
+    /// The file is valid but holds a kind of data this reader does not accept (channels, bit depth, dtype).
+    #[error("{}: unsupported {what}: found {found}, expected {expected}", path.display())]
+    Unsupported {
+        /// The file.
+        path: PathBuf,
+        /// What property is unsupported ("colour type", "dtype", "extension", ...).
+        what: &'static str,
+        /// What the file has.
+        found: String,
+        /// What is accepted.
+        expected: String,
+    },
+    /// A line of a CSV file is malformed.
+    #[error("{}: line {line}: {reason}", path.display())]
+    Csv {
+        /// The file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong with that line.
+        reason: String,
+    },
+    /// A buffer does not match the declared image size.
+    #[error("size mismatch: {what} has {found} values, expected {expected}")]
+    SizeMismatch {
+        /// Which buffer.
+        what: &'static str,
+        /// Values present.
+        found: usize,
+        /// Values expected.
+        expected: usize,
+    },
+    /// An image or grid size is not usable (zero, or too large for the operation).
+    #[error("invalid size {width}x{height} for {what}")]
+    InvalidSize {
+        /// The operation or buffer.
+        what: &'static str,
+        /// Columns.
+        width: usize,
+        /// Rows.
+        height: usize,
+    },
+    /// A depth map has no valid pixel (every value is 0, negative or non-finite).
+    #[error("{what}: no valid depth pixel (all values are 0, negative or non-finite)")]
+    NoValidDepth {
+        /// The depth map's origin (usually a file path).
+        what: String,
+    },
+}
+
+impl CoreError {
+    /// An I/O error on `path` during `action`.
+    pub fn io(path: impl Into<PathBuf>, action: &'static str, source: std::io::Error) -> Self {
+        Self::Io { path: path.into(), action, source }
+    }
+
+    /// A decode error on `path` read as `format`.
+    pub fn decode(path: impl Into<PathBuf>, format: &'static str, reason: impl ToString) -> Self {
+        Self::Decode { path: path.into(), format, reason: reason.to_string() }
+    }
+}
+
+/// The result type of the core crate.
+pub type Result<T, E = CoreError> = std::result::Result<T, E>;

@@ -1,0 +1,66 @@
+//! Crash-safe file replacement: temporary file in the same folder, fsync, rename.
+
+use std::fs::File;
+use std::io::{BufWriter, Write};
+use std::path::{Path, PathBuf};
+
+use crate::error::{CoreError, Result};
+
+/// Writes `path` atomically: `write` fills a temporary file beside it, which is flushed, fsynced and renamed over
+/// `path`. On any error the temporary file is removed and `path` is left as it was.
+pub fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> Result<()>) -> Result<()> {
+    let tmp = temporary_path(path);
+    let result = (|| {
+        let file = File::create(&tmp).map_err(|e| CoreError::io(&tmp, "create", e))?;
+        let mut writer = BufWriter::new(file);
+        write(&mut writer)?;
+        writer.flush().map_err(|e| CoreError::io(&tmp, "write", e))?;
+        let file = writer.into_inner().map_err(|e| CoreError::io(&tmp, "write", e.into_error()))?;
+        file.sync_all().map_err(|e| CoreError::io(&tmp, "fsync", e))?;
+        std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, "rename", e))
+    })();
+    if result.is_err() {
+        // Best effort: the temporary file may not exist if creating it failed.
+        let _ = std::fs::remove_file(&tmp);
+        return result;
+    }
+    // Persist the rename itself; some file systems do not support fsync on directories, so this is best effort.
+    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
+        if let Ok(d) = File::open(dir) {
+            let _ = d.sync_all();
+        }
+    }
+    Ok(())
+}
+
+/// Writes `bytes` to `path` atomically.
+pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
+    write_atomic(path, |w| w.write_all(bytes).map_err(|e| CoreError::io(path, "write", e)))
+}
+
+/// `<dir>/.<name>.tmp-<pid>`: hidden, in the same folder (so the rename stays on one file system).
+fn temporary_path(path: &Path) -> PathBuf {
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn failed_write_keeps_the_old_file_and_leaves_no_temporary() {
+        let dir = std::env::temp_dir().join(format!("uwdepth-atomic-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("a.txt");
+        write_bytes_atomic(&path, b"old").unwrap();
+        let err = write_atomic(&path, |w| {
+            w.write_all(b"partial").unwrap();
+            Err(CoreError::Empty { path: path.clone() })
+        });
+        assert!(err.is_err());
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+        assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}

@@ -1,0 +1,165 @@
+//! A minimal reader and writer of NumPy `.npy` files holding little-endian `f32`/`f64` 2-D arrays
+//! (format versions 1.0, 2.0 and 3.0, C order).
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::error::{CoreError, Result};
+use crate::io::atomic::write_atomic;
+use crate::io::read_nonempty;
+
+const MAGIC: &[u8] = b"\x93NUMPY";
+/// Header block alignment required by the format.
+const HEADER_ALIGN: usize = 64;
+
+/// A 2-D array read from a `.npy` file, converted to `f64`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct NpyArray {
+    /// Rows.
+    pub rows: usize,
+    /// Columns.
+    pub cols: usize,
+    /// Row-major values.
+    pub data: Vec<f64>,
+}
+
+fn bad(path: &Path, reason: impl ToString) -> CoreError {
+    CoreError::decode(path, "NPY", reason)
+}
+
+/// Reads a 2-D `f32` or `f64` array; a 3-D array with a singleton leading or trailing axis (`1xHxW`, `HxWx1`)
+/// is accepted as `HxW`.
+pub fn read_npy_2d(path: &Path) -> Result<NpyArray> {
+    let bytes = read_nonempty(path)?;
+    if !bytes.starts_with(MAGIC) || bytes.len() < 10 {
+        return Err(bad(path, "missing the \\x93NUMPY magic"));
+    }
+    let (header_len, header_start) = match bytes[6] {
+        1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
+        2 | 3 if bytes.len() >= 12 => {
+            (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12)
+        }
+        v => return Err(bad(path, format!("unsupported format version {v}"))),
+    };
+    let data_start = header_start + header_len;
+    let header = bytes
+        .get(header_start..data_start)
+        .and_then(|h| std::str::from_utf8(h).ok())
+        .ok_or_else(|| bad(path, "truncated or non-text header"))?;
+    let descr = dict_value(header, "descr").ok_or_else(|| bad(path, "header has no 'descr'"))?;
+    let fortran = dict_value(header, "fortran_order").ok_or_else(|| bad(path, "header has no 'fortran_order'"))?;
+    let shape = dict_value(header, "shape").ok_or_else(|| bad(path, "header has no 'shape'"))?;
+    if fortran.trim() != "False" {
+        return Err(unsupported(path, "array order", "Fortran order", "C order"));
+    }
+    let width = match descr.trim().trim_matches(|c| c == '\'' || c == '"') {
+        "<f4" => 4,
+        "<f8" => 8,
+        other => return Err(unsupported(path, "dtype", other, "<f4 or <f8 (little-endian float32/float64)")),
+    };
+    let dims: Vec<usize> = shape
+        .trim()
+        .trim_start_matches('(')
+        .trim_end_matches(')')
+        .split(',')
+        .map(str::trim)
+        .filter(|s| !s.is_empty())
+        .map(|s| s.parse::<usize>().map_err(|_| bad(path, format!("bad shape entry {s:?}"))))
+        .collect::<Result<_>>()?;
+    let (rows, cols) = match dims[..] {
+        [r, c] | [1, r, c] | [r, c, 1] => (r, c),
+        _ => return Err(unsupported(path, "shape", &format!("{dims:?}"), "2-D (HxW, 1xHxW or HxWx1)")),
+    };
+    let payload = &bytes[data_start.min(bytes.len())..];
+    let expected = rows * cols * width;
+    if payload.len() != expected {
+        return Err(bad(path, format!("data has {} bytes, shape {rows}x{cols} needs {expected}", payload.len())));
+    }
+    let data = if width == 4 {
+        payload.chunks_exact(4).map(|b| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))).collect()
+    } else {
+        payload
+            .chunks_exact(8)
+            .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
+            .collect()
+    };
+    Ok(NpyArray { rows, cols, data })
+}
+
+fn unsupported(path: &Path, what: &'static str, found: &str, expected: &str) -> CoreError {
+    CoreError::Unsupported { path: path.to_path_buf(), what, found: found.into(), expected: expected.into() }
+}
+
+/// The text of `'key': value` in a NumPy header dict: a parenthesised tuple, or up to the next `,` or `}`.
+fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
+    let start = header.find(&format!("'{key}'")).or_else(|| header.find(&format!("\"{key}\"")))?;
+    let rest = header[start + key.len() + 2..].trim_start().strip_prefix(':')?.trim_start();
+    let end = if rest.starts_with('(') { rest.find(')')? + 1 } else { rest.find([',', '}'])? };
+    Some(&rest[..end])
+}
+
+/// Writes a 2-D `f32` array (`<f4`, C order, format 1.0) atomically.
+pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: &[f32]) -> Result<()> {
+    if data.len() != rows * cols {
+        return Err(CoreError::SizeMismatch { what: "npy data", found: data.len(), expected: rows * cols });
+    }
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    // Pad with spaces so that magic + version + length + header + '\n' is a multiple of 64.
+    let unpadded = MAGIC.len() + 2 + 2 + header.len() + 1;
+    header.push_str(&" ".repeat((HEADER_ALIGN - unpadded % HEADER_ALIGN) % HEADER_ALIGN));
+    header.push('\n');
+    let header_len = u16::try_from(header.len()).map_err(|_| bad(path, "header too long"))?;
+    write_atomic(path, |w| {
+        let io = |e| CoreError::io(path, "write", e);
+        w.write_all(MAGIC).map_err(io)?;
+        w.write_all(&[1, 0]).map_err(io)?;
+        w.write_all(&header_len.to_le_bytes()).map_err(io)?;
+        w.write_all(header.as_bytes()).map_err(io)?;
+        for v in data {
+            w.write_all(&v.to_le_bytes()).map_err(io)?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn header_values_are_parsed() {
+        let h = "{'descr': '<f4', 'fortran_order': False, 'shape': (240, 320), }";
+        assert_eq!(dict_value(h, "descr"), Some("'<f4'"));
+        assert_eq!(dict_value(h, "fortran_order"), Some("False"));
+        assert_eq!(dict_value(h, "shape"), Some("(240, 320)"));
+    }
+
+    #[test]
+    fn round_trip_and_alignment() {
+        let dir = std::env::temp_dir().join(format!("uwdepth-npy-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("a.npy");
+        write_npy_f32(&path, 2, 3, &[0.0, 1.5, -2.0, 3.25, 4.0, 5.0]).unwrap();
+        let bytes = std::fs::read(&path).unwrap();
+        assert_eq!((bytes.len() - 24) % HEADER_ALIGN, 0);
+        let arr = read_npy_2d(&path).unwrap();
+        assert_eq!((arr.rows, arr.cols), (2, 3));
+        assert_eq!(arr.data, vec![0.0, 1.5, -2.0, 3.25, 4.0, 5.0]);
+    }
+
+    #[test]
+    fn truncated_and_wrong_dtype_are_errors() {
+        let dir = std::env::temp_dir().join(format!("uwdepth-npy-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join("a.npy");
+        write_npy_f32(&path, 2, 2, &[1.0; 4]).unwrap();
+        let mut bytes = std::fs::read(&path).unwrap();
+        bytes.truncate(bytes.len() - 3);
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(read_npy_2d(&path).unwrap_err().to_string().contains("needs 16"));
+        let at = bytes.windows(3).position(|w| w == b"<f4").unwrap();
+        bytes[at + 1] = b'i';
+        std::fs::write(&path, &bytes).unwrap();
+        assert!(matches!(read_npy_2d(&path), Err(CoreError::Unsupported { what: "dtype", .. })));
+    }
+}

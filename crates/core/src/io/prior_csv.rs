@@ -1,0 +1,150 @@
+//! Sparse depth priors as CSV: header `row,column,depth`, one point per line (spec §2.4).
+//!
+//! `row` and `column` are sub-pixel coordinates in the prior grid (240x320 for the reference), `depth` is in
+//! metres. Points outside the grid are kept: they still act as nearest neighbours (spec §2.5).
+
+use std::io::Write;
+use std::path::Path;
+
+use crate::error::{CoreError, Result};
+use crate::io::atomic::write_atomic;
+use crate::io::read_nonempty;
+
+/// The header the reference writes (pandas, no index column).
+pub const PRIOR_CSV_HEADER: &str = "row,column,depth";
+
+/// One sparse depth measurement.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct SparsePoint {
+    /// Sub-pixel row in the prior grid (0 = top).
+    pub row: f64,
+    /// Sub-pixel column in the prior grid (0 = left).
+    pub col: f64,
+    /// Depth in metres (> 0 for a usable point).
+    pub depth_m: f64,
+}
+
+/// The points of a prior CSV that have a usable depth, and how many were dropped.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SparsePriors {
+    /// Points with a finite depth > 0, in file order.
+    pub points: Vec<SparsePoint>,
+    /// Rows dropped because their depth was ≤ 0 or not finite.
+    pub dropped: usize,
+}
+
+/// Reads a prior CSV. The header must name the columns `row`, `column` and `depth` (any order, extra columns
+/// ignored). A malformed line is an error with its line number; rows whose depth is ≤ 0 or non-finite are
+/// dropped and counted, and rows with non-finite coordinates are errors. A header-only file has zero points.
+pub fn read_sparse_priors(path: &Path) -> Result<SparsePriors> {
+    let bytes = read_nonempty(path)?;
+    let text = std::str::from_utf8(&bytes)
+        .map_err(|e| CoreError::Csv { path: path.to_path_buf(), line: 0, reason: format!("not UTF-8 text: {e}") })?;
+    let csv_err = |line: usize, reason: String| CoreError::Csv { path: path.to_path_buf(), line, reason };
+    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+    let (_, header) = lines.next().ok_or_else(|| CoreError::Empty { path: path.to_path_buf() })?;
+    let names: Vec<&str> = header.split(',').map(str::trim).collect();
+    let column = |name: &str| {
+        names.iter().position(|n| *n == name).ok_or_else(|| {
+            csv_err(1, format!("missing column {name:?} in header {header:?} (expected {PRIOR_CSV_HEADER:?})"))
+        })
+    };
+    let (i_row, i_col, i_depth) = (column("row")?, column("column")?, column("depth")?);
+    let mut points = Vec::new();
+    let mut dropped = 0;
+    for (line_no, line) in lines {
+        if line.trim().is_empty() {
+            continue;
+        }
+        let fields: Vec<&str> = line.split(',').map(str::trim).collect();
+        if fields.len() != names.len() {
+            return Err(csv_err(line_no, format!("{} fields, header has {}", fields.len(), names.len())));
+        }
+        let number = |i: usize| {
+            fields[i]
+                .parse::<f64>()
+                .map_err(|_| csv_err(line_no, format!("{:?} in column {:?} is not a number", fields[i], names[i])))
+        };
+        let (row, col, depth_m) = (number(i_row)?, number(i_col)?, number(i_depth)?);
+        if !row.is_finite() || !col.is_finite() {
+            return Err(csv_err(line_no, format!("non-finite coordinate ({row}, {col})")));
+        }
+        if depth_m.is_finite() && depth_m > 0.0 {
+            points.push(SparsePoint { row, col, depth_m });
+        } else {
+            dropped += 1;
+        }
+    }
+    Ok(SparsePriors { points, dropped })
+}
+
+/// Writes points as a prior CSV atomically, with full `f64` precision (shortest round-trip representation).
+pub fn write_sparse_priors(path: &Path, points: &[SparsePoint]) -> Result<()> {
+    write_atomic(path, |w| {
+        let io = |e| CoreError::io(path, "write", e);
+        writeln!(w, "{PRIOR_CSV_HEADER}").map_err(io)?;
+        for p in points {
+            writeln!(w, "{},{},{}", p.row, p.col, p.depth_m).map_err(io)?;
+        }
+        Ok(())
+    })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn write(name: &str, text: &str) -> std::path::PathBuf {
+        let dir = std::env::temp_dir().join(format!("uwdepth-csv-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let path = dir.join(name);
+        std::fs::write(&path, text).unwrap();
+        path
+    }
+
+    #[test]
+    fn invalid_depths_are_dropped_and_counted_offgrid_kept() {
+        let path = write("a.csv", "row,column,depth\n1.5,2.5,3.0\n-5,330,1\n4,4,0\n4,4,-1\n4,4,nan\n4,4,inf\n\n");
+        let p = read_sparse_priors(&path).unwrap();
+        assert_eq!(p.dropped, 4);
+        assert_eq!(p.points.len(), 2);
+        assert_eq!(p.points[1], SparsePoint { row: -5.0, col: 330.0, depth_m: 1.0 });
+    }
+
+    #[test]
+    fn columns_are_found_by_name() {
+        let path = write("b.csv", "depth,row,column\n2,10,20\n");
+        let p = read_sparse_priors(&path).unwrap();
+        assert_eq!(p.points, vec![SparsePoint { row: 10.0, col: 20.0, depth_m: 2.0 }]);
+    }
+
+    #[test]
+    fn errors_name_the_line() {
+        let path = write("c.csv", "row,column,depth\n1,2,3\n1,x,3\n");
+        let err = read_sparse_priors(&path).unwrap_err().to_string();
+        assert!(err.contains("c.csv: line 3") && err.contains("\"x\""), "{err}");
+        let path = write("d.csv", "row,column,depth\n1,2\n");
+        assert!(read_sparse_priors(&path).unwrap_err().to_string().contains("line 2"));
+        let path = write("e.csv", "row,col,depth\n1,2,3\n");
+        assert!(read_sparse_priors(&path).unwrap_err().to_string().contains("missing column \"column\""));
+        let path = write("f.csv", "");
+        assert!(matches!(read_sparse_priors(&path), Err(CoreError::Empty { .. })));
+    }
+
+    #[test]
+    fn header_only_is_zero_points() {
+        let path = write("g.csv", "row,column,depth\n");
+        assert_eq!(read_sparse_priors(&path).unwrap(), SparsePriors { points: vec![], dropped: 0 });
+    }
+
+    #[test]
+    fn write_round_trips_bit_exactly() {
+        let pts = vec![
+            SparsePoint { row: 47.57048416137695, col: 11.313252449035645, depth_m: 1.3181078433990479 },
+            SparsePoint { row: 1e-7, col: 0.1 + 0.2, depth_m: 123456.789 },
+        ];
+        let path = write("h.csv", "");
+        write_sparse_priors(&path, &pts).unwrap();
+        assert_eq!(read_sparse_priors(&path).unwrap().points, pts);
+    }
+}

@@ -1,0 +1,25 @@
+//! # uwdepth-core
+//!
+//! The framework-free base of uwdepth: the types every other crate exchanges and the file formats they come in.
+//!
+//! * [`image`]: [`RgbImage`] (8-bit interleaved RGB) and [`Grid`] (single channel: [`DepthMap`] in metres,
+//!   [`Mask`]). Pixel coordinates are `(row, col)`, row-major.
+//! * [`io`]: RGB (TIFF/PNG/JPEG), depth (float32 TIFF m, 16-bit PNG mm, `.npy` m), sparse-prior CSVs, and atomic
+//!   writes. Errors name the file and what is wrong.
+//! * [`resize`]: Pillow- and OpenCV-exact resizes, so inputs are bit-identical to the authors' PyTorch pipeline.
+//! * [`validity`]: the validity rule (`depth > 0`, finite) and the reference's `ReplaceInvalid("max")`.
+//! * [`rng`]: a seeded, version-stable RNG for reproducible prior subsets.
+//!
+//! Dense prior maps live in `uwdepth-dense-priors`, datasets in `uwdepth-data`, metrics in `uwdepth-metrics`,
+//! colour maps in `uwdepth-viz`; none of them depends on a deep-learning framework.
+
+pub mod error;
+pub mod image;
+pub mod io;
+pub mod resize;
+pub mod rng;
+pub mod validity;
+
+pub use error::{CoreError, Result};
+pub use image::{DepthMap, Grid, Mask, RgbImage};
+pub use io::prior_csv::{SparsePoint, SparsePriors};
