@@ -1,0 +1,71 @@
+//! S1/S2 against the authors' `get_depth_prior_from_features` (`prior_frame0.safetensors` and the `prior` of
+//! `uw_1.safetensors`, spec §12.4 / §12.1).
+//!
+//! S1 (nearest-prior depth, including every tie) is bit-exact. S2 is bit-exact at every integer distance and in
+//! 83-95 % of the pixels; elsewhere it differs from the reference by at most 2.1e-7 (a few float32 ulps of the
+//! exponent): the reference's float32 kernels give distances/exponents that differ by 1-3 ulps from correctly
+//! rounded `sqrt`/`exp`, which the step-by-step float32 evaluation here does not reproduce (see
+//! `ReferenceGaussian`). The spec (§2.5) measures 1.8e-7 for the closed form; [`S2_TOLERANCE`] bounds it.
+#![allow(clippy::unwrap_used)]
+
+use uwdepth_core::SparsePoint;
+use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
+use uwdepth_testkit::Fixture;
+
+fn points(rows: &[f64]) -> Vec<SparsePoint> {
+    rows.chunks_exact(3).map(|r| SparsePoint { row: r[0], col: r[1], depth_m: r[2] }).collect()
+}
+
+/// Largest |S2 - reference| accepted (measured: 2.09e-7 on every fixture).
+const S2_TOLERANCE: f32 = 2.5e-7;
+
+fn assert_maps_equal(pts: &[SparsePoint], want: &[f32], what: &str) {
+    let maps = prior_maps(pts, &PriorMapConfig::default()).unwrap();
+    let got = maps.to_chw();
+    assert_eq!(got.len(), want.len());
+    let plane = got.len() / 2;
+    let s1 = (0..plane).filter(|&i| got[i] != want[i]).count();
+    let s2 = (plane..2 * plane).filter(|&i| got[i].to_bits() != want[i].to_bits()).count();
+    let max_s2 = (plane..2 * plane).map(|i| (got[i] - want[i]).abs()).fold(0.0, f32::max);
+    assert_eq!(s1, 0, "{what}: S1 differs at {s1} px");
+    assert!(max_s2 <= S2_TOLERANCE, "{what}: S2 differs by up to {max_s2:e}");
+    println!("{what}: S2 bit-identical in {:.1} % of pixels, max |diff| {max_s2:e}", 100.0 - 100.0 * s2 as f64 / plane as f64);
+}
+
+#[test]
+fn file_order_reversed_order_and_seed1_subset() {
+    let fx = Fixture::load("prior_frame0.safetensors");
+    let file = points(&fx.tensor("features_file").values);
+    assert_eq!(file.len(), 410);
+    assert_maps_equal(&file, &fx.tensor("prior_all_file_order").f32(), "file order");
+    let reversed: Vec<SparsePoint> = file.iter().rev().copied().collect();
+    assert_maps_equal(&reversed, &fx.tensor("prior_all_reversed_order").f32(), "reversed order");
+    let selected = points(&fx.tensor("features_selected_seed1").values);
+    assert_maps_equal(&selected, &fx.tensor("prior_seed1").f32(), "seed-1 subset");
+}
+
+#[test]
+fn synthetic_edge_cases() {
+    let fx = Fixture::load("prior_frame0.safetensors");
+    let synth = points(&fx.tensor("features_synth").values);
+    assert_maps_equal(&synth, &fx.tensor("prior_synth").f32(), "features_synth");
+}
+
+#[test]
+fn uw1_prior_from_features_selected() {
+    let fx = Fixture::load("uw_1.safetensors");
+    let selected = points(&fx.tensor("features_selected").values);
+    assert_maps_equal(&selected, &fx.tensor("prior").f32(), "uw_1 prior");
+}
+
+#[test]
+fn s2_of_integer_distances() {
+    let fx = Fixture::load("prior_frame0.safetensors");
+    let want = fx.tensor("s2_of_distance_0_399").f32();
+    // One point at the origin of a 1 x 400 grid: pixel col has distance col.
+    let cfg = PriorMapConfig { height: 1, width: 400, ..PriorMapConfig::default() };
+    let maps = prior_maps(&[SparsePoint { row: 0.0, col: 0.0, depth_m: 1.0 }], &cfg).unwrap();
+    let got = maps.s2_proximity.as_slice();
+    let diff: Vec<usize> = (0..400).filter(|&i| got[i].to_bits() != want[i].to_bits()).collect();
+    assert!(diff.is_empty(), "S2 differs at distances {diff:?}");
+}
