@@ -8,8 +8,8 @@
 //! integer distance transform ([`nearest`]) in O(H·W) instead of the reference's K x H x W distance stack.
 //! [`select_priors`] picks the seeded random subset of at most `max_priors` points.
 
-pub mod nearest;
 mod maps;
+pub mod nearest;
 mod subset;
 
 pub use maps::{PriorMapConfig, PriorMaps, prior_maps};
