@@ -1,1 +1,61 @@
-//! tmp
+//! # uwdepth-data
+//!
+//! Where samples come from and how one is turned into network inputs, exactly as the authors' `Dataset` does
+//! (spec §2):
+//!
+//! * [`index`]: the index CSV (`rgb,depth,features` per line, no header) and [`flsea`]: the FLSea folder
+//!   layout with the paper's split; both produce a [`DatasetIndex`] whose files can be checked all at once.
+//! * [`sample`]: loading one sample: RGB → 640x480 Pillow bicubic, depth → 320x240 Pillow nearest with
+//!   `ReplaceInvalid("max")`, priors → seeded subset of 200 → S1/S2 maps. A frame whose depth has no valid pixel
+//!   is an error for that sample ([`DataError`]); callers report and skip it.
+
+pub mod flsea;
+pub mod index;
+pub mod sample;
+
+use std::path::PathBuf;
+
+pub use index::{DatasetIndex, SampleFiles};
+pub use sample::{LoadOptions, Sample, load_sample};
+
+/// An error of the data crate.
+#[derive(Debug, thiserror::Error)]
+pub enum DataError {
+    /// Reading or decoding a file failed (the inner error names the file).
+    #[error(transparent)]
+    Core(#[from] uwdepth_core::CoreError),
+    /// A line of an index CSV is malformed.
+    #[error("{}: line {line}: {reason}", path.display())]
+    Index {
+        /// The index file.
+        path: PathBuf,
+        /// 1-based line number.
+        line: usize,
+        /// What is wrong.
+        reason: String,
+    },
+    /// Files named by a dataset do not exist (all of them are listed).
+    #[error("{source_name}: {} file(s) missing:\n  {}", missing.len(), list(missing))]
+    MissingFiles {
+        /// The index file or dataset root.
+        source_name: String,
+        /// Every missing file.
+        missing: Vec<PathBuf>,
+    },
+    /// The dataset has no sample at all.
+    #[error("{source_name}: no samples found ({reason})")]
+    Empty {
+        /// The index file or dataset root.
+        source_name: String,
+        /// Why nothing was found.
+        reason: String,
+    },
+}
+
+fn list(paths: &[PathBuf]) -> String {
+    paths
+        .iter()
+        .map(|p| p.display().to_string())
+        .collect::<Vec<_>>()
+        .join("\n  ")
+}
