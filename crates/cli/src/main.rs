@@ -1,1 +1,39 @@
-fn main() {}
+//! `uwdepth`: the command line of the uwdepth workspace. A thin layer: argument parsing, progress and reporting;
+//! the work is done by the library crates.
+
+mod commands;
+mod input;
+mod progress;
+
+use clap::{Parser, Subcommand};
+
+/// Dense metric depth for underwater robots from one camera image plus sparse depth priors (UDFNet).
+#[derive(Parser, Debug)]
+#[command(name = "uwdepth", version, about, long_about = None)]
+struct Cli {
+    #[command(subcommand)]
+    command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+enum Command {
+    /// Build the dense prior maps (S1 nearest-prior depth, S2 proximity) of every frame, with heatmaps.
+    PriorMaps(commands::prior_maps::Args),
+    /// Measure the speed of a component.
+    Bench(commands::bench::Args),
+}
+
+fn main() -> std::process::ExitCode {
+    let cli = Cli::parse();
+    let result = match cli.command {
+        Command::PriorMaps(args) => commands::prior_maps::run(&args),
+        Command::Bench(args) => commands::bench::run(&args),
+    };
+    match result {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            eprintln!("error: {e:#}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}

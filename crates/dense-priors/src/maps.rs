@@ -96,13 +96,17 @@ pub fn prior_maps(
         .iter()
         .map(|n| used[n.index as usize].depth_m as f32)
         .collect();
-    let s2 = nearest.iter().map(|n| gaussian.at_dist2(n.dist2)).collect();
+    let s2 = gaussian.map_dist2(&nearest);
     Ok(PriorMaps {
         s1_depth_m: Grid::new(w, h, s1)?,
         s2_proximity: Grid::new(w, h, s2)?,
         used_points: used.len(),
     })
 }
+
+/// Largest squared distance (px²) memoised by [`ReferenceGaussian::map_dist2`]: a 4 MiB table, enough for any
+/// in-grid point on a 1024x1024 grid.
+const MAX_MEMO_DIST2: usize = 1 << 20;
 
 /// `exp(Normal(0, σ).log_prob(d)) / exp(Normal(0, σ).log_prob(0))` evaluated in float32 step by step as
 /// `torch.distributions.Normal` does, so that S2 is bit-identical with the reference rather than merely close.
@@ -127,6 +131,28 @@ impl ReferenceGaussian {
 
     fn log_prob(&self, d: f32) -> f32 {
         -(d * d) / self.two_var - self.log_scale - self.log_sqrt_two_pi
+    }
+
+    /// S2 of every pixel. S2 depends only on the integer squared distance, and a frame has few distinct ones,
+    /// so values are memoised in a table indexed by `dist2` (when the largest one is small enough).
+    fn map_dist2(&self, nearest: &[crate::nearest::Nearest]) -> Vec<f32> {
+        let max = nearest.iter().map(|n| n.dist2).max().unwrap_or(0);
+        match usize::try_from(max).ok().filter(|&m| m <= MAX_MEMO_DIST2) {
+            Some(max) => {
+                let mut memo = vec![f32::NAN; max + 1];
+                nearest
+                    .iter()
+                    .map(|n| {
+                        let slot = &mut memo[n.dist2 as usize];
+                        if slot.is_nan() {
+                            *slot = self.at_dist2(n.dist2);
+                        }
+                        *slot
+                    })
+                    .collect()
+            }
+            None => nearest.iter().map(|n| self.at_dist2(n.dist2)).collect(),
+        }
     }
 
     fn at_dist2(&self, dist2: i64) -> f32 {

@@ -52,13 +52,20 @@ pub fn nearest_sites(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<N
 
     // Pass 1: per distinct column, the best (dr², index) for every grid row.
     let mut columns: Vec<i64> = Vec::new();
-    let mut best: Vec<ColumnBest> = Vec::new(); // columns.len() x height, column-major
+    let mut bounds: Vec<(usize, usize)> = Vec::new();
     let mut start = 0;
     while start < sorted.len() {
         let col = sorted[start].0;
         let end = start + sorted[start..].iter().take_while(|s| s.0 == col).count();
-        let group = &sorted[start..end];
         columns.push(col);
+        bounds.push((start, end));
+        start = end;
+    }
+    let ncols = columns.len();
+    // ncols x height, column-major: pass 1 writes each column contiguously.
+    let mut best = vec![ColumnBest { dist2: 0, index: 0 }; ncols * height];
+    for (k, &(start, end)) in bounds.iter().enumerate() {
+        let group = &sorted[start..end];
         let mut lower = 0; // group[lower].row <= row < group[lower + 1].row, or lower = 0 above the first
         for row in 0..height as i64 {
             while lower + 1 < group.len() && group[lower + 1].1 <= row {
@@ -78,9 +85,8 @@ pub fn nearest_sites(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<N
                     };
                 }
             }
-            best.push(pick);
+            best[k * height + row as usize] = pick;
         }
-        start = end;
     }
 
     // Pass 2: per row, the lower envelope of the column parabolas.
@@ -128,42 +134,51 @@ pub fn nearest_sites(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<N
 fn boundary(cq: i64, gq: ColumnBest, cv: i64, gv: ColumnBest) -> i64 {
     let n = (cv * cv + gv.dist2) - (cq * cq + gq.dist2);
     let d = 2 * (cv - cq);
-    if gv.index < gq.index {
+    let q = n.div_euclid(d); // floor(n / d), d > 0
+    if gv.index < gq.index && q * d == n {
         // smallest x with d·x >= n
-        -((-n).div_euclid(d))
+        q
     } else {
         // smallest x with d·x > n
-        n.div_euclid(d) + 1
+        q + 1
     }
+}
+
+/// The reference's algorithm: for every pixel, scan all sites in order keeping the first strict minimum.
+/// O(K·H·W); kept as the oracle for tests and as the baseline of `uwdepth bench prior-maps`.
+pub fn nearest_sites_brute_force(
+    sites: &[(i64, i64)],
+    height: usize,
+    width: usize,
+) -> Vec<Nearest> {
+    if sites.is_empty() {
+        return Vec::new();
+    }
+    let mut out = Vec::with_capacity(height * width);
+    for y in 0..height as i64 {
+        for x in 0..width as i64 {
+            let mut best = Nearest {
+                dist2: i64::MAX,
+                index: 0,
+            };
+            for (i, &(r, c)) in sites.iter().enumerate() {
+                let d = (y - r) * (y - r) + (x - c) * (x - c);
+                if d < best.dist2 {
+                    best = Nearest {
+                        dist2: d,
+                        index: i as u32,
+                    };
+                }
+            }
+            out.push(best);
+        }
+    }
+    out
 }
 
 #[cfg(test)]
 mod tests {
     use super::*;
-
-    /// The reference's K x H x W scan with strict `<` in input order.
-    fn brute(sites: &[(i64, i64)], h: usize, w: usize) -> Vec<Nearest> {
-        let mut out = Vec::new();
-        for y in 0..h as i64 {
-            for x in 0..w as i64 {
-                let mut best = Nearest {
-                    dist2: i64::MAX,
-                    index: 0,
-                };
-                for (i, &(r, c)) in sites.iter().enumerate() {
-                    let d = (y - r) * (y - r) + (x - c) * (x - c);
-                    if d < best.dist2 {
-                        best = Nearest {
-                            dist2: d,
-                            index: i as u32,
-                        };
-                    }
-                }
-                out.push(best);
-            }
-        }
-        out
-    }
 
     #[test]
     fn matches_brute_force_on_random_tie_heavy_sites() {
@@ -183,7 +198,7 @@ mod tests {
                 .collect();
             assert_eq!(
                 nearest_sites(&sites, h, w),
-                brute(&sites, h, w),
+                nearest_sites_brute_force(&sites, h, w),
                 "case {case}: {sites:?} {h}x{w}"
             );
         }

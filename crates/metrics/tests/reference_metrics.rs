@@ -2,7 +2,9 @@
 //! nan-median, for every metric and range, within 1e-6 relative.
 #![allow(clippy::unwrap_used)]
 
-use uwdepth_metrics::pooled::PooledEvaluation;
+use uwdepth_metrics::pooled::{PooledEvaluation, PooledMetrics};
+
+type Getter = fn(&PooledMetrics) -> f64;
 use uwdepth_testkit::Fixture;
 
 const REL_TOL: f64 = 1e-6;
@@ -32,7 +34,7 @@ fn pooled_batches_match_test_py() {
     }
     let mut checked = 0;
     for ((range, result), name) in eval.results().zip(["full", "lt5", "lt1"]) {
-        let metrics: [(&str, fn(&uwdepth_metrics::pooled::PooledMetrics) -> f64); 4] = [
+        let metrics: [(&str, Getter); 4] = [
             ("rmse_lin", |m| m.rmse_lin),
             ("rmse_log", |m| m.rmse_log),
             ("rmse_silog", |m| m.rmse_silog),

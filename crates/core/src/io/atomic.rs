@@ -33,10 +33,12 @@ pub fn write_atomic(
         return result;
     }
     // Persist the rename itself; some file systems do not support fsync on directories, so this is best effort.
-    if let Some(dir) = path.parent().filter(|d| !d.as_os_str().is_empty()) {
-        if let Ok(d) = File::open(dir) {
-            let _ = d.sync_all();
-        }
+    if let Some(Ok(d)) = path
+        .parent()
+        .filter(|d| !d.as_os_str().is_empty())
+        .map(File::open)
+    {
+        let _ = d.sync_all();
     }
     Ok(())
 }
