@@ -37,17 +37,14 @@ impl DatasetArgs {
     /// Reads the index and checks that every file exists (all missing files are reported together).
     pub fn load(&self) -> Result<DatasetIndex> {
         let index = match (&self.dataset, &self.flsea) {
-            (Some(csv), None) => {
-                read_index_csv(csv).with_context(|| format!("reading index {}", csv.display()))?
-            }
+            (Some(csv), None) => read_index_csv(csv).with_context(|| format!("reading index {}", csv.display()))?,
             (None, Some(root)) => {
                 let split = match self.split {
                     SplitArg::Train => Split::Train,
                     SplitArg::Test => Split::Test,
                     SplitArg::All => Split::All,
                 };
-                read_flsea(root, split)
-                    .with_context(|| format!("scanning FLSea root {}", root.display()))?
+                read_flsea(root, split).with_context(|| format!("scanning FLSea root {}", root.display()))?
             }
             _ => bail!("give one of --dataset CSV or --flsea DIR"),
         };

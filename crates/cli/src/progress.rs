@@ -5,9 +5,7 @@ use indicatif::{ProgressBar, ProgressStyle};
 /// A bar over `len` items labelled `what`.
 pub fn bar(len: usize, what: &str) -> ProgressBar {
     let bar = ProgressBar::new(len as u64);
-    if let Ok(style) =
-        ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {per_sec} ETA {eta}")
-    {
+    if let Ok(style) = ProgressStyle::with_template("{msg} [{bar:30}] {pos}/{len} {per_sec} ETA {eta}") {
         bar.set_style(style.progress_chars("=> "));
     }
     bar.set_message(what.to_string());

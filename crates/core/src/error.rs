@@ -84,20 +84,12 @@ pub enum CoreError {
 impl CoreError {
     /// An I/O error on `path` during `action`.
     pub fn io(path: impl Into<PathBuf>, action: &'static str, source: std::io::Error) -> Self {
-        Self::Io {
-            path: path.into(),
-            action,
-            source,
-        }
+        Self::Io { path: path.into(), action, source }
     }
 
     /// A decode error on `path` read as `format`.
     pub fn decode(path: impl Into<PathBuf>, format: &'static str, reason: impl ToString) -> Self {
-        Self::Decode {
-            path: path.into(),
-            format,
-            reason: reason.to_string(),
-        }
+        Self::Decode { path: path.into(), format, reason: reason.to_string() }
     }
 }
 

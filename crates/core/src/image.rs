@@ -22,17 +22,9 @@ impl RgbImage {
         check_size("RGB image", width, height)?;
         let expected = width * height * RGB_CHANNELS;
         if data.len() != expected {
-            return Err(CoreError::SizeMismatch {
-                what: "RGB buffer",
-                found: data.len(),
-                expected,
-            });
+            return Err(CoreError::SizeMismatch { what: "RGB buffer", found: data.len(), expected });
         }
-        Ok(Self {
-            width,
-            height,
-            data,
-        })
+        Ok(Self { width, height, data })
     }
 
     /// Columns.
@@ -85,17 +77,9 @@ impl<T: Copy> Grid<T> {
         check_size("grid", width, height)?;
         let expected = width * height;
         if data.len() != expected {
-            return Err(CoreError::SizeMismatch {
-                what: "grid buffer",
-                found: data.len(),
-                expected,
-            });
+            return Err(CoreError::SizeMismatch { what: "grid buffer", found: data.len(), expected });
         }
-        Ok(Self {
-            width,
-            height,
-            data,
-        })
+        Ok(Self { width, height, data })
     }
 
     /// A grid with every value equal to `value`.
@@ -135,22 +119,14 @@ impl<T: Copy> Grid<T> {
 
     /// A grid of the same size with `f` applied to every value.
     pub fn map<U: Copy>(&self, f: impl Fn(T) -> U) -> Grid<U> {
-        Grid {
-            width: self.width,
-            height: self.height,
-            data: self.data.iter().map(|&v| f(v)).collect(),
-        }
+        Grid { width: self.width, height: self.height, data: self.data.iter().map(|&v| f(v)).collect() }
     }
 }
 
 /// Rejects empty sizes.
 pub(crate) fn check_size(what: &'static str, width: usize, height: usize) -> Result<()> {
     if width == 0 || height == 0 {
-        return Err(CoreError::InvalidSize {
-            what,
-            width,
-            height,
-        });
+        return Err(CoreError::InvalidSize { what, width, height });
     }
     Ok(())
 }

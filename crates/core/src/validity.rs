@@ -36,23 +36,15 @@ pub fn replace_invalid_with_max(depth: &DepthMap, origin: &str) -> Result<Target
         .zip(mask.as_slice())
         .filter(|&(_, &valid)| valid)
         .map(|(&d, _)| d)
-        .fold(None, |acc: Option<f32>, d| {
-            Some(acc.map_or(d, |m| m.max(d)))
-        })
-        .ok_or_else(|| CoreError::NoValidDepth {
-            what: origin.to_string(),
-        })?;
+        .fold(None, |acc: Option<f32>, d| Some(acc.map_or(d, |m| m.max(d))))
+        .ok_or_else(|| CoreError::NoValidDepth { what: origin.to_string() })?;
     let mut filled = depth.clone();
     for (d, &valid) in filled.as_mut_slice().iter_mut().zip(mask.as_slice()) {
         if !valid {
             *d = max_valid_m;
         }
     }
-    Ok(Target {
-        depth_m: filled,
-        mask,
-        max_valid_m,
-    })
+    Ok(Target { depth_m: filled, mask, max_valid_m })
 }
 
 #[cfg(test)]
@@ -61,8 +53,7 @@ mod tests {
 
     #[test]
     fn invalid_values_are_replaced_by_the_valid_max() {
-        let depth =
-            DepthMap::new(3, 2, vec![0.0, 2.0, f32::NAN, -1.0, 5.0, f32::INFINITY]).unwrap();
+        let depth = DepthMap::new(3, 2, vec![0.0, 2.0, f32::NAN, -1.0, 5.0, f32::INFINITY]).unwrap();
         let t = replace_invalid_with_max(&depth, "test").unwrap();
         assert_eq!(t.max_valid_m, 5.0);
         assert_eq!(t.depth_m.as_slice(), &[5.0, 2.0, 5.0, 5.0, 5.0, 5.0]);

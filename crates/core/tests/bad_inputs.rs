@@ -16,10 +16,7 @@ fn scratch(name: &str) -> PathBuf {
 
 fn assert_names_file(err: &CoreError, path: &std::path::Path) {
     let name = path.file_name().unwrap().to_string_lossy();
-    assert!(
-        err.to_string().contains(&*name),
-        "error does not name {name}: {err}"
-    );
+    assert!(err.to_string().contains(&*name), "error does not name {name}: {err}");
 }
 
 #[test]
@@ -55,20 +52,10 @@ fn wrong_kinds_of_data() {
     // An RGB TIFF is not a depth map; a float depth TIFF is not an RGB image; an 8-bit PNG is not 16-bit depth.
     let rgb_as_depth = scratch("rgb_as_depth.tif");
     std::fs::copy(examples_dir().join("rgb/0000.tiff"), &rgb_as_depth).unwrap();
-    assert!(matches!(
-        read_depth(&rgb_as_depth),
-        Err(CoreError::Unsupported { .. })
-    ));
-    assert!(matches!(
-        read_rgb(&examples_dir().join("depth/0000_depth.tif")),
-        Err(CoreError::Unsupported { .. })
-    ));
+    assert!(matches!(read_depth(&rgb_as_depth), Err(CoreError::Unsupported { .. })));
+    assert!(matches!(read_rgb(&examples_dir().join("depth/0000_depth.tif")), Err(CoreError::Unsupported { .. })));
     let png8 = scratch("depth8.png");
-    write_rgb_png(
-        &png8,
-        &read_rgb(&project_root().join("testdata/opencv/small_0000_decoded.png")).unwrap(),
-    )
-    .unwrap();
+    write_rgb_png(&png8, &read_rgb(&project_root().join("testdata/opencv/small_0000_decoded.png")).unwrap()).unwrap();
     let err = read_depth(&png8).unwrap_err();
     assert!(matches!(err, CoreError::Unsupported { .. }), "{err}");
     let empty = scratch("empty_depth.npy");
@@ -86,12 +73,7 @@ fn jpeg_decodes_close_to_opencv() {
     let cv = read_rgb(&project_root().join("testdata/opencv/small_0000_decoded.png")).unwrap();
     assert_eq!((ours.width(), ours.height()), (64, 48));
     // JPEG decoders may differ by rounding in the IDCT and colour conversion.
-    let mean_abs: f64 = ours
-        .as_raw()
-        .iter()
-        .zip(cv.as_raw())
-        .map(|(&a, &b)| f64::from(a.abs_diff(b)))
-        .sum::<f64>()
+    let mean_abs: f64 = ours.as_raw().iter().zip(cv.as_raw()).map(|(&a, &b)| f64::from(a.abs_diff(b))).sum::<f64>()
         / ours.as_raw().len() as f64;
     assert!(mean_abs < 1.5, "mean |diff| {mean_abs}");
     let bytes = std::fs::read(project_root().join("testdata/opencv/small_0000.jpg")).unwrap();

@@ -55,10 +55,7 @@ pub fn read_flsea(root: &Path, split: Split) -> Result<DatasetIndex, DataError> 
     let mut locations_seen = 0;
     for group in GROUPS {
         for location in sorted_dirs(&root.join(group))? {
-            let name = location
-                .file_name()
-                .map(|n| n.to_string_lossy().into_owned())
-                .unwrap_or_default();
+            let name = location.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
             if !split.includes(&name) {
                 continue;
             }
@@ -69,10 +66,7 @@ pub fn read_flsea(root: &Path, split: Split) -> Result<DatasetIndex, DataError> 
             }
             locations_seen += 1;
             for rgb in sorted_files(&imgs, |n| n.ends_with(".tiff") || n.ends_with(".tif"))? {
-                let id = rgb
-                    .file_stem()
-                    .map(|s| s.to_string_lossy().into_owned())
-                    .unwrap_or_default();
+                let id = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
                 let depth = inner.join("depth").join(format!("{id}{DEPTH_SUFFIX}"));
                 if !depth.is_file() {
                     missing.push(depth.clone());
@@ -81,37 +75,22 @@ pub fn read_flsea(root: &Path, split: Split) -> Result<DatasetIndex, DataError> 
                     .iter()
                     .map(|d| inner.join(d).join(format!("{id}{FEATURES_SUFFIX}")))
                     .find(|p| p.is_file());
-                samples.push(SampleFiles {
-                    rgb,
-                    depth: Some(depth),
-                    features,
-                });
+                samples.push(SampleFiles { rgb, depth: Some(depth), features });
             }
         }
     }
     if !missing.is_empty() {
-        return Err(DataError::MissingFiles {
-            source_name,
-            missing,
-        });
+        return Err(DataError::MissingFiles { source_name, missing });
     }
     if samples.is_empty() {
         let reason = if locations_seen == 0 {
-            format!(
-                "no <group>/<location>/<location>/imgs folder for split {split:?} under {GROUPS:?}"
-            )
+            format!("no <group>/<location>/<location>/imgs folder for split {split:?} under {GROUPS:?}")
         } else {
             "no .tiff images".into()
         };
-        return Err(DataError::Empty {
-            source_name,
-            reason,
-        });
+        return Err(DataError::Empty { source_name, reason });
     }
-    Ok(DatasetIndex {
-        source_name,
-        samples,
-    })
+    Ok(DatasetIndex { source_name, samples })
 }
 
 fn read_dir_sorted(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
@@ -119,19 +98,13 @@ fn read_dir_sorted(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
         return Ok(Vec::new());
     }
     let io = |e| DataError::Core(uwdepth_core::CoreError::io(dir, "list folder", e));
-    let mut out: Vec<PathBuf> = std::fs::read_dir(dir)
-        .map_err(io)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
+    let mut out: Vec<PathBuf> = std::fs::read_dir(dir).map_err(io)?.filter_map(|e| e.ok().map(|e| e.path())).collect();
     out.sort();
     Ok(out)
 }
 
 fn sorted_dirs(dir: &Path) -> Result<Vec<PathBuf>, DataError> {
-    Ok(read_dir_sorted(dir)?
-        .into_iter()
-        .filter(|p| p.is_dir())
-        .collect())
+    Ok(read_dir_sorted(dir)?.into_iter().filter(|p| p.is_dir()).collect())
 }
 
 fn sorted_files(dir: &Path, keep: impl Fn(&str) -> bool) -> Result<Vec<PathBuf>, DataError> {
@@ -151,14 +124,11 @@ mod tests {
     }
 
     fn layout(name: &str) -> PathBuf {
-        let root =
-            std::env::temp_dir().join(format!("uwdepth-flsea-{name}-{}", std::process::id()));
+        let root = std::env::temp_dir().join(format!("uwdepth-flsea-{name}-{}", std::process::id()));
         let _ = std::fs::remove_dir_all(&root);
-        for (group, loc, id) in [
-            ("canyons", "u_canyon", "16233"),
-            ("red_sea", "pier_path", "1"),
-            ("red_sea", "pier_path", "2"),
-        ] {
+        for (group, loc, id) in
+            [("canyons", "u_canyon", "16233"), ("red_sea", "pier_path", "1"), ("red_sea", "pier_path", "2")]
+        {
             let inner = root.join(group).join(loc).join(loc);
             touch(&inner.join("imgs").join(format!("{id}.tiff")));
             touch(&inner.join("depth").join(format!("{id}{DEPTH_SUFFIX}")));
@@ -172,20 +142,10 @@ mod tests {
         let root = layout("split");
         let test = read_flsea(&root, Split::Test).unwrap();
         assert_eq!(test.samples.len(), 1);
-        assert!(
-            test.samples[0]
-                .rgb
-                .ends_with("u_canyon/u_canyon/imgs/16233.tiff")
-        );
+        assert!(test.samples[0].rgb.ends_with("u_canyon/u_canyon/imgs/16233.tiff"));
         let train = read_flsea(&root, Split::Train).unwrap();
         assert_eq!(train.samples.len(), 2);
-        assert!(
-            train.samples[0]
-                .features
-                .as_ref()
-                .unwrap()
-                .ends_with("features/1_features.csv")
-        );
+        assert!(train.samples[0].features.as_ref().unwrap().ends_with("features/1_features.csv"));
         assert_eq!(train.samples[1].features, None);
         assert_eq!(read_flsea(&root, Split::All).unwrap().samples.len(), 3);
     }
@@ -193,26 +153,12 @@ mod tests {
     #[test]
     fn missing_depth_maps_are_all_reported_and_empty_root_is_explained() {
         let root = layout("missing");
-        std::fs::remove_file(
-            root.join("red_sea/pier_path/pier_path/depth/1_SeaErra_abs_depth.tif"),
-        )
-        .unwrap();
-        std::fs::remove_file(
-            root.join("red_sea/pier_path/pier_path/depth/2_SeaErra_abs_depth.tif"),
-        )
-        .unwrap();
+        std::fs::remove_file(root.join("red_sea/pier_path/pier_path/depth/1_SeaErra_abs_depth.tif")).unwrap();
+        std::fs::remove_file(root.join("red_sea/pier_path/pier_path/depth/2_SeaErra_abs_depth.tif")).unwrap();
         let err = read_flsea(&root, Split::All).unwrap_err();
-        assert!(
-            matches!(&err, DataError::MissingFiles { missing, .. } if missing.len() == 2),
-            "{err}"
-        );
+        assert!(matches!(&err, DataError::MissingFiles { missing, .. } if missing.len() == 2), "{err}");
         let empty = std::env::temp_dir().join("uwdepth-flsea-empty-root");
         std::fs::create_dir_all(&empty).unwrap();
-        assert!(
-            read_flsea(&empty, Split::All)
-                .unwrap_err()
-                .to_string()
-                .contains("no samples")
-        );
+        assert!(read_flsea(&empty, Split::All).unwrap_err().to_string().contains("no samples"));
     }
 }

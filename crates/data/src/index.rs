@@ -18,16 +18,11 @@ pub struct SampleFiles {
 impl SampleFiles {
     /// The sample's name: the RGB file stem (`0000` for `rgb/0000.tiff`).
     pub fn stem(&self) -> String {
-        self.rgb
-            .file_stem()
-            .map(|s| s.to_string_lossy().into_owned())
-            .unwrap_or_default()
+        self.rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
     }
 
     fn paths(&self) -> impl Iterator<Item = &PathBuf> {
-        std::iter::once(&self.rgb)
-            .chain(self.depth.iter())
-            .chain(self.features.iter())
+        std::iter::once(&self.rgb).chain(self.depth.iter()).chain(self.features.iter())
     }
 }
 
@@ -43,20 +38,12 @@ pub struct DatasetIndex {
 impl DatasetIndex {
     /// Fails with every missing file listed at once.
     pub fn check_files_exist(&self) -> Result<(), DataError> {
-        let missing: Vec<PathBuf> = self
-            .samples
-            .iter()
-            .flat_map(SampleFiles::paths)
-            .filter(|p| !p.is_file())
-            .cloned()
-            .collect();
+        let missing: Vec<PathBuf> =
+            self.samples.iter().flat_map(SampleFiles::paths).filter(|p| !p.is_file()).cloned().collect();
         if missing.is_empty() {
             Ok(())
         } else {
-            Err(DataError::MissingFiles {
-                source_name: self.source_name.clone(),
-                missing,
-            })
+            Err(DataError::MissingFiles { source_name: self.source_name.clone(), missing })
         }
     }
 }
@@ -65,16 +52,12 @@ impl DatasetIndex {
 /// unless absolute. Fields may be empty for a missing depth or prior file (`img.png,,feat.csv`); the RGB is
 /// required. A line with another number of fields is an error with its line number.
 pub fn read_index_csv(path: &Path) -> Result<DatasetIndex, DataError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| DataError::Core(uwdepth_core::CoreError::io(path, "read", e)))?;
+    let text =
+        std::fs::read_to_string(path).map_err(|e| DataError::Core(uwdepth_core::CoreError::io(path, "read", e)))?;
     let base = path.parent().unwrap_or(Path::new(""));
     let resolve = |field: &str| {
         let p = Path::new(field);
-        if p.is_absolute() {
-            p.to_path_buf()
-        } else {
-            base.join(p)
-        }
+        if p.is_absolute() { p.to_path_buf() } else { base.join(p) }
     };
     let mut samples = Vec::new();
     for (i, line) in text.lines().enumerate() {
@@ -83,37 +66,20 @@ pub fn read_index_csv(path: &Path) -> Result<DatasetIndex, DataError> {
             continue;
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let err = |reason: String| DataError::Index {
-            path: path.to_path_buf(),
-            line: i + 1,
-            reason,
-        };
+        let err = |reason: String| DataError::Index { path: path.to_path_buf(), line: i + 1, reason };
         let [rgb, depth, features] = fields[..] else {
-            return Err(err(format!(
-                "{} fields, expected 3 (rgb,depth,features)",
-                fields.len()
-            )));
+            return Err(err(format!("{} fields, expected 3 (rgb,depth,features)", fields.len())));
         };
         if rgb.is_empty() {
             return Err(err("empty rgb path".into()));
         }
         let optional = |f: &str| (!f.is_empty()).then(|| resolve(f));
-        samples.push(SampleFiles {
-            rgb: resolve(rgb),
-            depth: optional(depth),
-            features: optional(features),
-        });
+        samples.push(SampleFiles { rgb: resolve(rgb), depth: optional(depth), features: optional(features) });
     }
     if samples.is_empty() {
-        return Err(DataError::Empty {
-            source_name: path.display().to_string(),
-            reason: "no lines".into(),
-        });
+        return Err(DataError::Empty { source_name: path.display().to_string(), reason: "no lines".into() });
     }
-    Ok(DatasetIndex {
-        source_name: path.display().to_string(),
-        samples,
-    })
+    Ok(DatasetIndex { source_name: path.display().to_string(), samples })
 }
 
 #[cfg(test)]
@@ -130,22 +96,12 @@ mod tests {
 
     #[test]
     fn relative_and_absolute_paths() {
-        let p = write(
-            "a.csv",
-            "rgb/0.tiff,depth/0.tif,features/0.csv\n/abs/1.png,,\n\n",
-        );
+        let p = write("a.csv", "rgb/0.tiff,depth/0.tif,features/0.csv\n/abs/1.png,,\n\n");
         let idx = read_index_csv(&p).unwrap();
         let base = p.parent().unwrap();
         assert_eq!(idx.samples[0].rgb, base.join("rgb/0.tiff"));
         assert_eq!(idx.samples[0].features, Some(base.join("features/0.csv")));
-        assert_eq!(
-            idx.samples[1],
-            SampleFiles {
-                rgb: "/abs/1.png".into(),
-                depth: None,
-                features: None
-            }
-        );
+        assert_eq!(idx.samples[1], SampleFiles { rgb: "/abs/1.png".into(), depth: None, features: None });
         assert_eq!(idx.samples[0].stem(), "0");
     }
 
@@ -153,23 +109,15 @@ mod tests {
     fn malformed_lines_name_the_line() {
         let p = write("b.csv", "a,b,c\na,b\n");
         let err = read_index_csv(&p).unwrap_err().to_string();
-        assert!(
-            err.contains("b.csv: line 2") && err.contains("2 fields"),
-            "{err}"
-        );
-        assert!(matches!(
-            read_index_csv(&write("c.csv", "\n")),
-            Err(DataError::Empty { .. })
-        ));
+        assert!(err.contains("b.csv: line 2") && err.contains("2 fields"), "{err}");
+        assert!(matches!(read_index_csv(&write("c.csv", "\n")), Err(DataError::Empty { .. })));
     }
 
     #[test]
     fn every_missing_file_is_reported() {
         let p = write("d.csv", "x1.tiff,x1.tif,x1.csv\nx2.tiff,,\n");
         let err = read_index_csv(&p).unwrap().check_files_exist().unwrap_err();
-        let DataError::MissingFiles { missing, .. } = &err else {
-            panic!("{err}")
-        };
+        let DataError::MissingFiles { missing, .. } = &err else { panic!("{err}") };
         assert_eq!(missing.len(), 4);
         assert!(err.to_string().contains("4 file(s) missing"));
     }

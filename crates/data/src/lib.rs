@@ -53,9 +53,5 @@ pub enum DataError {
 }
 
 fn list(paths: &[PathBuf]) -> String {
-    paths
-        .iter()
-        .map(|p| p.display().to_string())
-        .collect::<Vec<_>>()
-        .join("\n  ")
+    paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join("\n  ")
 }

@@ -7,9 +7,7 @@ use uwdepth_core::resize::pillow;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_core::validity::{Target, replace_invalid_with_max};
 use uwdepth_core::{RgbImage, SparsePoint};
-use uwdepth_dense_priors::{
-    DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors,
-};
+use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors};
 
 use crate::DataError;
 use crate::index::SampleFiles;
@@ -73,11 +71,7 @@ pub fn sample_seed(seed: u64, index: usize) -> u64 {
 
 /// Loads sample `index` of a dataset. Fails (for this sample only) when a file is missing or corrupt, or when the
 /// ground truth has no valid pixel.
-pub fn load_sample(
-    files: &SampleFiles,
-    index: usize,
-    options: &LoadOptions,
-) -> Result<Sample, DataError> {
+pub fn load_sample(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<Sample, DataError> {
     let original = read_rgb(&files.rgb)?;
     let (w, h) = options.input_size;
     let rgb = pillow::resize_bicubic_rgb(&original, w, h)?;
@@ -85,24 +79,14 @@ pub fn load_sample(
         Some(path) => {
             let depth = read_depth(path)?;
             let small = pillow::resize_nearest(&depth, options.prior.width, options.prior.height)?;
-            Some(replace_invalid_with_max(
-                &small,
-                &path.display().to_string(),
-            )?)
+            Some(replace_invalid_with_max(&small, &path.display().to_string())?)
         }
         None => None,
     };
     let (priors, dropped_priors) = match &files.features {
         Some(path) => {
             let read = read_sparse_priors(path)?;
-            (
-                select_priors(
-                    &read.points,
-                    options.max_priors,
-                    sample_seed(options.seed, index),
-                ),
-                read.dropped,
-            )
+            (select_priors(&read.points, options.max_priors, sample_seed(options.seed, index)), read.dropped)
         }
         None => (Vec::new(), 0),
     };

@@ -29,10 +29,7 @@ fn frame0_target_matches_reference() {
     let index = read_index_csv(&examples_dir().join("dataset.csv")).unwrap();
     let s = load_sample(&index.samples[0], 0, &LoadOptions::default()).unwrap();
     let fx = Fixture::load("uw_1.safetensors");
-    assert_eq!(
-        s.target.unwrap().depth_m.as_slice(),
-        &fx.tensor("target").f32()[..]
-    );
+    assert_eq!(s.target.unwrap().depth_m.as_slice(), &fx.tensor("target").f32()[..]);
     assert_eq!(s.rgb.as_raw(), &fx.tensor("rgb_u8_hwc").bytes[..]);
 }
 
@@ -41,32 +38,17 @@ fn all_invalid_ground_truth_is_a_per_sample_error() {
     let dir = std::env::temp_dir().join(format!("uwdepth-allinvalid-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let depth = dir.join("zero_depth.tif");
-    write_depth(
-        &depth,
-        &DepthMap::filled(968, 608, 0.0).unwrap(),
-        DepthFormat::Tiff,
-    )
-    .unwrap();
-    let files = SampleFiles {
-        rgb: examples_dir().join("rgb/0000.tiff"),
-        depth: Some(depth),
-        features: None,
-    };
+    write_depth(&depth, &DepthMap::filled(968, 608, 0.0).unwrap(), DepthFormat::Tiff).unwrap();
+    let files = SampleFiles { rgb: examples_dir().join("rgb/0000.tiff"), depth: Some(depth), features: None };
     let err = load_sample(&files, 0, &LoadOptions::default()).unwrap_err();
-    assert!(
-        matches!(err, DataError::Core(CoreError::NoValidDepth { .. })),
-        "{err}"
-    );
+    assert!(matches!(err, DataError::Core(CoreError::NoValidDepth { .. })), "{err}");
     assert!(err.to_string().contains("zero_depth.tif"));
 }
 
 #[test]
 fn prior_subsets_are_seeded() {
     let index = read_index_csv(&examples_dir().join("dataset.csv")).unwrap();
-    let opts = |seed| LoadOptions {
-        seed,
-        ..LoadOptions::default()
-    };
+    let opts = |seed| LoadOptions { seed, ..LoadOptions::default() };
     // Frame 0 has 410 rows, so a subset of 200 is drawn.
     let a = load_sample(&index.samples[0], 0, &opts(1)).unwrap();
     let b = load_sample(&index.samples[0], 0, &opts(1)).unwrap();

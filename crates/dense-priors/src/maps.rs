@@ -25,11 +25,7 @@ pub struct PriorMapConfig {
 impl Default for PriorMapConfig {
     /// The reference: 240x320, σ = 10 px (spec §2.5).
     fn default() -> Self {
-        Self {
-            height: REFERENCE_HEIGHT,
-            width: REFERENCE_WIDTH,
-            sigma_px: REFERENCE_SIGMA_PX,
-        }
+        Self { height: REFERENCE_HEIGHT, width: REFERENCE_WIDTH, sigma_px: REFERENCE_SIGMA_PX }
     }
 }
 
@@ -65,15 +61,9 @@ impl PriorMaps {
 /// Points whose depth is not finite and > 0 are skipped. Coordinates are rounded half to even, like
 /// `torch.round`; points off the grid are kept. With no usable point the result is the all-zero null prior
 /// (check [`PriorMaps::is_null`] to warn). A zero-sized grid gives empty maps' error from [`Grid::new`].
-pub fn prior_maps(
-    points: &[SparsePoint],
-    config: &PriorMapConfig,
-) -> uwdepth_core::Result<PriorMaps> {
+pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_core::Result<PriorMaps> {
     let (h, w) = (config.height, config.width);
-    let used: Vec<&SparsePoint> = points
-        .iter()
-        .filter(|p| p.depth_m.is_finite() && p.depth_m > 0.0)
-        .collect();
+    let used: Vec<&SparsePoint> = points.iter().filter(|p| p.depth_m.is_finite() && p.depth_m > 0.0).collect();
     if used.is_empty() {
         return Ok(PriorMaps {
             s1_depth_m: Grid::filled(w, h, 0.0)?,
@@ -81,27 +71,13 @@ pub fn prior_maps(
             used_points: 0,
         });
     }
-    let sites: Vec<(i64, i64)> = used
-        .iter()
-        .map(|p| {
-            (
-                p.row.round_ties_even() as i64,
-                p.col.round_ties_even() as i64,
-            )
-        })
-        .collect();
+    let sites: Vec<(i64, i64)> =
+        used.iter().map(|p| (p.row.round_ties_even() as i64, p.col.round_ties_even() as i64)).collect();
     let nearest = nearest_sites(&sites, h, w);
     let gaussian = ReferenceGaussian::new(config.sigma_px);
-    let s1 = nearest
-        .iter()
-        .map(|n| used[n.index as usize].depth_m as f32)
-        .collect();
+    let s1 = nearest.iter().map(|n| used[n.index as usize].depth_m as f32).collect();
     let s2 = gaussian.map_dist2(&nearest);
-    Ok(PriorMaps {
-        s1_depth_m: Grid::new(w, h, s1)?,
-        s2_proximity: Grid::new(w, h, s2)?,
-        used_points: used.len(),
-    })
+    Ok(PriorMaps { s1_depth_m: Grid::new(w, h, s1)?, s2_proximity: Grid::new(w, h, s2)?, used_points: used.len() })
 }
 
 /// Largest squared distance (px²) memoised by [`ReferenceGaussian::map_dist2`]: a 4 MiB table, enough for any
@@ -172,20 +148,8 @@ mod tests {
 
     #[test]
     fn no_usable_point_gives_the_null_prior() {
-        let cfg = PriorMapConfig {
-            height: 4,
-            width: 5,
-            ..PriorMapConfig::default()
-        };
-        let maps = prior_maps(
-            &[
-                pt(1.0, 1.0, 0.0),
-                pt(2.0, 2.0, -1.0),
-                pt(0.0, 0.0, f64::NAN),
-            ],
-            &cfg,
-        )
-        .unwrap();
+        let cfg = PriorMapConfig { height: 4, width: 5, ..PriorMapConfig::default() };
+        let maps = prior_maps(&[pt(1.0, 1.0, 0.0), pt(2.0, 2.0, -1.0), pt(0.0, 0.0, f64::NAN)], &cfg).unwrap();
         assert!(maps.is_null());
         assert!(maps.to_chw().iter().all(|&v| v == 0.0));
         assert!(prior_maps(&[], &cfg).unwrap().is_null());
@@ -193,11 +157,7 @@ mod tests {
 
     #[test]
     fn grid_size_and_sigma_are_configurable() {
-        let cfg = PriorMapConfig {
-            height: 3,
-            width: 7,
-            sigma_px: 2.0,
-        };
+        let cfg = PriorMapConfig { height: 3, width: 7, sigma_px: 2.0 };
         let maps = prior_maps(&[pt(1.0, 0.4, 2.5)], &cfg).unwrap();
         assert_eq!((maps.s1_depth_m.width(), maps.s1_depth_m.height()), (7, 3));
         assert!(maps.s1_depth_m.as_slice().iter().all(|&v| v == 2.5));
@@ -209,11 +169,7 @@ mod tests {
 
     #[test]
     fn coordinates_round_half_to_even() {
-        let cfg = PriorMapConfig {
-            height: 1,
-            width: 4,
-            ..PriorMapConfig::default()
-        };
+        let cfg = PriorMapConfig { height: 1, width: 4, ..PriorMapConfig::default() };
         // 1.5 rounds to 2 and 0.5 rounds to 0 (torch.round); column 1 ties and goes to the first point.
         let maps = prior_maps(&[pt(0.0, 1.5, 1.0), pt(0.0, 0.5, 2.0)], &cfg).unwrap();
         assert_eq!(maps.s1_depth_m.as_slice(), &[2.0, 1.0, 1.0, 1.0]);

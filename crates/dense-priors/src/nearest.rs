@@ -42,11 +42,7 @@ pub fn nearest_sites(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<N
         return Vec::new();
     }
     // Sites sorted by (col, row, index); duplicates of a location keep the first index only.
-    let mut sorted: Vec<(i64, i64, u32)> = sites
-        .iter()
-        .enumerate()
-        .map(|(i, &(r, c))| (c, r, i as u32))
-        .collect();
+    let mut sorted: Vec<(i64, i64, u32)> = sites.iter().enumerate().map(|(i, &(r, c))| (c, r, i as u32)).collect();
     sorted.sort_unstable();
     sorted.dedup_by(|b, a| a.0 == b.0 && a.1 == b.1);
 
@@ -72,17 +68,11 @@ pub fn nearest_sites(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<N
                 lower += 1;
             }
             let (_, r0, i0) = group[lower];
-            let mut pick = ColumnBest {
-                dist2: (row - r0) * (row - r0),
-                index: i0,
-            };
+            let mut pick = ColumnBest { dist2: (row - r0) * (row - r0), index: i0 };
             if let Some(&(_, r1, i1)) = group.get(lower + 1) {
                 let d1 = (row - r1) * (row - r1);
                 if better(d1, i1, pick.dist2, pick.index) {
-                    pick = ColumnBest {
-                        dist2: d1,
-                        index: i1,
-                    };
+                    pick = ColumnBest { dist2: d1, index: i1 };
                 }
             }
             best[k * height + row as usize] = pick;
@@ -118,10 +108,7 @@ pub fn nearest_sites(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<N
             let k = stack[s].0;
             let g = at(k);
             let dc = col - columns[k];
-            out.push(Nearest {
-                dist2: dc * dc + g.dist2,
-                index: g.index,
-            });
+            out.push(Nearest { dist2: dc * dc + g.dist2, index: g.index });
         }
     }
     out
@@ -146,28 +133,18 @@ fn boundary(cq: i64, gq: ColumnBest, cv: i64, gv: ColumnBest) -> i64 {
 
 /// The reference's algorithm: for every pixel, scan all sites in order keeping the first strict minimum.
 /// O(K·H·W); kept as the oracle for tests and as the baseline of `uwdepth bench prior-maps`.
-pub fn nearest_sites_brute_force(
-    sites: &[(i64, i64)],
-    height: usize,
-    width: usize,
-) -> Vec<Nearest> {
+pub fn nearest_sites_brute_force(sites: &[(i64, i64)], height: usize, width: usize) -> Vec<Nearest> {
     if sites.is_empty() {
         return Vec::new();
     }
     let mut out = Vec::with_capacity(height * width);
     for y in 0..height as i64 {
         for x in 0..width as i64 {
-            let mut best = Nearest {
-                dist2: i64::MAX,
-                index: 0,
-            };
+            let mut best = Nearest { dist2: i64::MAX, index: 0 };
             for (i, &(r, c)) in sites.iter().enumerate() {
                 let d = (y - r) * (y - r) + (x - c) * (x - c);
                 if d < best.dist2 {
-                    best = Nearest {
-                        dist2: d,
-                        index: i as u32,
-                    };
+                    best = Nearest { dist2: d, index: i as u32 };
                 }
             }
             out.push(best);
@@ -190,10 +167,7 @@ mod tests {
             let sites: Vec<(i64, i64)> = (0..k)
                 .map(|_| {
                     let step = 1 + rng.below(3) as i64;
-                    (
-                        rng.below(12) as i64 * step - 6,
-                        rng.below(12) as i64 * step - 6,
-                    )
+                    (rng.below(12) as i64 * step - 6, rng.below(12) as i64 * step - 6)
                 })
                 .collect();
             assert_eq!(

@@ -26,13 +26,7 @@ mod tests {
     use super::*;
 
     fn pts(n: usize) -> Vec<SparsePoint> {
-        (0..n)
-            .map(|i| SparsePoint {
-                row: i as f64,
-                col: 0.0,
-                depth_m: 1.0,
-            })
-            .collect()
+        (0..n).map(|i| SparsePoint { row: i as f64, col: 0.0, depth_m: 1.0 }).collect()
     }
 
     #[test]

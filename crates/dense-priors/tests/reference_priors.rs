@@ -13,13 +13,7 @@ use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_testkit::Fixture;
 
 fn points(rows: &[f64]) -> Vec<SparsePoint> {
-    rows.chunks_exact(3)
-        .map(|r| SparsePoint {
-            row: r[0],
-            col: r[1],
-            depth_m: r[2],
-        })
-        .collect()
+    rows.chunks_exact(3).map(|r| SparsePoint { row: r[0], col: r[1], depth_m: r[2] }).collect()
 }
 
 /// Largest |S2 - reference| accepted (measured: 2.09e-7 on every fixture).
@@ -31,17 +25,10 @@ fn assert_maps_equal(pts: &[SparsePoint], want: &[f32], what: &str) {
     assert_eq!(got.len(), want.len());
     let plane = got.len() / 2;
     let s1 = (0..plane).filter(|&i| got[i] != want[i]).count();
-    let s2 = (plane..2 * plane)
-        .filter(|&i| got[i].to_bits() != want[i].to_bits())
-        .count();
-    let max_s2 = (plane..2 * plane)
-        .map(|i| (got[i] - want[i]).abs())
-        .fold(0.0, f32::max);
+    let s2 = (plane..2 * plane).filter(|&i| got[i].to_bits() != want[i].to_bits()).count();
+    let max_s2 = (plane..2 * plane).map(|i| (got[i] - want[i]).abs()).fold(0.0, f32::max);
     assert_eq!(s1, 0, "{what}: S1 differs at {s1} px");
-    assert!(
-        max_s2 <= S2_TOLERANCE,
-        "{what}: S2 differs by up to {max_s2:e}"
-    );
+    assert!(max_s2 <= S2_TOLERANCE, "{what}: S2 differs by up to {max_s2:e}");
     println!(
         "{what}: S2 bit-identical in {:.1} % of pixels, max |diff| {max_s2:e}",
         100.0 - 100.0 * s2 as f64 / plane as f64
@@ -53,17 +40,9 @@ fn file_order_reversed_order_and_seed1_subset() {
     let fx = Fixture::load("prior_frame0.safetensors");
     let file = points(&fx.tensor("features_file").values);
     assert_eq!(file.len(), 410);
-    assert_maps_equal(
-        &file,
-        &fx.tensor("prior_all_file_order").f32(),
-        "file order",
-    );
+    assert_maps_equal(&file, &fx.tensor("prior_all_file_order").f32(), "file order");
     let reversed: Vec<SparsePoint> = file.iter().rev().copied().collect();
-    assert_maps_equal(
-        &reversed,
-        &fx.tensor("prior_all_reversed_order").f32(),
-        "reversed order",
-    );
+    assert_maps_equal(&reversed, &fx.tensor("prior_all_reversed_order").f32(), "reversed order");
     let selected = points(&fx.tensor("features_selected_seed1").values);
     assert_maps_equal(&selected, &fx.tensor("prior_seed1").f32(), "seed-1 subset");
 }
@@ -87,23 +66,9 @@ fn s2_of_integer_distances() {
     let fx = Fixture::load("prior_frame0.safetensors");
     let want = fx.tensor("s2_of_distance_0_399").f32();
     // One point at the origin of a 1 x 400 grid: pixel col has distance col.
-    let cfg = PriorMapConfig {
-        height: 1,
-        width: 400,
-        ..PriorMapConfig::default()
-    };
-    let maps = prior_maps(
-        &[SparsePoint {
-            row: 0.0,
-            col: 0.0,
-            depth_m: 1.0,
-        }],
-        &cfg,
-    )
-    .unwrap();
+    let cfg = PriorMapConfig { height: 1, width: 400, ..PriorMapConfig::default() };
+    let maps = prior_maps(&[SparsePoint { row: 0.0, col: 0.0, depth_m: 1.0 }], &cfg).unwrap();
     let got = maps.s2_proximity.as_slice();
-    let diff: Vec<usize> = (0..400)
-        .filter(|&i| got[i].to_bits() != want[i].to_bits())
-        .collect();
+    let diff: Vec<usize> = (0..400).filter(|&i| got[i].to_bits() != want[i].to_bits()).collect();
     assert!(diff.is_empty(), "S2 differs at distances {diff:?}");
 }

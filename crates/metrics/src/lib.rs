@@ -39,11 +39,7 @@ pub enum MetricsError {
 /// Checks that the three inputs have one value per pixel.
 fn check_lengths(pred: &[f32], target: &[f32], mask: &[bool]) -> Result<(), MetricsError> {
     if pred.len() != target.len() || pred.len() != mask.len() {
-        return Err(MetricsError::LengthMismatch {
-            pred: pred.len(),
-            target: target.len(),
-            mask: mask.len(),
-        });
+        return Err(MetricsError::LengthMismatch { pred: pred.len(), target: target.len(), mask: mask.len() });
     }
     Ok(())
 }

@@ -24,10 +24,7 @@ pub struct DepthWindow {
 impl DepthWindow {
     /// `(0.01 m, max_depth_m]`.
     pub fn up_to(max_depth_m: f64) -> Self {
-        Self {
-            min_depth_m: DEFAULT_MIN_DEPTH_M,
-            max_depth_m,
-        }
+        Self { min_depth_m: DEFAULT_MIN_DEPTH_M, max_depth_m }
     }
 }
 
@@ -113,20 +110,11 @@ pub struct PerImageEvaluation {
 impl PerImageEvaluation {
     /// An evaluation with the given ground-truth window.
     pub fn new(window: DepthWindow) -> Self {
-        Self {
-            window,
-            images: Vec::new(),
-            skipped: 0,
-        }
+        Self { window, images: Vec::new(), skipped: 0 }
     }
 
     /// Adds one image; an image without pixels in the window is counted in [`skipped`](Self::skipped).
-    pub fn add_image(
-        &mut self,
-        pred: &[f32],
-        target: &[f32],
-        mask: &[bool],
-    ) -> Result<(), MetricsError> {
+    pub fn add_image(&mut self, pred: &[f32], target: &[f32], mask: &[bool]) -> Result<(), MetricsError> {
         match image_metrics(pred, target, mask, self.window)? {
             Some(m) => self.images.push(m),
             None => self.skipped += 1,
@@ -155,8 +143,7 @@ impl PerImageEvaluation {
         if n == 0 {
             return None;
         }
-        let avg =
-            |f: &dyn Fn(&ImageMetrics) -> f64| self.images.iter().map(f).sum::<f64>() / n as f64;
+        let avg = |f: &dyn Fn(&ImageMetrics) -> f64| self.images.iter().map(f).sum::<f64>() / n as f64;
         Some(ImageMetrics {
             abs_rel: avg(&|m| m.abs_rel),
             sq_rel: avg(&|m| m.sq_rel),
@@ -164,11 +151,7 @@ impl PerImageEvaluation {
             rmse: avg(&|m| m.rmse),
             rmse_log: avg(&|m| m.rmse_log),
             silog: avg(&|m| m.silog),
-            delta: [
-                avg(&|m| m.delta[0]),
-                avg(&|m| m.delta[1]),
-                avg(&|m| m.delta[2]),
-            ],
+            delta: [avg(&|m| m.delta[0]), avg(&|m| m.delta[1]), avg(&|m| m.delta[2])],
             pixels: self.images.iter().map(|m| m.pixels).sum(),
         })
     }
@@ -181,14 +164,7 @@ mod tests {
     #[test]
     fn hand_computed_values() {
         // t = 1, 2; p = 2, 2 → errors 1, 0.
-        let m = image_metrics(
-            &[2.0, 2.0],
-            &[1.0, 2.0],
-            &[true, true],
-            DepthWindow::up_to(10.0),
-        )
-        .unwrap()
-        .unwrap();
+        let m = image_metrics(&[2.0, 2.0], &[1.0, 2.0], &[true, true], DepthWindow::up_to(10.0)).unwrap().unwrap();
         assert_eq!(m.abs_rel, 0.5);
         assert_eq!(m.sq_rel, 0.5);
         assert_eq!(m.mae, 0.5);
@@ -204,9 +180,7 @@ mod tests {
     fn window_and_clamp() {
         let w = DepthWindow::up_to(5.0);
         // t = 5 is inside (inclusive), 6 is outside, 0.01 is outside (exclusive); p = 0 is clamped to 0.01.
-        let m = image_metrics(&[0.0, 1.0, 1.0], &[5.0, 6.0, 0.01], &[true; 3], w)
-            .unwrap()
-            .unwrap();
+        let m = image_metrics(&[0.0, 1.0, 1.0], &[5.0, 6.0, 0.01], &[true; 3], w).unwrap().unwrap();
         assert_eq!(m.pixels, 1);
         assert!((m.mae - 4.99).abs() < 1e-12);
         let mut e = PerImageEvaluation::new(w);

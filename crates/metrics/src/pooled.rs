@@ -69,10 +69,7 @@ pub struct Summary {
 
 impl Summary {
     fn of(values: &[f64]) -> Self {
-        Self {
-            mean: nan_mean(values),
-            median: nan_median(values),
-        }
+        Self { mean: nan_mean(values), median: nan_median(values) }
     }
 }
 
@@ -123,19 +120,11 @@ impl Default for PooledEvaluation {
 impl PooledEvaluation {
     /// An evaluation over `ranges_m` (`None` = all valid pixels).
     pub fn new(ranges_m: &[Option<f64>]) -> Self {
-        Self {
-            ranges_m: ranges_m.to_vec(),
-            results: vec![RangeResult::default(); ranges_m.len()],
-        }
+        Self { ranges_m: ranges_m.to_vec(), results: vec![RangeResult::default(); ranges_m.len()] }
     }
 
     /// Adds one batch (all its images flattened together).
-    pub fn add_batch(
-        &mut self,
-        pred: &[f32],
-        target: &[f32],
-        mask: &[bool],
-    ) -> Result<(), MetricsError> {
+    pub fn add_batch(&mut self, pred: &[f32], target: &[f32], mask: &[bool]) -> Result<(), MetricsError> {
         for (range, result) in self.ranges_m.iter().zip(&mut self.results) {
             if let Some(m) = pooled_metrics(pred, target, mask, *range)? {
                 result.per_batch.push(m);
@@ -158,19 +147,14 @@ mod tests {
     fn perfect_prediction_is_zero_and_empty_range_is_skipped() {
         let t = [2.0, 3.0, 4.0];
         let m = pooled_metrics(&t, &t, &[true; 3], None).unwrap().unwrap();
-        assert_eq!(
-            (m.rmse_lin, m.rmse_log, m.mare, m.pixels),
-            (0.0, 0.0, 0.0, 3)
-        );
+        assert_eq!((m.rmse_lin, m.rmse_log, m.mare, m.pixels), (0.0, 0.0, 0.0, 3));
         assert_eq!(pooled_metrics(&t, &t, &[true; 3], Some(2.0)).unwrap(), None);
         assert_eq!(pooled_metrics(&t, &t, &[false; 3], None).unwrap(), None);
     }
 
     #[test]
     fn range_cut_is_strict_on_the_target() {
-        let m = pooled_metrics(&[1.0, 9.0], &[2.0, 5.0], &[true, true], Some(5.0))
-            .unwrap()
-            .unwrap();
+        let m = pooled_metrics(&[1.0, 9.0], &[2.0, 5.0], &[true, true], Some(5.0)).unwrap().unwrap();
         assert_eq!(m.pixels, 1);
         assert_eq!(m.rmse_lin, 1.0);
     }

@@ -11,10 +11,7 @@ const REL_TOL: f64 = 1e-6;
 
 fn close(got: f64, want: f64, what: &str) {
     let rel = (got - want).abs() / want.abs().max(f64::MIN_POSITIVE);
-    assert!(
-        rel <= REL_TOL,
-        "{what}: got {got}, want {want} (rel {rel:e})"
-    );
+    assert!(rel <= REL_TOL, "{what}: got {got}, want {want} (rel {rel:e})");
 }
 
 #[test]
@@ -24,12 +21,7 @@ fn pooled_batches_match_test_py() {
     for b in 0..3 {
         let pred = fx.tensor(&format!("batch{b}_pred")).f32();
         let target = fx.tensor(&format!("batch{b}_target")).f32();
-        let mask: Vec<bool> = fx
-            .tensor(&format!("batch{b}_mask"))
-            .bytes
-            .iter()
-            .map(|&m| m != 0)
-            .collect();
+        let mask: Vec<bool> = fx.tensor(&format!("batch{b}_mask")).bytes.iter().map(|&m| m != 0).collect();
         eval.add_batch(&pred, &target, &mask).unwrap();
     }
     let mut checked = 0;
@@ -43,25 +35,13 @@ fn pooled_batches_match_test_py() {
         for (metric, get) in metrics {
             let want = fx.tensor(&format!("per_batch_{metric}_{name}")).values;
             let got: Vec<f64> = result.per_batch.iter().map(get).collect();
-            assert_eq!(
-                got.len(),
-                want.len(),
-                "{metric} {name} ({range:?}): batch count"
-            );
+            assert_eq!(got.len(), want.len(), "{metric} {name} ({range:?}): batch count");
             for (i, (&g, &w)) in got.iter().zip(&want).enumerate() {
                 close(g, w, &format!("{metric} {name} batch {i}"));
             }
             let s = result.summary(get);
-            close(
-                s.mean,
-                fx.tensor(&format!("mean_{metric}_{name}")).scalar(),
-                &format!("mean {metric} {name}"),
-            );
-            close(
-                s.median,
-                fx.tensor(&format!("median_{metric}_{name}")).scalar(),
-                &format!("median {metric} {name}"),
-            );
+            close(s.mean, fx.tensor(&format!("mean_{metric}_{name}")).scalar(), &format!("mean {metric} {name}"));
+            close(s.median, fx.tensor(&format!("median_{metric}_{name}")).scalar(), &format!("median {metric} {name}"));
             checked += 1;
         }
     }

@@ -15,8 +15,7 @@ pub fn project_root() -> PathBuf {
 
 /// `../shared` beside the project root (override with `UWDEPTH_SHARED`).
 pub fn shared_dir() -> PathBuf {
-    std::env::var_os("UWDEPTH_SHARED")
-        .map_or_else(|| project_root().join("../shared"), PathBuf::from)
+    std::env::var_os("UWDEPTH_SHARED").map_or_else(|| project_root().join("../shared"), PathBuf::from)
 }
 
 /// A file under `../shared/fixtures/reference/`.
@@ -46,10 +45,7 @@ impl Tensor {
     /// The values as f32 (exact for f32 tensors).
     pub fn f32(&self) -> Vec<f32> {
         assert_eq!(self.dtype, Dtype::F32, "tensor is {:?}", self.dtype);
-        self.bytes
-            .chunks_exact(4)
-            .map(|b| f32::from_le_bytes(b.try_into().unwrap()))
-            .collect()
+        self.bytes.chunks_exact(4).map(|b| f32::from_le_bytes(b.try_into().unwrap())).collect()
     }
 
     /// The single value of a scalar or 1-element tensor.
@@ -70,48 +66,27 @@ impl Fixture {
     pub fn load(name: &str) -> Self {
         let path = reference_path(name);
         let bytes = std::fs::read(&path).unwrap_or_else(|e| panic!("{}: {e}", path.display()));
-        Self {
-            name: name.to_string(),
-            bytes,
-        }
+        Self { name: name.to_string(), bytes }
     }
 
     /// The tensor `key`.
     pub fn tensor(&self, key: &str) -> Tensor {
-        let st =
-            SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("{}: {e}", self.name));
-        let view = st
-            .tensor(key)
-            .unwrap_or_else(|e| panic!("{}: {key}: {e}", self.name));
+        let st = SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("{}: {e}", self.name));
+        let view = st.tensor(key).unwrap_or_else(|e| panic!("{}: {key}: {e}", self.name));
         let data = view.data();
         let values = match view.dtype() {
-            Dtype::F32 => data
-                .chunks_exact(4)
-                .map(|b| f64::from(f32::from_le_bytes(b.try_into().unwrap())))
-                .collect(),
-            Dtype::F64 => data
-                .chunks_exact(8)
-                .map(|b| f64::from_le_bytes(b.try_into().unwrap()))
-                .collect(),
-            Dtype::I64 => data
-                .chunks_exact(8)
-                .map(|b| i64::from_le_bytes(b.try_into().unwrap()) as f64)
-                .collect(),
+            Dtype::F32 => data.chunks_exact(4).map(|b| f64::from(f32::from_le_bytes(b.try_into().unwrap()))).collect(),
+            Dtype::F64 => data.chunks_exact(8).map(|b| f64::from_le_bytes(b.try_into().unwrap())).collect(),
+            Dtype::I64 => data.chunks_exact(8).map(|b| i64::from_le_bytes(b.try_into().unwrap()) as f64).collect(),
             Dtype::U8 | Dtype::BOOL => data.iter().map(|&b| f64::from(b)).collect(),
             other => panic!("{}: {key}: unsupported dtype {other:?}", self.name),
         };
-        Tensor {
-            shape: view.shape().to_vec(),
-            values,
-            dtype: view.dtype(),
-            bytes: data.to_vec(),
-        }
+        Tensor { shape: view.shape().to_vec(), values, dtype: view.dtype(), bytes: data.to_vec() }
     }
 
     /// The keys of the fixture.
     pub fn keys(&self) -> Vec<String> {
-        let st =
-            SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("{}: {e}", self.name));
+        let st = SafeTensors::deserialize(&self.bytes).unwrap_or_else(|e| panic!("{}: {e}", self.name));
         st.names().into_iter().map(str::to_string).collect()
     }
 }

@@ -46,11 +46,7 @@ impl Colormap {
             return None;
         }
         let scaled = x * LUT_SIZE as f32;
-        let i = if scaled < 0.0 {
-            0
-        } else {
-            (scaled as usize).min(LUT_SIZE - 1)
-        };
+        let i = if scaled < 0.0 { 0 } else { (scaled as usize).min(LUT_SIZE - 1) };
         Some(self.entry(i))
     }
 }
@@ -79,32 +75,23 @@ pub fn normalise(depth: &Grid<f32>, norm: Normalisation) -> Vec<f32> {
     let values = depth.as_slice();
     match norm {
         Normalisation::MinMax => {
-            let (min, max) = values
-                .iter()
-                .fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| {
-                    (lo.min(v), hi.max(v))
-                });
+            let (min, max) =
+                values.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
             values.iter().map(|&v| (v - min) / (max - min)).collect()
         }
-        Normalisation::Fixed { near_m, far_m } => values
-            .iter()
-            .map(|&v| {
-                if v.is_finite() && v > 0.0 {
-                    ((v - near_m) / (far_m - near_m)).clamp(0.0, 1.0)
-                } else {
-                    f32::NAN
-                }
-            })
-            .collect(),
+        Normalisation::Fixed { near_m, far_m } => {
+            values
+                .iter()
+                .map(|&v| {
+                    if v.is_finite() && v > 0.0 { ((v - near_m) / (far_m - near_m)).clamp(0.0, 1.0) } else { f32::NAN }
+                })
+                .collect()
+        }
     }
 }
 
 /// A depth map as an 8-bit RGB heatmap of the same size.
-pub fn heatmap(
-    depth: &Grid<f32>,
-    colormap: Colormap,
-    norm: Normalisation,
-) -> uwdepth_core::Result<RgbImage> {
+pub fn heatmap(depth: &Grid<f32>, colormap: Colormap, norm: Normalisation) -> uwdepth_core::Result<RgbImage> {
     let data: Vec<u8> = normalise(depth, norm)
         .into_iter()
         .flat_map(|x| colormap.lookup(x).map_or(BAD_COLOUR, |c| c.map(quantise)))
@@ -135,14 +122,8 @@ mod tests {
     fn fixed_range_is_frame_independent_and_marks_invalid() {
         let a = Grid::new(3, 1, vec![1.0f32, 5.0, 0.0]).unwrap();
         let b = Grid::new(3, 1, vec![1.0f32, 9.0, 20.0]).unwrap();
-        let norm = Normalisation::Fixed {
-            near_m: 1.0,
-            far_m: 9.0,
-        };
-        let (ia, ib) = (
-            heatmap(&a, Colormap::InfernoR, norm).unwrap(),
-            heatmap(&b, Colormap::InfernoR, norm).unwrap(),
-        );
+        let norm = Normalisation::Fixed { near_m: 1.0, far_m: 9.0 };
+        let (ia, ib) = (heatmap(&a, Colormap::InfernoR, norm).unwrap(), heatmap(&b, Colormap::InfernoR, norm).unwrap());
         assert_eq!(ia.pixel(0, 0), ib.pixel(0, 0));
         assert_eq!(ia.pixel(0, 2), Some(BAD_COLOUR));
         assert_eq!(ib.pixel(0, 1), ib.pixel(0, 2)); // beyond far clamps to far

@@ -11,16 +11,8 @@ fn luts_match_matplotlib() {
     let inferno = fx.tensor("inferno_lut").values;
     let inferno_r = fx.tensor("inferno_r_lut").values;
     for i in 0..256 {
-        assert_eq!(
-            INFERNO[i].to_vec(),
-            inferno[i * 3..i * 3 + 3].to_vec(),
-            "inferno {i}"
-        );
-        assert_eq!(
-            Colormap::InfernoR.entry(i).to_vec(),
-            inferno_r[i * 3..i * 3 + 3].to_vec(),
-            "inferno_r {i}"
-        );
+        assert_eq!(INFERNO[i].to_vec(), inferno[i * 3..i * 3 + 3].to_vec(), "inferno {i}");
+        assert_eq!(Colormap::InfernoR.entry(i).to_vec(), inferno_r[i * 3..i * 3 + 3].to_vec(), "inferno_r {i}");
     }
 }
 
@@ -29,12 +21,7 @@ fn minmax_heatmap_matches_reference_u8() {
     let fx = Fixture::load("heatmap.safetensors");
     let gray = fx.tensor("gray");
     let (h, w) = (gray.shape[2], gray.shape[3]);
-    let img = heatmap(
-        &Grid::new(w, h, gray.f32()).unwrap(),
-        Colormap::InfernoR,
-        Normalisation::MinMax,
-    )
-    .unwrap();
+    let img = heatmap(&Grid::new(w, h, gray.f32()).unwrap(), Colormap::InfernoR, Normalisation::MinMax).unwrap();
     let want = fx.tensor("heatmap_u8").bytes; // 3 x H x W
     let mut diff = 0;
     for c in 0..3 {

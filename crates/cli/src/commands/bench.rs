@@ -35,11 +35,7 @@ enum What {
 
 pub fn run(args: &Args) -> Result<()> {
     match &args.what {
-        What::PriorMaps {
-            iters,
-            seed,
-            no_baseline,
-        } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
+        What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
     }
 }
 
@@ -77,11 +73,7 @@ fn bench_prior_maps(iters: usize, seed: u64, baseline: bool) -> Result<()> {
     println!("|---|---|---|---|---|");
     for (height, width) in [(240, 320), (480, 640)] {
         for k in [200, 2000] {
-            let config = PriorMapConfig {
-                height,
-                width,
-                ..PriorMapConfig::default()
-            };
+            let config = PriorMapConfig { height, width, ..PriorMapConfig::default() };
             let points = random_points(k, height, width, seed);
             let mut result = Ok(());
             let (ours, ours_min) = time_ms(iters, || {
@@ -91,30 +83,17 @@ fn bench_prior_maps(iters: usize, seed: u64, baseline: bool) -> Result<()> {
             });
             result?;
             let (scan, ratio) = if baseline {
-                let sites: Vec<(i64, i64)> = points
-                    .iter()
-                    .map(|p| {
-                        (
-                            p.row.round_ties_even() as i64,
-                            p.col.round_ties_even() as i64,
-                        )
-                    })
-                    .collect();
+                let sites: Vec<(i64, i64)> =
+                    points.iter().map(|p| (p.row.round_ties_even() as i64, p.col.round_ties_even() as i64)).collect();
                 // The scan is slow: a few runs suffice for a stable median.
                 let (scan, _) = time_ms(iters.min(5), || {
-                    std::hint::black_box(nearest_sites_brute_force(
-                        std::hint::black_box(&sites),
-                        height,
-                        width,
-                    ));
+                    std::hint::black_box(nearest_sites_brute_force(std::hint::black_box(&sites), height, width));
                 });
                 (format!("{scan:.2} ms"), format!("{:.0}x", scan / ours))
             } else {
                 ("-".into(), "-".into())
             };
-            println!(
-                "| {height}x{width} | {k} | {ours:.3} ms ({ours_min:.3} ms) | {scan} | {ratio} |"
-            );
+            println!("| {height}x{width} | {k} | {ours:.3} ms ({ours_min:.3} ms) | {scan} | {ratio} |");
         }
     }
     Ok(())

@@ -12,9 +12,7 @@ use uwdepth_core::io::rgb::write_rgb_png;
 use uwdepth_core::{Grid, SparsePoint};
 use uwdepth_data::SampleFiles;
 use uwdepth_data::sample::sample_seed;
-use uwdepth_dense_priors::{
-    DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors,
-};
+use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::input::DatasetArgs;
@@ -95,20 +93,11 @@ struct FrameReport {
 
 pub fn run(args: &Args) -> Result<()> {
     let index = args.dataset.load()?;
-    let config = PriorMapConfig {
-        height: args.height,
-        width: args.width,
-        sigma_px: args.sigma_px,
-    };
-    if config.height == 0
-        || config.width == 0
-        || !config.sigma_px.is_finite()
-        || config.sigma_px <= 0.0
-    {
+    let config = PriorMapConfig { height: args.height, width: args.width, sigma_px: args.sigma_px };
+    if config.height == 0 || config.width == 0 || !config.sigma_px.is_finite() || config.sigma_px <= 0.0 {
         bail!("--height and --width must be > 0 and --sigma-px > 0");
     }
-    std::fs::create_dir_all(&args.out)
-        .with_context(|| format!("creating {}", args.out.display()))?;
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let bar = progress::bar(index.samples.len(), "prior maps");
     let mut failed = Vec::new();
     let mut done = 0usize;
@@ -118,10 +107,7 @@ pub fn run(args: &Args) -> Result<()> {
             Ok(r) => {
                 done += 1;
                 if r.null {
-                    progress::warn(
-                        &bar,
-                        &format!("{stem}: no usable prior; wrote the all-zero null prior"),
-                    );
+                    progress::warn(&bar, &format!("{stem}: no usable prior; wrote the all-zero null prior"));
                 }
                 let line = format!(
                     "{stem}: {} of {} priors ({} dropped), S1 {:.3}-{:.3} m, {:.2} ms",
@@ -137,23 +123,14 @@ pub fn run(args: &Args) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    println!(
-        "{done} frame(s) written to {}, {} skipped",
-        args.out.display(),
-        failed.len()
-    );
+    println!("{done} frame(s) written to {}, {} skipped", args.out.display(), failed.len());
     if done == 0 {
         bail!("no frame could be processed");
     }
     Ok(())
 }
 
-fn process_frame(
-    files: &SampleFiles,
-    index: usize,
-    args: &Args,
-    config: &PriorMapConfig,
-) -> Result<FrameReport> {
+fn process_frame(files: &SampleFiles, index: usize, args: &Args, config: &PriorMapConfig) -> Result<FrameReport> {
     let (points, dropped): (Vec<SparsePoint>, usize) = match &files.features {
         Some(path) => {
             let read = read_sparse_priors(path)?;
@@ -167,51 +144,21 @@ fn process_frame(
     let millis = start.elapsed().as_secs_f64() * 1e3;
     write_outputs(&args.out, &files.stem(), &maps, &selected, args)?;
     let s1 = maps.s1_depth_m.as_slice();
-    let s1_range_m = s1
-        .iter()
-        .fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| {
-            (a.min(v), b.max(v))
-        });
-    Ok(FrameReport {
-        used: selected.len(),
-        available: points.len(),
-        dropped,
-        null: maps.is_null(),
-        s1_range_m,
-        millis,
-    })
+    let s1_range_m = s1.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
+    Ok(FrameReport { used: selected.len(), available: points.len(), dropped, null: maps.is_null(), s1_range_m, millis })
 }
 
-fn write_outputs(
-    out: &Path,
-    stem: &str,
-    maps: &PriorMaps,
-    selected: &[SparsePoint],
-    args: &Args,
-) -> Result<()> {
+fn write_outputs(out: &Path, stem: &str, maps: &PriorMaps, selected: &[SparsePoint], args: &Args) -> Result<()> {
     let format = DepthFormat::from(args.format);
-    write_depth(
-        &out.join(format!("{stem}_s1.{}", format.extension())),
-        &maps.s1_depth_m,
-        format,
-    )?;
+    write_depth(&out.join(format!("{stem}_s1.{}", format.extension())), &maps.s1_depth_m, format)?;
     write_s2(out, stem, &maps.s2_proximity, format)?;
     let s1_norm = match args.range {
         Some((near_m, far_m)) => Normalisation::Fixed { near_m, far_m },
         None => Normalisation::MinMax,
     };
-    write_rgb_png(
-        &out.join(format!("{stem}_s1.png")),
-        &heatmap(&maps.s1_depth_m, Colormap::InfernoR, s1_norm)?,
-    )?;
-    let s2_norm = Normalisation::Fixed {
-        near_m: 0.0,
-        far_m: 1.0,
-    };
-    write_rgb_png(
-        &out.join(format!("{stem}_s2.png")),
-        &heatmap(&maps.s2_proximity, Colormap::Inferno, s2_norm)?,
-    )?;
+    write_rgb_png(&out.join(format!("{stem}_s1.png")), &heatmap(&maps.s1_depth_m, Colormap::InfernoR, s1_norm)?)?;
+    let s2_norm = Normalisation::Fixed { near_m: 0.0, far_m: 1.0 };
+    write_rgb_png(&out.join(format!("{stem}_s2.png")), &heatmap(&maps.s2_proximity, Colormap::Inferno, s2_norm)?)?;
     write_sparse_priors(&out.join(format!("{stem}_priors_used.csv")), selected)?;
     Ok(())
 }
@@ -219,12 +166,7 @@ fn write_outputs(
 /// S2 is a proximity in [0, 1], not a depth: float32 TIFF, or `.npy` when the depth format is `.npy`.
 fn write_s2(out: &Path, stem: &str, s2: &Grid<f32>, format: DepthFormat) -> Result<()> {
     if format == DepthFormat::Npy {
-        write_npy_f32(
-            &out.join(format!("{stem}_s2.npy")),
-            s2.height(),
-            s2.width(),
-            s2.as_slice(),
-        )?;
+        write_npy_f32(&out.join(format!("{stem}_s2.npy")), s2.height(), s2.width(), s2.as_slice())?;
     } else {
         // write_depth keeps values > 0 and writes 0 elsewhere, which is exactly S2 (0 only after underflow).
         write_depth(&out.join(format!("{stem}_s2.tif")), s2, DepthFormat::Tiff)?;

@@ -8,23 +8,15 @@ use crate::error::{CoreError, Result};
 
 /// Writes `path` atomically: `write` fills a temporary file beside it, which is flushed, fsynced and renamed over
 /// `path`. On any error the temporary file is removed and `path` is left as it was.
-pub fn write_atomic(
-    path: &Path,
-    write: impl FnOnce(&mut BufWriter<File>) -> Result<()>,
-) -> Result<()> {
+pub fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> Result<()>) -> Result<()> {
     let tmp = temporary_path(path);
     let result = (|| {
         let file = File::create(&tmp).map_err(|e| CoreError::io(&tmp, "create", e))?;
         let mut writer = BufWriter::new(file);
         write(&mut writer)?;
-        writer
-            .flush()
-            .map_err(|e| CoreError::io(&tmp, "write", e))?;
-        let file = writer
-            .into_inner()
-            .map_err(|e| CoreError::io(&tmp, "write", e.into_error()))?;
-        file.sync_all()
-            .map_err(|e| CoreError::io(&tmp, "fsync", e))?;
+        writer.flush().map_err(|e| CoreError::io(&tmp, "write", e))?;
+        let file = writer.into_inner().map_err(|e| CoreError::io(&tmp, "write", e.into_error()))?;
+        file.sync_all().map_err(|e| CoreError::io(&tmp, "fsync", e))?;
         std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, "rename", e))
     })();
     if result.is_err() {
@@ -33,11 +25,7 @@ pub fn write_atomic(
         return result;
     }
     // Persist the rename itself; some file systems do not support fsync on directories, so this is best effort.
-    if let Some(Ok(d)) = path
-        .parent()
-        .filter(|d| !d.as_os_str().is_empty())
-        .map(File::open)
-    {
+    if let Some(Ok(d)) = path.parent().filter(|d| !d.as_os_str().is_empty()).map(File::open) {
         let _ = d.sync_all();
     }
     Ok(())
@@ -45,18 +33,12 @@ pub fn write_atomic(
 
 /// Writes `bytes` to `path` atomically.
 pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
-    write_atomic(path, |w| {
-        w.write_all(bytes)
-            .map_err(|e| CoreError::io(path, "write", e))
-    })
+    write_atomic(path, |w| w.write_all(bytes).map_err(|e| CoreError::io(path, "write", e)))
 }
 
 /// `<dir>/.<name>.tmp-<pid>`: hidden, in the same folder (so the rename stays on one file system).
 fn temporary_path(path: &Path) -> PathBuf {
-    let name = path
-        .file_name()
-        .map(|n| n.to_string_lossy().into_owned())
-        .unwrap_or_default();
+    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
 }
 

@@ -64,11 +64,7 @@ pub fn read_depth(path: &Path) -> Result<DepthMap> {
         DepthFormat::Png16 => read_depth_png16(path),
         DepthFormat::Npy => {
             let arr = read_npy_2d(path)?;
-            DepthMap::new(
-                arr.cols,
-                arr.rows,
-                arr.data.into_iter().map(|v| v as f32).collect(),
-            )
+            DepthMap::new(arr.cols, arr.rows, arr.data.into_iter().map(|v| v as f32).collect())
         }
     }
 }
@@ -116,9 +112,7 @@ fn read_depth_png16(path: &Path) -> Result<DepthMap> {
             expected: "16-bit greyscale in millimetres".into(),
         });
     }
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| CoreError::decode(path, "PNG", "image too large"))?;
+    let size = reader.output_buffer_size().ok_or_else(|| CoreError::decode(path, "PNG", "image too large"))?;
     let mut buf = vec![0; size];
     let info = reader.next_frame(&mut buf).map_err(png_err)?;
     let values = buf[..info.buffer_size()]
@@ -133,47 +127,29 @@ fn read_depth_png16(path: &Path) -> Result<DepthMap> {
 /// For [`DepthFormat::Png16`] depths are rounded to whole millimetres and clamped to 1..=65535 mm, so a valid
 /// depth never turns into the invalid value 0 and depths beyond 65.535 m saturate.
 pub fn write_depth(path: &Path, depth: &DepthMap, format: DepthFormat) -> Result<()> {
-    let clean: Vec<f32> = depth
-        .as_slice()
-        .iter()
-        .map(|&d| if is_valid_depth(d) { d } else { 0.0 })
-        .collect();
+    let clean: Vec<f32> = depth.as_slice().iter().map(|&d| if is_valid_depth(d) { d } else { 0.0 }).collect();
     let (width, height) = (depth.width(), depth.height());
     match format {
         DepthFormat::Tiff => {
             let (w, h) = dims_u32(width, height)?;
             write_atomic(path, |out| {
-                let enc_err = |e: tiff::TiffError| {
-                    CoreError::decode(path, "TIFF", format!("encoding failed: {e}"))
-                };
+                let enc_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", format!("encoding failed: {e}"));
                 let mut encoder = tiff::encoder::TiffEncoder::new(out)
                     .map_err(enc_err)?
                     .with_compression(tiff::encoder::Compression::Lzw);
-                encoder
-                    .write_image::<tiff::encoder::colortype::Gray32Float>(w, h, &clean)
-                    .map_err(enc_err)
+                encoder.write_image::<tiff::encoder::colortype::Gray32Float>(w, h, &clean).map_err(enc_err)
             })
         }
         DepthFormat::Png16 => {
             let bytes: Vec<u8> = clean
                 .iter()
                 .flat_map(|&d| {
-                    let mm = if d > 0.0 {
-                        (d * MM_PER_M).round().clamp(1.0, f32::from(PNG16_MAX_MM)) as u16
-                    } else {
-                        0
-                    };
+                    let mm =
+                        if d > 0.0 { (d * MM_PER_M).round().clamp(1.0, f32::from(PNG16_MAX_MM)) as u16 } else { 0 };
                     mm.to_be_bytes()
                 })
                 .collect();
-            write_png(
-                path,
-                width,
-                height,
-                png::ColorType::Grayscale,
-                png::BitDepth::Sixteen,
-                &bytes,
-            )
+            write_png(path, width, height, png::ColorType::Grayscale, png::BitDepth::Sixteen, &bytes)
         }
         DepthFormat::Npy => write_npy_f32(path, height, width, &clean),
     }
@@ -199,11 +175,7 @@ mod tests {
             let path = temp(name);
             write_depth(&path, &sample(), DepthFormat::from_path(&path).unwrap()).unwrap();
             let back = read_depth(&path).unwrap();
-            assert_eq!(
-                back.as_slice(),
-                &[0.0, 1.25, 2.5, 0.0, 70.0, 0.0002],
-                "{name}"
-            );
+            assert_eq!(back.as_slice(), &[0.0, 1.25, 2.5, 0.0, 70.0, 0.0002], "{name}");
         }
     }
 
@@ -221,8 +193,7 @@ mod tests {
         let img = crate::image::RgbImage::new(2, 2, vec![1; 12]).unwrap();
         write_atomic(&path, |out| {
             let mut enc = tiff::encoder::TiffEncoder::new(out).unwrap();
-            enc.write_image::<tiff::encoder::colortype::RGB8>(2, 2, img.as_raw())
-                .unwrap();
+            enc.write_image::<tiff::encoder::colortype::RGB8>(2, 2, img.as_raw()).unwrap();
             Ok(())
         })
         .unwrap();

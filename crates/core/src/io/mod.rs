@@ -18,17 +18,12 @@ use crate::error::{CoreError, Result};
 pub(crate) fn read_nonempty(path: &Path) -> Result<Vec<u8>> {
     let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, "read", e))?;
     if bytes.is_empty() {
-        return Err(CoreError::Empty {
-            path: path.to_path_buf(),
-        });
+        return Err(CoreError::Empty { path: path.to_path_buf() });
     }
     Ok(bytes)
 }
 
 /// The lower-case extension of `path`, or an empty string.
 pub(crate) fn extension(path: &Path) -> String {
-    path.extension()
-        .and_then(|e| e.to_str())
-        .map(str::to_ascii_lowercase)
-        .unwrap_or_default()
+    path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default()
 }

@@ -36,10 +36,7 @@ pub fn read_npy_2d(path: &Path) -> Result<NpyArray> {
     }
     let (header_len, header_start) = match bytes[6] {
         1 => (usize::from(u16::from_le_bytes([bytes[8], bytes[9]])), 10),
-        2 | 3 if bytes.len() >= 12 => (
-            u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize,
-            12,
-        ),
+        2 | 3 if bytes.len() >= 12 => (u32::from_le_bytes([bytes[8], bytes[9], bytes[10], bytes[11]]) as usize, 12),
         v => return Err(bad(path, format!("unsupported format version {v}"))),
     };
     let data_start = header_start + header_len;
@@ -48,8 +45,7 @@ pub fn read_npy_2d(path: &Path) -> Result<NpyArray> {
         .and_then(|h| std::str::from_utf8(h).ok())
         .ok_or_else(|| bad(path, "truncated or non-text header"))?;
     let descr = dict_value(header, "descr").ok_or_else(|| bad(path, "header has no 'descr'"))?;
-    let fortran = dict_value(header, "fortran_order")
-        .ok_or_else(|| bad(path, "header has no 'fortran_order'"))?;
+    let fortran = dict_value(header, "fortran_order").ok_or_else(|| bad(path, "header has no 'fortran_order'"))?;
     let shape = dict_value(header, "shape").ok_or_else(|| bad(path, "header has no 'shape'"))?;
     if fortran.trim() != "False" {
         return Err(unsupported(path, "array order", "Fortran order", "C order"));
@@ -58,12 +54,7 @@ pub fn read_npy_2d(path: &Path) -> Result<NpyArray> {
         "<f4" => 4,
         "<f8" => 8,
         other => {
-            return Err(unsupported(
-                path,
-                "dtype",
-                other,
-                "<f4 or <f8 (little-endian float32/float64)",
-            ));
+            return Err(unsupported(path, "dtype", other, "<f4 or <f8 (little-endian float32/float64)"));
         }
     };
     let dims: Vec<usize> = shape
@@ -73,84 +64,45 @@ pub fn read_npy_2d(path: &Path) -> Result<NpyArray> {
         .split(',')
         .map(str::trim)
         .filter(|s| !s.is_empty())
-        .map(|s| {
-            s.parse::<usize>()
-                .map_err(|_| bad(path, format!("bad shape entry {s:?}")))
-        })
+        .map(|s| s.parse::<usize>().map_err(|_| bad(path, format!("bad shape entry {s:?}"))))
         .collect::<Result<_>>()?;
     let (rows, cols) = match dims[..] {
         [r, c] | [1, r, c] | [r, c, 1] => (r, c),
         _ => {
-            return Err(unsupported(
-                path,
-                "shape",
-                &format!("{dims:?}"),
-                "2-D (HxW, 1xHxW or HxWx1)",
-            ));
+            return Err(unsupported(path, "shape", &format!("{dims:?}"), "2-D (HxW, 1xHxW or HxWx1)"));
         }
     };
     let payload = &bytes[data_start.min(bytes.len())..];
     let expected = rows * cols * width;
     if payload.len() != expected {
-        return Err(bad(
-            path,
-            format!(
-                "data has {} bytes, shape {rows}x{cols} needs {expected}",
-                payload.len()
-            ),
-        ));
+        return Err(bad(path, format!("data has {} bytes, shape {rows}x{cols} needs {expected}", payload.len())));
     }
     let data = if width == 4 {
-        payload
-            .chunks_exact(4)
-            .map(|b| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]])))
-            .collect()
+        payload.chunks_exact(4).map(|b| f64::from(f32::from_le_bytes([b[0], b[1], b[2], b[3]]))).collect()
     } else {
-        payload
-            .chunks_exact(8)
-            .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]))
-            .collect()
+        payload.chunks_exact(8).map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]])).collect()
     };
     Ok(NpyArray { rows, cols, data })
 }
 
 fn unsupported(path: &Path, what: &'static str, found: &str, expected: &str) -> CoreError {
-    CoreError::Unsupported {
-        path: path.to_path_buf(),
-        what,
-        found: found.into(),
-        expected: expected.into(),
-    }
+    CoreError::Unsupported { path: path.to_path_buf(), what, found: found.into(), expected: expected.into() }
 }
 
 /// The text of `'key': value` in a NumPy header dict: a parenthesised tuple, or up to the next `,` or `}`.
 fn dict_value<'a>(header: &'a str, key: &str) -> Option<&'a str> {
-    let start = header
-        .find(&format!("'{key}'"))
-        .or_else(|| header.find(&format!("\"{key}\"")))?;
-    let rest = header[start + key.len() + 2..]
-        .trim_start()
-        .strip_prefix(':')?
-        .trim_start();
-    let end = if rest.starts_with('(') {
-        rest.find(')')? + 1
-    } else {
-        rest.find([',', '}'])?
-    };
+    let start = header.find(&format!("'{key}'")).or_else(|| header.find(&format!("\"{key}\"")))?;
+    let rest = header[start + key.len() + 2..].trim_start().strip_prefix(':')?.trim_start();
+    let end = if rest.starts_with('(') { rest.find(')')? + 1 } else { rest.find([',', '}'])? };
     Some(&rest[..end])
 }
 
 /// Writes a 2-D `f32` array (`<f4`, C order, format 1.0) atomically.
 pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: &[f32]) -> Result<()> {
     if data.len() != rows * cols {
-        return Err(CoreError::SizeMismatch {
-            what: "npy data",
-            found: data.len(),
-            expected: rows * cols,
-        });
+        return Err(CoreError::SizeMismatch { what: "npy data", found: data.len(), expected: rows * cols });
     }
-    let mut header =
-        format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
+    let mut header = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': ({rows}, {cols}), }}");
     // Pad with spaces so that magic + version + length + header + '\n' is a multiple of 64.
     let unpadded = MAGIC.len() + 2 + 2 + header.len() + 1;
     header.push_str(&" ".repeat((HEADER_ALIGN - unpadded % HEADER_ALIGN) % HEADER_ALIGN));
@@ -203,18 +155,10 @@ mod tests {
         let mut bytes = std::fs::read(&path).unwrap();
         bytes.truncate(bytes.len() - 3);
         std::fs::write(&path, &bytes).unwrap();
-        assert!(
-            read_npy_2d(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("needs 16")
-        );
+        assert!(read_npy_2d(&path).unwrap_err().to_string().contains("needs 16"));
         let at = bytes.windows(3).position(|w| w == b"<f4").unwrap();
         bytes[at + 1] = b'i';
         std::fs::write(&path, &bytes).unwrap();
-        assert!(matches!(
-            read_npy_2d(&path),
-            Err(CoreError::Unsupported { what: "dtype", .. })
-        ));
+        assert!(matches!(read_npy_2d(&path), Err(CoreError::Unsupported { what: "dtype", .. })));
     }
 }

@@ -43,27 +43,13 @@ pub fn read_sparse_priors(path: &Path) -> Result<SparsePriors> {
         line: 0,
         reason: format!("not UTF-8 text: {e}"),
     })?;
-    let csv_err = |line: usize, reason: String| CoreError::Csv {
-        path: path.to_path_buf(),
-        line,
-        reason,
-    };
-    let mut lines = text
-        .lines()
-        .enumerate()
-        .map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
-    let (_, header) = lines.next().ok_or_else(|| CoreError::Empty {
-        path: path.to_path_buf(),
-    })?;
+    let csv_err = |line: usize, reason: String| CoreError::Csv { path: path.to_path_buf(), line, reason };
+    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+    let (_, header) = lines.next().ok_or_else(|| CoreError::Empty { path: path.to_path_buf() })?;
     let names: Vec<&str> = header.split(',').map(str::trim).collect();
     let column = |name: &str| {
         names.iter().position(|n| *n == name).ok_or_else(|| {
-            csv_err(
-                1,
-                format!(
-                    "missing column {name:?} in header {header:?} (expected {PRIOR_CSV_HEADER:?})"
-                ),
-            )
+            csv_err(1, format!("missing column {name:?} in header {header:?} (expected {PRIOR_CSV_HEADER:?})"))
         })
     };
     let (i_row, i_col, i_depth) = (column("row")?, column("column")?, column("depth")?);
@@ -75,25 +61,16 @@ pub fn read_sparse_priors(path: &Path) -> Result<SparsePriors> {
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
         if fields.len() != names.len() {
-            return Err(csv_err(
-                line_no,
-                format!("{} fields, header has {}", fields.len(), names.len()),
-            ));
+            return Err(csv_err(line_no, format!("{} fields, header has {}", fields.len(), names.len())));
         }
         let number = |i: usize| {
-            fields[i].parse::<f64>().map_err(|_| {
-                csv_err(
-                    line_no,
-                    format!("{:?} in column {:?} is not a number", fields[i], names[i]),
-                )
-            })
+            fields[i]
+                .parse::<f64>()
+                .map_err(|_| csv_err(line_no, format!("{:?} in column {:?} is not a number", fields[i], names[i])))
         };
         let (row, col, depth_m) = (number(i_row)?, number(i_col)?, number(i_depth)?);
         if !row.is_finite() || !col.is_finite() {
-            return Err(csv_err(
-                line_no,
-                format!("non-finite coordinate ({row}, {col})"),
-            ));
+            return Err(csv_err(line_no, format!("non-finite coordinate ({row}, {col})")));
         }
         if depth_m.is_finite() && depth_m > 0.0 {
             points.push(SparsePoint { row, col, depth_m });
@@ -130,91 +107,44 @@ mod tests {
 
     #[test]
     fn invalid_depths_are_dropped_and_counted_offgrid_kept() {
-        let path = write(
-            "a.csv",
-            "row,column,depth\n1.5,2.5,3.0\n-5,330,1\n4,4,0\n4,4,-1\n4,4,nan\n4,4,inf\n\n",
-        );
+        let path = write("a.csv", "row,column,depth\n1.5,2.5,3.0\n-5,330,1\n4,4,0\n4,4,-1\n4,4,nan\n4,4,inf\n\n");
         let p = read_sparse_priors(&path).unwrap();
         assert_eq!(p.dropped, 4);
         assert_eq!(p.points.len(), 2);
-        assert_eq!(
-            p.points[1],
-            SparsePoint {
-                row: -5.0,
-                col: 330.0,
-                depth_m: 1.0
-            }
-        );
+        assert_eq!(p.points[1], SparsePoint { row: -5.0, col: 330.0, depth_m: 1.0 });
     }
 
     #[test]
     fn columns_are_found_by_name() {
         let path = write("b.csv", "depth,row,column\n2,10,20\n");
         let p = read_sparse_priors(&path).unwrap();
-        assert_eq!(
-            p.points,
-            vec![SparsePoint {
-                row: 10.0,
-                col: 20.0,
-                depth_m: 2.0
-            }]
-        );
+        assert_eq!(p.points, vec![SparsePoint { row: 10.0, col: 20.0, depth_m: 2.0 }]);
     }
 
     #[test]
     fn errors_name_the_line() {
         let path = write("c.csv", "row,column,depth\n1,2,3\n1,x,3\n");
         let err = read_sparse_priors(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("c.csv: line 3") && err.contains("\"x\""),
-            "{err}"
-        );
+        assert!(err.contains("c.csv: line 3") && err.contains("\"x\""), "{err}");
         let path = write("d.csv", "row,column,depth\n1,2\n");
-        assert!(
-            read_sparse_priors(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("line 2")
-        );
+        assert!(read_sparse_priors(&path).unwrap_err().to_string().contains("line 2"));
         let path = write("e.csv", "row,col,depth\n1,2,3\n");
-        assert!(
-            read_sparse_priors(&path)
-                .unwrap_err()
-                .to_string()
-                .contains("missing column \"column\"")
-        );
+        assert!(read_sparse_priors(&path).unwrap_err().to_string().contains("missing column \"column\""));
         let path = write("f.csv", "");
-        assert!(matches!(
-            read_sparse_priors(&path),
-            Err(CoreError::Empty { .. })
-        ));
+        assert!(matches!(read_sparse_priors(&path), Err(CoreError::Empty { .. })));
     }
 
     #[test]
     fn header_only_is_zero_points() {
         let path = write("g.csv", "row,column,depth\n");
-        assert_eq!(
-            read_sparse_priors(&path).unwrap(),
-            SparsePriors {
-                points: vec![],
-                dropped: 0
-            }
-        );
+        assert_eq!(read_sparse_priors(&path).unwrap(), SparsePriors { points: vec![], dropped: 0 });
     }
 
     #[test]
     fn write_round_trips_bit_exactly() {
         let pts = vec![
-            SparsePoint {
-                row: 47.57048416137695,
-                col: 11.313252449035645,
-                depth_m: 1.3181078433990479,
-            },
-            SparsePoint {
-                row: 1e-7,
-                col: 0.1 + 0.2,
-                depth_m: 123456.789,
-            },
+            SparsePoint { row: 47.57048416137695, col: 11.313252449035645, depth_m: 1.3181078433990479 },
+            SparsePoint { row: 1e-7, col: 0.1 + 0.2, depth_m: 123456.789 },
         ];
         let path = write("h.csv", "");
         write_sparse_priors(&path, &pts).unwrap();

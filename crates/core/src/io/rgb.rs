@@ -18,10 +18,9 @@ enum Format {
 
 fn sniff(bytes: &[u8]) -> Option<Format> {
     match bytes {
-        [b'I', b'I', 42, 0, ..]
-        | [b'M', b'M', 0, 42, ..]
-        | [b'I', b'I', 43, 0, ..]
-        | [b'M', b'M', 0, 43, ..] => Some(Format::Tiff),
+        [b'I', b'I', 42, 0, ..] | [b'M', b'M', 0, 42, ..] | [b'I', b'I', 43, 0, ..] | [b'M', b'M', 0, 43, ..] => {
+            Some(Format::Tiff)
+        }
         [0x89, b'P', b'N', b'G', ..] => Some(Format::Png),
         [0xFF, 0xD8, 0xFF, ..] => Some(Format::Jpeg),
         _ => None,
@@ -48,32 +47,16 @@ pub fn read_rgb(path: &Path) -> Result<RgbImage> {
 }
 
 /// Interleaved 8-bit samples with `channels` per pixel → RGB.
-fn to_rgb(
-    path: &Path,
-    width: usize,
-    height: usize,
-    channels: usize,
-    samples: Vec<u8>,
-) -> Result<RgbImage> {
+fn to_rgb(path: &Path, width: usize, height: usize, channels: usize, samples: Vec<u8>) -> Result<RgbImage> {
     let pixels = width * height;
     if samples.len() < pixels * channels {
-        return Err(CoreError::decode(
-            path,
-            "image",
-            format!("{} samples for {width}x{height}", samples.len()),
-        ));
+        return Err(CoreError::decode(path, "image", format!("{} samples for {width}x{height}", samples.len())));
     }
     let data = match channels {
         3 => samples,
         1 => samples.iter().flat_map(|&g| [g; RGB_CHANNELS]).collect(),
-        2 => samples
-            .chunks_exact(2)
-            .flat_map(|ga| [ga[0]; RGB_CHANNELS])
-            .collect(),
-        4 => samples
-            .chunks_exact(4)
-            .flat_map(|p| [p[0], p[1], p[2]])
-            .collect(),
+        2 => samples.chunks_exact(2).flat_map(|ga| [ga[0]; RGB_CHANNELS]).collect(),
+        4 => samples.chunks_exact(4).flat_map(|p| [p[0], p[1], p[2]]).collect(),
         n => {
             return Err(CoreError::Unsupported {
                 path: path.to_path_buf(),
@@ -106,14 +89,8 @@ fn read_tiff(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
         }
     };
     match decoder.read_image().map_err(tiff_err)? {
-        tiff::decoder::DecodingResult::U8(samples) => {
-            to_rgb(path, width as usize, height as usize, channels, samples)
-        }
-        _ => Err(CoreError::decode(
-            path,
-            "TIFF",
-            "8-bit colour type decoded to non-8-bit samples",
-        )),
+        tiff::decoder::DecodingResult::U8(samples) => to_rgb(path, width as usize, height as usize, channels, samples),
+        _ => Err(CoreError::decode(path, "TIFF", "8-bit colour type decoded to non-8-bit samples")),
     }
 }
 
@@ -131,29 +108,17 @@ fn read_png(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
             expected: "8-bit RGB image (16-bit PNGs are read as depth maps)".into(),
         });
     }
-    let size = reader
-        .output_buffer_size()
-        .ok_or_else(|| CoreError::decode(path, "PNG", "image too large"))?;
+    let size = reader.output_buffer_size().ok_or_else(|| CoreError::decode(path, "PNG", "image too large"))?;
     let mut buf = vec![0; size];
     let info = reader.next_frame(&mut buf).map_err(png_err)?;
     buf.truncate(info.buffer_size());
-    to_rgb(
-        path,
-        info.width as usize,
-        info.height as usize,
-        colour.samples(),
-        buf,
-    )
+    to_rgb(path, info.width as usize, info.height as usize, colour.samples(), buf)
 }
 
 fn read_jpeg(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     let mut decoder = jpeg_decoder::Decoder::new(Cursor::new(bytes));
-    let samples = decoder
-        .decode()
-        .map_err(|e| CoreError::decode(path, "JPEG", e))?;
-    let info = decoder
-        .info()
-        .ok_or_else(|| CoreError::decode(path, "JPEG", "no image header"))?;
+    let samples = decoder.decode().map_err(|e| CoreError::decode(path, "JPEG", e))?;
+    let info = decoder.info().ok_or_else(|| CoreError::decode(path, "JPEG", "no image header"))?;
     let channels = match info.pixel_format {
         jpeg_decoder::PixelFormat::L8 => 1,
         jpeg_decoder::PixelFormat::RGB24 => 3,
@@ -166,25 +131,12 @@ fn read_jpeg(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
             });
         }
     };
-    to_rgb(
-        path,
-        usize::from(info.width),
-        usize::from(info.height),
-        channels,
-        samples,
-    )
+    to_rgb(path, usize::from(info.width), usize::from(info.height), channels, samples)
 }
 
 /// Writes an 8-bit RGB PNG atomically.
 pub fn write_rgb_png(path: &Path, image: &RgbImage) -> Result<()> {
-    write_png(
-        path,
-        image.width(),
-        image.height(),
-        png::ColorType::Rgb,
-        png::BitDepth::Eight,
-        image.as_raw(),
-    )
+    write_png(path, image.width(), image.height(), png::ColorType::Rgb, png::BitDepth::Eight, image.as_raw())
 }
 
 /// Writes a PNG of raw big-endian samples atomically.
@@ -198,8 +150,7 @@ pub(crate) fn write_png(
 ) -> Result<()> {
     let (w, h) = dims_u32(width, height)?;
     write_atomic(path, |out| {
-        let png_err =
-            |e: png::EncodingError| CoreError::decode(path, "PNG", format!("encoding failed: {e}"));
+        let png_err = |e: png::EncodingError| CoreError::decode(path, "PNG", format!("encoding failed: {e}"));
         let mut encoder = png::Encoder::new(out, w, h);
         encoder.set_color(colour);
         encoder.set_depth(depth);
@@ -213,11 +164,7 @@ pub(crate) fn write_png(
 pub(crate) fn dims_u32(width: usize, height: usize) -> Result<(u32, u32)> {
     match (u32::try_from(width), u32::try_from(height)) {
         (Ok(w), Ok(h)) => Ok((w, h)),
-        _ => Err(CoreError::InvalidSize {
-            what: "image file",
-            width,
-            height,
-        }),
+        _ => Err(CoreError::InvalidSize { what: "image file", width, height }),
     }
 }
 
@@ -244,10 +191,7 @@ mod tests {
         let path = temp("junk.tiff");
         std::fs::write(&path, b"hello world").unwrap();
         let err = read_rgb(&path).unwrap_err().to_string();
-        assert!(
-            err.contains("junk.tiff") && err.contains("image format"),
-            "{err}"
-        );
+        assert!(err.contains("junk.tiff") && err.contains("image format"), "{err}");
     }
 
     #[test]
@@ -255,9 +199,6 @@ mod tests {
         let path = temp("empty.png");
         std::fs::write(&path, b"").unwrap();
         assert!(matches!(read_rgb(&path), Err(CoreError::Empty { .. })));
-        assert!(matches!(
-            read_rgb(&temp("missing.png")),
-            Err(CoreError::Io { .. })
-        ));
+        assert!(matches!(read_rgb(&temp("missing.png")), Err(CoreError::Io { .. })));
     }
 }

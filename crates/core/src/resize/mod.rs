@@ -16,11 +16,7 @@ use crate::error::{CoreError, Result};
 /// Rejects a zero-sized target.
 fn check_target(what: &'static str, width: usize, height: usize) -> Result<()> {
     if width == 0 || height == 0 {
-        return Err(CoreError::InvalidSize {
-            what,
-            width,
-            height,
-        });
+        return Err(CoreError::InvalidSize { what, width, height });
     }
     Ok(())
 }

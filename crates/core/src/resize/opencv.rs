@@ -67,10 +67,7 @@ pub fn resize_linear_rgb(src: &RgbImage, width: usize, height: usize) -> Result<
         }
     };
     let mut out = vec![0u8; height * stride_out];
-    let (mut top, mut bottom) = (
-        Vec::with_capacity(stride_out),
-        Vec::with_capacity(stride_out),
-    );
+    let (mut top, mut bottom) = (Vec::with_capacity(stride_out), Vec::with_capacity(stride_out));
     for (out_row, &(sy, [b0, b1])) in out.chunks_exact_mut(stride_out).zip(&ys) {
         horizontal(sy, &mut top);
         horizontal((sy + 1).min(in_h - 1), &mut bottom);
@@ -84,19 +81,13 @@ pub fn resize_linear_rgb(src: &RgbImage, width: usize, height: usize) -> Result<
 /// Source indices of `INTER_NEAREST` for one axis: `min(floor(i * (1 / (out / in))), in - 1)`.
 pub fn nearest_indices(in_size: usize, out_size: usize) -> Vec<usize> {
     let inv = 1.0 / (out_size as f64 / in_size as f64);
-    (0..out_size)
-        .map(|i| ((i as f64 * inv).floor() as usize).min(in_size - 1))
-        .collect()
+    (0..out_size).map(|i| ((i as f64 * inv).floor() as usize).min(in_size - 1)).collect()
 }
 
 /// `cv::resize(src, (width, height), interpolation=INTER_NEAREST)` of a single-channel grid.
 pub fn resize_nearest<T: Copy>(src: &Grid<T>, width: usize, height: usize) -> Result<Grid<T>> {
     check_target("OpenCV nearest resize", width, height)?;
-    gather(
-        src,
-        &nearest_indices(src.height(), height),
-        &nearest_indices(src.width(), width),
-    )
+    gather(src, &nearest_indices(src.height(), height), &nearest_indices(src.width(), width))
 }
 
 #[cfg(test)]
@@ -105,10 +96,7 @@ mod tests {
 
     #[test]
     fn weights_sum_to_the_coefficient_scale() {
-        for (_, [a, b]) in linear_taps(968, 640)
-            .into_iter()
-            .chain(linear_taps(608, 480))
-        {
+        for (_, [a, b]) in linear_taps(968, 640).into_iter().chain(linear_taps(608, 480)) {
             assert_eq!(a + b, 1 << COEF_BITS);
         }
     }

@@ -41,9 +41,8 @@ fn bicubic_taps(in_size: usize, out_size: usize) -> Vec<Taps> {
             // C's `(int)` truncates toward zero; both bounds are clamped to the image.
             let xmin = ((center - support + 0.5) as i64).max(0) as usize;
             let xmax = ((center + support + 0.5) as i64).min(in_size as i64) as usize;
-            let raw: Vec<f64> = (xmin..xmax)
-                .map(|x| bicubic_filter((x as f64 - center + 0.5) * inv_filterscale))
-                .collect();
+            let raw: Vec<f64> =
+                (xmin..xmax).map(|x| bicubic_filter((x as f64 - center + 0.5) * inv_filterscale)).collect();
             let total: f64 = raw.iter().sum();
             let weights = raw
                 .iter()
@@ -53,10 +52,7 @@ fn bicubic_taps(in_size: usize, out_size: usize) -> Vec<Taps> {
                     (if w < 0.0 { scaled - 0.5 } else { scaled + 0.5 }) as i32
                 })
                 .collect();
-            Taps {
-                first: xmin,
-                weights,
-            }
+            Taps { first: xmin, weights }
         })
         .collect()
 }
@@ -77,16 +73,15 @@ pub fn resize_bicubic_rgb(src: &RgbImage, width: usize, height: usize) -> Result
     if width != src.width() {
         let taps = bicubic_taps(src.width(), width);
         let mut out = vec![0u8; src.height() * width * RGB_CHANNELS];
-        for (src_row, out_row) in src
-            .as_raw()
-            .chunks_exact(src.width() * RGB_CHANNELS)
-            .zip(out.chunks_exact_mut(width * RGB_CHANNELS))
+        for (src_row, out_row) in
+            src.as_raw().chunks_exact(src.width() * RGB_CHANNELS).zip(out.chunks_exact_mut(width * RGB_CHANNELS))
         {
             for (col, t) in taps.iter().enumerate() {
                 for c in 0..RGB_CHANNELS {
-                    let acc = t.weights.iter().enumerate().fold(rounding, |acc, (k, &w)| {
-                        acc + i32::from(src_row[(t.first + k) * RGB_CHANNELS + c]) * w
-                    });
+                    let acc =
+                        t.weights.iter().enumerate().fold(rounding, |acc, (k, &w)| {
+                            acc + i32::from(src_row[(t.first + k) * RGB_CHANNELS + c]) * w
+                        });
                     out_row[col * RGB_CHANNELS + c] = clip8(acc);
                 }
             }
@@ -102,9 +97,11 @@ pub fn resize_bicubic_rgb(src: &RgbImage, width: usize, height: usize) -> Result
     let mut out = vec![0u8; height * stride];
     for (t, out_row) in taps.iter().zip(out.chunks_exact_mut(stride)) {
         for (x, value) in out_row.iter_mut().enumerate() {
-            let acc = t.weights.iter().enumerate().fold(rounding, |acc, (k, &w)| {
-                acc + i32::from(horizontal[(t.first + k) * stride + x]) * w
-            });
+            let acc = t
+                .weights
+                .iter()
+                .enumerate()
+                .fold(rounding, |acc, (k, &w)| acc + i32::from(horizontal[(t.first + k) * stride + x]) * w);
             *value = clip8(acc);
         }
     }
@@ -152,10 +149,7 @@ mod tests {
     fn bicubic_weights_sum_to_one_in_fixed_point() {
         for t in bicubic_taps(968, 640).iter().chain(&bicubic_taps(608, 480)) {
             let sum: i32 = t.weights.iter().sum();
-            assert!(
-                (sum - (1 << PRECISION_BITS)).abs() <= t.weights.len() as i32,
-                "{sum}"
-            );
+            assert!((sum - (1 << PRECISION_BITS)).abs() <= t.weights.len() as i32, "{sum}");
         }
     }
 
@@ -171,9 +165,7 @@ mod tests {
         // Spec §2.3: for 608 -> 240 the closed form is wrong in rows 22, 37, 52, 67, 82 and 97.
         let idx = nearest_indices(608, 240);
         let s = 608.0 / 240.0;
-        let differs: Vec<usize> = (0..240)
-            .filter(|&i| idx[i] != ((i as f64 + 0.5) * s).floor() as usize)
-            .collect();
+        let differs: Vec<usize> = (0..240).filter(|&i| idx[i] != ((i as f64 + 0.5) * s).floor() as usize).collect();
         assert_eq!(differs, vec![22, 37, 52, 67, 82, 97]);
     }
 
