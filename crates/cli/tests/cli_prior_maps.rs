@@ -1,4 +1,5 @@
 //! `uwdepth prior-maps` end to end on the bundled example frames, and its handling of bad input.
+#![allow(clippy::unwrap_used)]
 
 use std::path::{Path, PathBuf};
 use std::process::Command;
