@@ -101,3 +101,28 @@ pub fn load_sample(files: &SampleFiles, index: usize, options: &LoadOptions) -> 
         prior_maps,
     })
 }
+
+/// A sample that could not be loaded.
+#[derive(Debug)]
+pub struct Skipped {
+    /// Its position in the dataset.
+    pub index: usize,
+    /// Its name (RGB stem).
+    pub stem: String,
+    /// Why.
+    pub error: DataError,
+}
+
+/// Loads every sample of `index` in order. Samples that fail (missing or corrupt file, ground truth without any
+/// valid pixel, ...) are returned in the second list instead of stopping the run.
+pub fn load_all(index: &crate::DatasetIndex, options: &LoadOptions) -> (Vec<Sample>, Vec<Skipped>) {
+    let mut loaded = Vec::new();
+    let mut skipped = Vec::new();
+    for (i, files) in index.samples.iter().enumerate() {
+        match load_sample(files, i, options) {
+            Ok(s) => loaded.push(s),
+            Err(error) => skipped.push(Skipped { index: i, stem: files.stem(), error }),
+        }
+    }
+    (loaded, skipped)
+}

@@ -5,7 +5,7 @@
 use uwdepth_core::io::depth::{DepthFormat, write_depth};
 use uwdepth_core::{CoreError, DepthMap};
 use uwdepth_data::index::read_index_csv;
-use uwdepth_data::{DataError, LoadOptions, SampleFiles, load_sample};
+use uwdepth_data::{DataError, DatasetIndex, LoadOptions, SampleFiles, load_all, load_sample};
 use uwdepth_testkit::{Fixture, examples_dir};
 
 #[test]
@@ -43,6 +43,12 @@ fn all_invalid_ground_truth_is_a_per_sample_error() {
     let err = load_sample(&files, 0, &LoadOptions::default()).unwrap_err();
     assert!(matches!(err, DataError::Core(CoreError::NoValidDepth { .. })), "{err}");
     assert!(err.to_string().contains("zero_depth.tif"));
+    // In a dataset, the bad frame is reported and skipped; the others load.
+    let good = read_index_csv(&examples_dir().join("dataset.csv")).unwrap().samples[1].clone();
+    let index = DatasetIndex { source_name: "test".into(), samples: vec![good.clone(), files, good] };
+    let (loaded, skipped) = load_all(&index, &LoadOptions::default());
+    assert_eq!(loaded.len(), 2);
+    assert_eq!((skipped.len(), skipped[0].index), (1, 1));
 }
 
 #[test]
