@@ -58,12 +58,16 @@ impl PriorMaps {
 
 /// Builds S1 and S2 from `points` in their given order (the order decides ties, spec §2.5 step 4).
 ///
-/// Points whose depth is not finite and > 0 are skipped. Coordinates are rounded half to even, like
+/// Points whose depth is not finite and > 0, or whose coordinates are not finite, are skipped. Coordinates are
+/// rounded half to even, like
 /// `torch.round`; points off the grid are kept. With no usable point the result is the all-zero null prior
 /// (check [`PriorMaps::is_null`] to warn). A zero-sized grid gives empty maps' error from [`Grid::new`].
 pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_core::Result<PriorMaps> {
     let (h, w) = (config.height, config.width);
-    let used: Vec<&SparsePoint> = points.iter().filter(|p| p.depth_m.is_finite() && p.depth_m > 0.0).collect();
+    let used: Vec<&SparsePoint> = points
+        .iter()
+        .filter(|p| p.depth_m.is_finite() && p.depth_m > 0.0 && p.row.is_finite() && p.col.is_finite())
+        .collect();
     if used.is_empty() {
         return Ok(PriorMaps {
             s1_depth_m: Grid::filled(w, h, 0.0)?,
@@ -71,8 +75,7 @@ pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_co
             used_points: 0,
         });
     }
-    let sites: Vec<(i64, i64)> =
-        used.iter().map(|p| (p.row.round_ties_even() as i64, p.col.round_ties_even() as i64)).collect();
+    let sites: Vec<(i64, i64)> = used.iter().map(|p| (grid_coordinate(p.row), grid_coordinate(p.col))).collect();
     let nearest = nearest_sites(&sites, h, w);
     let gaussian = ReferenceGaussian::new(config.sigma_px);
     let s1 = nearest.iter().map(|n| used[n.index as usize].depth_m as f32).collect();
@@ -83,6 +86,15 @@ pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_co
 /// Largest squared distance (px²) memoised by [`ReferenceGaussian::map_dist2`]: a 4 MiB table, enough for any
 /// in-grid point on a 1024x1024 grid.
 const MAX_MEMO_DIST2: usize = 1 << 20;
+
+/// Coordinates are clamped to ±this many pixels so that squared distances stay far inside `i64`; a point that far
+/// off the grid only matters when every point is, and then only its direction does.
+pub const MAX_COORDINATE_PX: f64 = (1u64 << 24) as f64;
+
+/// `torch.round` (half to even) of a coordinate, clamped to ±[`MAX_COORDINATE_PX`].
+fn grid_coordinate(v: f64) -> i64 {
+    v.round_ties_even().clamp(-MAX_COORDINATE_PX, MAX_COORDINATE_PX) as i64
+}
 
 /// `exp(Normal(0, σ).log_prob(d)) / exp(Normal(0, σ).log_prob(0))` evaluated in float32 step by step as
 /// `torch.distributions.Normal` does, so that S2 is bit-identical with the reference rather than merely close.
@@ -165,6 +177,15 @@ mod tests {
         let at_sigma = maps.s2_proximity.get(1, 2).unwrap();
         assert!((at_sigma - (-0.5f32).exp()).abs() < 1e-6, "{at_sigma}");
         assert_eq!(maps.s2_proximity.get(1, 0), Some(1.0));
+    }
+
+    #[test]
+    fn far_off_grid_points_do_not_overflow() {
+        let cfg = PriorMapConfig { height: 2, width: 2, ..PriorMapConfig::default() };
+        let maps = prior_maps(&[pt(1e300, -1e300, 3.0), pt(f64::NAN, 0.0, 1.0)], &cfg).unwrap();
+        assert_eq!(maps.used_points, 1);
+        assert!(maps.s1_depth_m.as_slice().iter().all(|&v| v == 3.0));
+        assert!(maps.s2_proximity.as_slice().iter().all(|&v| v == 0.0));
     }
 
     #[test]
