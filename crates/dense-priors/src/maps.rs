@@ -59,9 +59,8 @@ impl PriorMaps {
 /// Builds S1 and S2 from `points` in their given order (the order decides ties, spec §2.5 step 4).
 ///
 /// Points whose depth is not finite and > 0, or whose coordinates are not finite, are skipped. Coordinates are
-/// rounded half to even, like
-/// `torch.round`; points off the grid are kept. With no usable point the result is the all-zero null prior
-/// (check [`PriorMaps::is_null`] to warn). A zero-sized grid gives empty maps' error from [`Grid::new`].
+/// rounded half to even, like `torch.round`; points off the grid are kept. With no usable point the result is the
+/// all-zero null prior (check [`PriorMaps::is_null`] to warn). A zero-sized grid is an error.
 pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_core::Result<PriorMaps> {
     let (h, w) = (config.height, config.width);
     let used: Vec<&SparsePoint> = points
