@@ -96,7 +96,9 @@ fn grid_coordinate(v: f64) -> i64 {
 }
 
 /// `exp(Normal(0, σ).log_prob(d)) / exp(Normal(0, σ).log_prob(0))` evaluated in float32 step by step as
-/// `torch.distributions.Normal` does, so that S2 is bit-identical with the reference rather than merely close.
+/// `torch.distributions.Normal` does, with correctly rounded `sqrt` and `exp`. PyTorch itself uses MKL's kernels,
+/// whose last ulp depends on the machine; this is bit-identical with the reference wherever those kernels round
+/// correctly (all integer distances, most pixels) and within 2.1e-7 elsewhere.
 struct ReferenceGaussian {
     two_var: f32,
     log_scale: f32,

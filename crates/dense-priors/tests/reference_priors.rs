@@ -2,10 +2,11 @@
 //! `uw_1.safetensors`, spec §12.4 / §12.1).
 //!
 //! S1 (nearest-prior depth, including every tie) is bit-exact. S2 is bit-exact at every integer distance and in
-//! 83-95 % of the pixels; elsewhere it differs from the reference by at most 2.1e-7 (a few float32 ulps of the
-//! exponent): the reference's float32 kernels give distances/exponents that differ by 1-3 ulps from correctly
-//! rounded `sqrt`/`exp`, which the step-by-step float32 evaluation here does not reproduce (see
-//! `ReferenceGaussian`). The spec (§2.5) measures 1.8e-7 for the closed form; [`S2_TOLERANCE`] bounds it.
+//! 83-95 % of the pixels, and elsewhere within 2.1e-7 (last float32 ulps of `exp`). The fixture's last ulps are
+//! those of the MKL `sqrt`/`exp` kernels of the machine that made it: the authors' own code run with torch 2.9 on
+//! this project's machine differs from the fixture in 6,775 S2 pixels by up to the same 2.09e-7, while S1 is
+//! identical (`tools/reference_s2_torch.py`). uwdepth evaluates S2 step by step in correctly rounded float32, which
+//! is the same on every machine; [`S2_TOLERANCE`] bounds the rest.
 #![allow(clippy::unwrap_used)]
 
 use uwdepth_core::SparsePoint;
