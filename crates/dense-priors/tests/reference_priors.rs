@@ -5,7 +5,7 @@
 //! 83-95 % of the pixels, and elsewhere within 2.1e-7 (last float32 ulps of `exp`). The fixture's last ulps are
 //! those of the MKL `sqrt`/`exp` kernels of the machine that made it: the authors' own code run with torch 2.9 on
 //! this project's machine differs from the fixture in 6,775 S2 pixels by up to the same 2.09e-7, while S1 is
-//! identical (`tools/reference_s2_torch.py`). uwdepth evaluates S2 step by step in correctly rounded float32, which
+//! identical (`tools/reference_priors_torch.py`). uwdepth evaluates S2 step by step in correctly rounded float32, which
 //! is the same on every machine; [`S2_TOLERANCE`] bounds the rest.
 #![allow(clippy::unwrap_used)]
 

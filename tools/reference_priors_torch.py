@@ -7,8 +7,14 @@ whose results depend on the MKL version and the CPU code path. With torch 2.9.0 
 the reference code itself differs from the fixture in 6,775 of 76,800 S2 pixels (max 2.09e-7) while S1 is
 identical; uwdepth (correctly rounded float32 sqrt/exp) differs in 5,348 pixels, also max 2.09e-7.
 
-Run from the project root:  pip install torch numpy && python3 tools/reference_s2_torch.py
+With --bench it instead times the reference function on one thread for random priors (the PyTorch figures of
+BENCHMARKS.md).
+
+Run from the project root:  pip install torch numpy && python3 tools/reference_priors_torch.py [--bench]
 """
+import statistics
+import sys
+import time
 import json
 import pathlib
 import struct
@@ -51,11 +57,29 @@ def reference_prior(features, height=240, width=320):
     return depths[nearest].float(), s2
 
 
-fx = load(FIXTURE)
-s1, s2 = reference_prior(torch.from_numpy(fx["features_selected"].copy()))
-want = fx["prior"][0]
+def compare():
+    fx = load(FIXTURE)
+    s1, s2 = reference_prior(torch.from_numpy(fx["features_selected"].copy()))
+    want = fx["prior"][0]
+    print("S1 pixels differing from the fixture:", int((s1.numpy() != want[0]).sum()))
+    s2 = s2.numpy()
+    print("S2 pixels differing from the fixture:", int((s2.view(np.uint32) != want[1].view(np.uint32)).sum()))
+    print("S2 max |difference|:", float(np.abs(s2 - want[1]).max()))
+
+
+def bench():
+    torch.set_num_threads(1)
+    rng = np.random.default_rng(0)
+    for height, width, k, runs in [(240, 320, 200, 4), (480, 640, 200, 3), (240, 320, 2000, 1)]:
+        feats = np.stack([rng.random(k) * height, rng.random(k) * width, 0.5 + 10 * rng.random(k)], 1)
+        times = []
+        for _ in range(runs):
+            start = time.perf_counter()
+            reference_prior(torch.from_numpy(feats), height, width)
+            times.append(time.perf_counter() - start)
+        kept = times[1:] if runs > 2 else times  # the first run is a warm-up when there are enough
+        print(f"{height}x{width} K={k}: median {1e3 * statistics.median(kept):.1f} ms over {len(kept)} run(s)")
+
+
 print(f"torch {torch.__version__}, CPU capability {torch.backends.cpu.get_cpu_capability()}")
-print("S1 pixels differing from the fixture:", int((s1.numpy() != want[0]).sum()))
-s2 = s2.numpy()
-print("S2 pixels differing from the fixture:", int((s2.view(np.uint32) != want[1].view(np.uint32)).sum()))
-print("S2 max |difference|:", float(np.abs(s2 - want[1]).max()))
+bench() if "--bench" in sys.argv[1:] else compare()
