@@ -1,0 +1,119 @@
+//! The U-Net decoder with the prior injected at every stage (spec §1.3).
+
+use burn::module::Module;
+use burn::nn::conv::Conv2d;
+use burn::tensor::activation::leaky_relu;
+use burn::tensor::module::interpolate;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use burn::tensor::{Device, Tensor};
+
+use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
+use crate::error::Result;
+use crate::layers::{ConvSpec, conv2d_from};
+use crate::state_dict::StateDict;
+
+/// `decoder_width = 0.6`: the bottleneck has `int(1280 · 0.6)` channels.
+pub const BOTTLENECK_CHANNELS: usize = 768;
+/// Channels of the decoder output (48 minus the two prior channels concatenated after it).
+pub const OUT_CHANNELS: usize = 46;
+/// Prior channels (S1, S2).
+pub const PRIOR_CHANNELS: usize = 2;
+/// Negative slope of the decoder's LeakyReLU.
+const LEAKY_SLOPE: f64 = 0.2;
+
+/// Bilinear resize with `align_corners=True` (the reference's `F.interpolate`).
+pub fn resize_bilinear_aligned(x: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
+    let [_, _, h, w] = x.dims();
+    if (h, w) == (height, width) {
+        return x;
+    }
+    interpolate(
+        x,
+        InterpolateOptions::new(InterpolateMode::Bilinear).with_align_corners(true).with_output_size([height, width]),
+    )
+}
+
+/// `CombinedUpsample`: resize `x` and the prior to the skip's size, concatenate `[x, skip, prior]`, then two
+/// 3x3 convolutions with LeakyReLU(0.2).
+#[derive(Module, Debug)]
+pub struct CombinedUpsample {
+    /// `convA`.
+    conv_a: Conv2d,
+    /// `convB`.
+    conv_b: Conv2d,
+}
+
+impl CombinedUpsample {
+    fn from_state_dict(sd: &mut StateDict, prefix: &str, c_in: usize, c_out: usize, device: &Device) -> Result<Self> {
+        Ok(Self {
+            conv_a: conv2d_from(sd, &format!("{prefix}.convA"), ConvSpec::new(c_in, c_out, 3, 1), device)?,
+            conv_b: conv2d_from(sd, &format!("{prefix}.convB"), ConvSpec::new(c_out, c_out, 3, 1), device)?,
+        })
+    }
+
+    /// # Shapes
+    /// x `[N, Cx, h, w]`, skip `[N, Cs, H, W]`, prior `[N, 2, Hp, Wp]` → `[N, c_out, H, W]`
+    pub fn forward(&self, x: Tensor<4>, skip: Tensor<4>, prior: Tensor<4>) -> Tensor<4> {
+        let [_, _, h, w] = skip.dims();
+        let x = resize_bilinear_aligned(x, h, w); // [N, Cx, H, W]
+        let prior = resize_bilinear_aligned(prior, h, w); // [N, 2, H, W]
+        let cat = Tensor::cat(vec![x, skip, prior], 1); // [N, Cx + Cs + 2, H, W]
+        let y = leaky_relu(self.conv_a.forward(cat), LEAKY_SLOPE);
+        leaky_relu(self.conv_b.forward(y), LEAKY_SLOPE)
+    }
+}
+
+/// The decoder's intermediate outputs (for parity checks).
+#[derive(Clone, Debug)]
+pub struct DecoderTrace {
+    /// After the padded 1x1 conv, `[N, 768, h + 2, w + 2]`.
+    pub conv1x1: Tensor<4>,
+    /// Outputs of up0..up5.
+    pub up: Vec<Tensor<4>>,
+}
+
+/// `Decoder(in_channels=1280, out_channels=46, prior_channels=2)`.
+#[derive(Module, Debug)]
+pub struct Decoder {
+    /// 1x1 conv **with padding 1** (spec §1.3 oddity, kept because the weights were trained with it).
+    conv1x1: Conv2d,
+    up: Vec<CombinedUpsample>,
+}
+
+/// `(x channels, skip channels, output channels)` of up0..up5 (spec §1.3 table).
+const STAGES: [(usize, usize, usize); 6] =
+    [(768, 320, 384), (384, 160, 384), (384, 64, 192), (192, 32, 96), (96, 24, 96), (96, 16, OUT_CHANNELS)];
+
+impl Decoder {
+    /// Loads `decoder.*`.
+    pub fn from_state_dict(sd: &mut StateDict, device: &Device) -> Result<Self> {
+        let conv1x1 =
+            conv2d_from(sd, "decoder.conv1x1", ConvSpec::new(LAST_CHANNELS, BOTTLENECK_CHANNELS, 1, 1), device)?;
+        let up = STAGES
+            .iter()
+            .enumerate()
+            .map(|(i, &(cx, cs, co))| {
+                CombinedUpsample::from_state_dict(sd, &format!("decoder.up{i}"), cx + cs + PRIOR_CHANNELS, co, device)
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self { conv1x1, up })
+    }
+
+    /// # Shapes
+    /// features of `[N, 3, H, W]`, prior `[N, 2, H/2, W/2]` → `[N, 46, H/2, W/2]`
+    pub fn forward(&self, feats: &EncoderFeatures, prior: Tensor<4>, trace: Option<&mut DecoderTrace>) -> Tensor<4> {
+        let [f2, f4, f6, f9, f15, f18, f19] = feats.skips.clone();
+        let mut x = self.conv1x1.forward(f19); // [N, 768, h + 2, w + 2]
+        let mut trace = trace.map(|t| {
+            *t = DecoderTrace { conv1x1: x.clone(), up: Vec::new() };
+            t
+        });
+        for (stage, skip) in self.up.iter().zip([f18, f15, f9, f6, f4, f2]) {
+            x = stage.forward(x, skip, prior.clone());
+            if let Some(t) = trace.as_deref_mut() {
+                t.up.push(x.clone());
+            }
+        }
+        x
+    }
+}

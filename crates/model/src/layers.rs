@@ -1,0 +1,128 @@
+//! Building burn layers from state-dict tensors (PyTorch layout → burn layout).
+
+use burn::module::Param;
+use burn::nn::conv::Conv2d;
+use burn::nn::{LayerNorm, LayerNormConfig, Linear, PaddingConfig2d};
+use burn::tensor::{Device, Tensor, TensorData};
+
+use crate::error::Result;
+use crate::state_dict::{RawTensor, StateDict};
+
+/// PyTorch's BatchNorm2d epsilon.
+pub const BN_EPS: f64 = 1e-5;
+/// PyTorch's LayerNorm epsilon (nn.TransformerEncoderLayer default).
+pub const LN_EPS: f64 = 1e-5;
+
+/// A tensor on `device` from raw values.
+pub fn to_tensor<const D: usize>(raw: RawTensor, device: &Device) -> Tensor<D> {
+    Tensor::from_data(TensorData::new(raw.data, raw.shape), device)
+}
+
+/// Geometry of a convolution.
+#[derive(Clone, Copy, Debug)]
+pub struct ConvSpec {
+    /// Input channels.
+    pub c_in: usize,
+    /// Output channels.
+    pub c_out: usize,
+    /// Square kernel size.
+    pub kernel: usize,
+    /// Stride.
+    pub stride: usize,
+    /// Symmetric zero padding.
+    pub padding: usize,
+    /// Groups (= channels for depthwise).
+    pub groups: usize,
+}
+
+impl ConvSpec {
+    /// A stride-1, group-1 convolution.
+    pub fn new(c_in: usize, c_out: usize, kernel: usize, padding: usize) -> Self {
+        Self { c_in, c_out, kernel, stride: 1, padding, groups: 1 }
+    }
+
+    /// The PyTorch weight shape `[out, in / groups, k, k]`.
+    pub fn weight_shape(&self) -> [usize; 4] {
+        [self.c_out, self.c_in / self.groups, self.kernel, self.kernel]
+    }
+}
+
+/// A burn `Conv2d` with the given weights.
+pub fn conv2d(spec: ConvSpec, weight: RawTensor, bias: RawTensor, device: &Device) -> Conv2d {
+    let p = spec.padding;
+    Conv2d {
+        weight: Param::from_tensor(to_tensor(weight, device)),
+        bias: Some(Param::from_tensor(to_tensor(bias, device))),
+        stride: [spec.stride; 2],
+        kernel_size: [spec.kernel; 2],
+        dilation: [1, 1],
+        groups: spec.groups,
+        padding: PaddingConfig2d::Explicit(p, p, p, p),
+    }
+}
+
+/// `prefix.weight` and `prefix.bias` of a convolution with bias.
+pub fn conv2d_from(sd: &mut StateDict, prefix: &str, spec: ConvSpec, device: &Device) -> Result<Conv2d> {
+    let weight = sd.require(&format!("{prefix}.weight"), &spec.weight_shape())?;
+    let bias = sd.require(&format!("{prefix}.bias"), &[spec.c_out])?;
+    Ok(conv2d(spec, weight, bias, device))
+}
+
+/// A bias-free convolution `conv_prefix.weight` followed by BatchNorm `bn_prefix.*` in eval mode, folded into
+/// one convolution with bias: `w' = w·γ/√(σ²+ε)`, `b' = β - μ·γ/√(σ²+ε)` (computed in f64).
+pub fn conv_bn_folded(
+    sd: &mut StateDict,
+    conv_prefix: &str,
+    bn_prefix: &str,
+    spec: ConvSpec,
+    device: &Device,
+) -> Result<Conv2d> {
+    let mut weight = sd.require(&format!("{conv_prefix}.weight"), &spec.weight_shape())?;
+    let c = spec.c_out;
+    let gamma = sd.require(&format!("{bn_prefix}.weight"), &[c])?;
+    let beta = sd.require(&format!("{bn_prefix}.bias"), &[c])?;
+    let mean = sd.require(&format!("{bn_prefix}.running_mean"), &[c])?;
+    let var = sd.require(&format!("{bn_prefix}.running_var"), &[c])?;
+    let per_out = weight.data.len() / c;
+    let mut bias = Vec::with_capacity(c);
+    for o in 0..c {
+        let scale = f64::from(gamma.data[o]) / (f64::from(var.data[o]) + BN_EPS).sqrt();
+        for w in &mut weight.data[o * per_out..(o + 1) * per_out] {
+            *w = (f64::from(*w) * scale) as f32;
+        }
+        bias.push((f64::from(beta.data[o]) - f64::from(mean.data[o]) * scale) as f32);
+    }
+    Ok(conv2d(spec, weight, RawTensor { shape: vec![c], data: bias }, device))
+}
+
+/// A burn `Linear` from PyTorch `prefix.weight` (`[out, in]`, transposed here) and `prefix.bias`.
+pub fn linear_from(sd: &mut StateDict, prefix: &str, d_in: usize, d_out: usize, device: &Device) -> Result<Linear> {
+    let w = sd.require(&format!("{prefix}.weight"), &[d_out, d_in])?;
+    let b = sd.require(&format!("{prefix}.bias"), &[d_out])?;
+    Ok(linear(w, b, device))
+}
+
+/// A burn `Linear` from a PyTorch `[out, in]` weight and bias.
+pub fn linear(weight: RawTensor, bias: RawTensor, device: &Device) -> Linear {
+    let (d_out, d_in) = (weight.shape[0], weight.shape[1]);
+    let mut t = vec![0f32; d_in * d_out];
+    for o in 0..d_out {
+        for i in 0..d_in {
+            t[i * d_out + o] = weight.data[o * d_in + i];
+        }
+    }
+    Linear {
+        weight: Param::from_tensor(to_tensor(RawTensor { shape: vec![d_in, d_out], data: t }, device)),
+        bias: Some(Param::from_tensor(to_tensor(bias, device))),
+    }
+}
+
+/// A burn `LayerNorm` from `prefix.weight` / `prefix.bias`.
+pub fn layer_norm_from(sd: &mut StateDict, prefix: &str, d: usize, device: &Device) -> Result<LayerNorm> {
+    let gamma = sd.require(&format!("{prefix}.weight"), &[d])?;
+    let beta = sd.require(&format!("{prefix}.bias"), &[d])?;
+    let mut ln = LayerNormConfig::new(d).with_epsilon(LN_EPS).init(device);
+    ln.gamma = Param::from_tensor(to_tensor(gamma, device));
+    ln.beta = Some(Param::from_tensor(to_tensor(beta, device)));
+    Ok(ln)
+}

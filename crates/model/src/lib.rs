@@ -1,0 +1,31 @@
+//! # uwdepth-model
+//!
+//! UDFNet (Ebner et al., ICRA 2024) in burn 0.22, exactly as the authors' PyTorch code builds it
+//! (`../shared/docs/reference-spec.md` §1):
+//!
+//! * [`encoder`]: MobileNetV2 features (torchvision layout), BatchNorm folded into the convolutions at load;
+//! * [`decoder`]: the U-Net decoder, prior resized and concatenated at every stage, the padded 1x1 bottleneck;
+//! * [`mvit`] + [`transformer`]: the mini-ViT that predicts the depth range and the bin widths and the range
+//!   attention maps;
+//! * [`udfnet`]: the whole network and the bin-mixture head;
+//! * [`state_dict`]: reading the authors' `.pth` checkpoints directly (no Python) or safetensors.
+//!
+//! The CPU backend is burn's `flex` (SIMD kernels, rayon threads).
+
+pub mod decoder;
+pub mod encoder;
+pub mod error;
+pub mod layers;
+pub mod mvit;
+pub mod state_dict;
+pub mod transformer;
+pub mod udfnet;
+
+pub use error::{ModelError, Result};
+pub use state_dict::{LoadReport, StateDict};
+pub use udfnet::{UdfNet, UdfNetConfig, UdfNetOutput, UdfNetTrace};
+
+/// The default compute device (burn's flex CPU backend unless another backend feature is enabled).
+pub fn default_device() -> burn::tensor::Device {
+    burn::tensor::Device::default()
+}

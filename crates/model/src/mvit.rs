@@ -1,0 +1,131 @@
+//! The mini-ViT adaptive-bins module (spec §1.4): patch embedding, learned positional encodings, 4 transformer
+//! layers, the bins MLP (Softplus + 0.1) and the range attention maps.
+
+use burn::module::{Module, Param};
+use burn::nn::Linear;
+use burn::nn::conv::Conv2d;
+use burn::tensor::activation::{leaky_relu, softplus};
+use burn::tensor::{Device, Tensor};
+
+use crate::error::{ModelError, Result};
+use crate::layers::{ConvSpec, conv2d_from, linear_from, to_tensor};
+use crate::state_dict::StateDict;
+use crate::transformer::{EMBEDDING_DIM, TransformerEncoderLayer};
+
+/// Side of the square patches.
+pub const PATCH_SIZE: usize = 16;
+/// Columns of the positional-encoding table: the most patches the model accepts.
+pub const MAX_PATCHES: usize = 500;
+/// Tokens used as range-attention kernels (tokens 1..=48); the model needs at least 49 patches.
+pub const NUM_QUERY_KERNELS: usize = 48;
+/// Transformer layers.
+pub const NUM_LAYERS: usize = 4;
+/// Hidden width of the bins MLP.
+const MLP_HIDDEN: usize = 256;
+/// Negative slope of the MLP's LeakyReLU.
+const MLP_LEAKY_SLOPE: f64 = 0.01;
+/// Added to every Softplus output of the MLP (the code's eps; the paper says 1e-3 on the logits, spec §10).
+pub const BIN_EPS: f64 = 0.1;
+
+/// mViT outputs.
+#[derive(Clone, Debug)]
+pub struct MvitOutput {
+    /// Predicted depth range r, `[N, 1]` (≥ 0.1).
+    pub max_depth: Tensor<2>,
+    /// Normalised bin widths, `[N, n_bins]`, summing to 1.
+    pub widths: Tensor<2>,
+    /// Range attention maps, `[N, 48, H, W]`.
+    pub range_attention_maps: Tensor<4>,
+}
+
+/// Intermediates of the mViT (for parity checks).
+#[derive(Clone, Debug, Default)]
+pub struct MvitTrace {
+    /// Patch conv output before the positional encodings, `[N, 48, h, w]`.
+    pub patch_conv: Option<Tensor<4>>,
+    /// Transformer input, `[N, S, 48]` (batch-first).
+    pub tokens_in: Option<Tensor<3>>,
+    /// Each layer's output, `[N, S, 48]`.
+    pub layer_out: Vec<Tensor<3>>,
+}
+
+/// `mViT(in_channels=48, embedding_dim=48, patch_size=16, num_heads=4, num_query_kernels=48, n_bins)`.
+#[derive(Module, Debug)]
+pub struct MiniVit {
+    /// `patch_transformer_encoder.embedding_convPxP`.
+    embedding_conv: Conv2d,
+    /// `patch_transformer_encoder.positional_encodings`, `[48, 500]`.
+    positional_encodings: Param<Tensor<2>>,
+    layers: Vec<TransformerEncoderLayer>,
+    /// `mlp.0`, `mlp.2`, `mlp.4`.
+    mlp: Vec<Linear>,
+}
+
+impl MiniVit {
+    /// Loads `mViT.*` for `n_bins` bins.
+    pub fn from_state_dict(sd: &mut StateDict, n_bins: usize, device: &Device) -> Result<Self> {
+        let e = EMBEDDING_DIM;
+        let p = "mViT.patch_transformer_encoder";
+        let spec = ConvSpec { c_in: e, c_out: e, kernel: PATCH_SIZE, stride: PATCH_SIZE, padding: 0, groups: 1 };
+        let embedding_conv = conv2d_from(sd, &format!("{p}.embedding_convPxP"), spec, device)?;
+        let pos = sd.require(&format!("{p}.positional_encodings"), &[e, MAX_PATCHES])?;
+        let layers = (0..NUM_LAYERS)
+            .map(|i| {
+                TransformerEncoderLayer::from_state_dict(sd, &format!("{p}.transformer_encoder.layers.{i}"), device)
+            })
+            .collect::<Result<_>>()?;
+        let mlp = vec![
+            linear_from(sd, "mViT.mlp.0", e, MLP_HIDDEN, device)?,
+            linear_from(sd, "mViT.mlp.2", MLP_HIDDEN, MLP_HIDDEN, device)?,
+            linear_from(sd, "mViT.mlp.4", MLP_HIDDEN, n_bins + 1, device)?,
+        ];
+        Ok(Self { embedding_conv, positional_encodings: Param::from_tensor(to_tensor(pos, device)), layers, mlp })
+    }
+
+    /// The patch grid of an input of `height x width`, or an error when it does not fit the model.
+    pub fn check_input(height: usize, width: usize) -> Result<usize> {
+        let patches = (height / PATCH_SIZE) * (width / PATCH_SIZE);
+        if patches > MAX_PATCHES || patches <= NUM_QUERY_KERNELS {
+            return Err(ModelError::Input(format!(
+                "a {height}x{width} decoder output gives {patches} patches of {PATCH_SIZE}x{PATCH_SIZE}; UDFNet needs \
+                 {} to {MAX_PATCHES} (e.g. RGB 480x640 gives 300)",
+                NUM_QUERY_KERNELS + 1
+            )));
+        }
+        Ok(patches)
+    }
+
+    /// # Shapes
+    /// `[N, 48, H, W]` → max_depth `[N, 1]`, widths `[N, n_bins]`, RAM `[N, 48, H, W]`
+    pub fn forward(&self, x: Tensor<4>, mut trace: Option<&mut MvitTrace>) -> MvitOutput {
+        let [n, c, h, w] = x.dims();
+        let emb = self.embedding_conv.forward(x.clone()); // [N, 48, h/16, w/16]
+        let [_, e, ph, pw] = emb.dims();
+        let s = ph * pw;
+        if let Some(t) = trace.as_deref_mut() {
+            t.patch_conv = Some(emb.clone());
+        }
+        let pos = self.positional_encodings.val().narrow(1, 0, s).unsqueeze_dim::<3>(0); // [1, 48, S]
+        let mut tokens = (emb.reshape([n, e, s]) + pos).swap_dims(1, 2); // [N, S, 48]
+        if let Some(t) = trace.as_deref_mut() {
+            t.tokens_in = Some(tokens.clone());
+        }
+        for layer in &self.layers {
+            tokens = layer.forward(tokens);
+            if let Some(t) = trace.as_deref_mut() {
+                t.layer_out.push(tokens.clone());
+            }
+        }
+        let head = tokens.clone().narrow(1, 0, 1).reshape([n, e]); // [N, 48]
+        let kernels = tokens.narrow(1, 1, NUM_QUERY_KERNELS); // [N, 48 kernels, 48]
+        let mut y = leaky_relu(self.mlp[0].forward(head), MLP_LEAKY_SLOPE);
+        y = leaky_relu(self.mlp[1].forward(y), MLP_LEAKY_SLOPE);
+        let y = softplus(self.mlp[2].forward(y), 1.0).add_scalar(BIN_EPS); // [N, n_bins + 1]
+        let bins = y.dims()[1] - 1;
+        let max_depth = y.clone().narrow(1, 0, 1); // [N, 1]
+        let raw = y.narrow(1, 1, bins); // [N, n_bins]
+        let widths = raw.clone() / raw.sum_dim(1); // [N, n_bins]
+        let ram = kernels.matmul(x.reshape([n, c, h * w])).reshape([n, NUM_QUERY_KERNELS, h, w]); // [N, 48, H, W]
+        MvitOutput { max_depth, widths, range_attention_maps: ram }
+    }
+}

@@ -1,0 +1,73 @@
+//! `nn.TransformerEncoderLayer(d_model=48, nhead=4, dim_feedforward=1024)`: post-norm, ReLU, eval mode
+//! (dropout is the identity), spec §1.4 step 4.
+
+use burn::module::Module;
+use burn::nn::{LayerNorm, Linear};
+use burn::tensor::activation::{relu, softmax};
+use burn::tensor::{Device, Tensor};
+
+use crate::error::Result;
+use crate::layers::{layer_norm_from, linear, linear_from};
+use crate::state_dict::StateDict;
+
+/// Embedding width of the mini-ViT.
+pub const EMBEDDING_DIM: usize = 48;
+/// Attention heads.
+pub const NUM_HEADS: usize = 4;
+/// Hidden width of the feed-forward block.
+pub const FEEDFORWARD_DIM: usize = 1024;
+
+/// One post-norm encoder layer. Field names follow the PyTorch keys (`self_attn.in_proj_*` is one Linear
+/// producing q, k and v stacked).
+#[derive(Module, Debug)]
+pub struct TransformerEncoderLayer {
+    in_proj: Linear,
+    out_proj: Linear,
+    linear1: Linear,
+    linear2: Linear,
+    norm1: LayerNorm,
+    norm2: LayerNorm,
+}
+
+impl TransformerEncoderLayer {
+    /// Loads `prefix.{self_attn,linear1,linear2,norm1,norm2}.*`.
+    pub fn from_state_dict(sd: &mut StateDict, prefix: &str, device: &Device) -> Result<Self> {
+        let e = EMBEDDING_DIM;
+        let w = sd.require(&format!("{prefix}.self_attn.in_proj_weight"), &[3 * e, e])?;
+        let b = sd.require(&format!("{prefix}.self_attn.in_proj_bias"), &[3 * e])?;
+        Ok(Self {
+            in_proj: linear(w, b, device),
+            out_proj: linear_from(sd, &format!("{prefix}.self_attn.out_proj"), e, e, device)?,
+            linear1: linear_from(sd, &format!("{prefix}.linear1"), e, FEEDFORWARD_DIM, device)?,
+            linear2: linear_from(sd, &format!("{prefix}.linear2"), FEEDFORWARD_DIM, e, device)?,
+            norm1: layer_norm_from(sd, &format!("{prefix}.norm1"), e, device)?,
+            norm2: layer_norm_from(sd, &format!("{prefix}.norm2"), e, device)?,
+        })
+    }
+
+    /// # Shapes
+    /// `[N, S, E]` → `[N, S, E]` (batch-first here; the reference's sequence-first layout only transposes the same
+    /// computation)
+    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
+        let x = self.norm1.forward(x.clone() + self.self_attention(x));
+        let ff = self.linear2.forward(relu(self.linear1.forward(x.clone())));
+        self.norm2.forward(x + ff)
+    }
+
+    fn self_attention(&self, x: Tensor<3>) -> Tensor<3> {
+        let [n, s, e] = x.dims();
+        let head_dim = e / NUM_HEADS;
+        let qkv = self.in_proj.forward(x); // [N, S, 3E]
+        let heads = |part: usize| {
+            qkv.clone()
+                .narrow(2, part * e, e) // [N, S, E]
+                .reshape([n, s, NUM_HEADS, head_dim])
+                .swap_dims(1, 2) // [N, heads, S, head_dim]
+        };
+        let (q, k, v) = (heads(0), heads(1), heads(2));
+        let scale = 1.0 / (head_dim as f64).sqrt();
+        let scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(scale); // [N, heads, S, S]
+        let context = softmax(scores, 3).matmul(v); // [N, heads, S, head_dim]
+        self.out_proj.forward(context.swap_dims(1, 2).reshape([n, s, e]))
+    }
+}

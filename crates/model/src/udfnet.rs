@@ -1,0 +1,161 @@
+//! `UDFNet(n_bins)`: encoder → decoder (+prior) → mini-ViT bins → per-pixel bin mixture (spec §1.1, §1.5).
+
+use burn::module::Module;
+use burn::nn::conv::Conv2d;
+use burn::tensor::activation::softmax;
+use burn::tensor::{Device, Tensor};
+use serde::{Deserialize, Serialize};
+
+use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
+use crate::encoder::{Encoder, EncoderFeatures};
+use crate::error::{ModelError, Result};
+use crate::layers::{ConvSpec, conv2d_from};
+use crate::mvit::{MiniVit, MvitTrace};
+use crate::state_dict::{LoadReport, StateDict};
+use crate::transformer::EMBEDDING_DIM;
+
+/// Bins of the published checkpoints (every script of the reference builds `UDFNet(n_bins=80)`, spec §1.1).
+pub const CHECKPOINT_BINS: usize = 80;
+
+/// The configuration saved beside checkpoints.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize, Deserialize)]
+pub struct UdfNetConfig {
+    /// Number of depth bins.
+    pub n_bins: usize,
+}
+
+impl Default for UdfNetConfig {
+    /// The published checkpoints' configuration (spec §1.1).
+    fn default() -> Self {
+        Self { n_bins: CHECKPOINT_BINS }
+    }
+}
+
+/// The network's outputs.
+#[derive(Clone, Debug)]
+pub struct UdfNetOutput {
+    /// Depth in metres, `[N, 1, H/2, W/2]`.
+    pub depth_m: Tensor<4>,
+    /// Bin edges in metres, `[N, n_bins + 1]`.
+    pub bin_edges_m: Tensor<2>,
+}
+
+/// Every intermediate the reference fixture records (spec §12.1).
+#[derive(Clone, Debug)]
+pub struct UdfNetTrace {
+    /// Encoder skips `feats[2, 4, 6, 9, 15, 18, 19]`.
+    pub encoder: EncoderFeatures,
+    /// Decoder intermediates.
+    pub decoder: DecoderTrace,
+    /// Decoder output, `[N, 46, H/2, W/2]`.
+    pub decoder_out: Tensor<4>,
+    /// mViT intermediates.
+    pub mvit: MvitTrace,
+    /// Range r, `[N, 1]`.
+    pub max_depth: Tensor<2>,
+    /// Normalised widths, `[N, n_bins]`.
+    pub widths: Tensor<2>,
+    /// Range attention maps, `[N, 48, H/2, W/2]`.
+    pub range_attention_maps: Tensor<4>,
+    /// Bin centres, `[N, n_bins]`.
+    pub bin_centers_m: Tensor<2>,
+    /// The outputs.
+    pub output: UdfNetOutput,
+}
+
+/// UDFNet in inference form (BatchNorm folded into the convolutions at load).
+#[derive(Module, Debug)]
+pub struct UdfNet {
+    encoder: Encoder,
+    decoder: Decoder,
+    mvit: MiniVit,
+    /// `conv_out.0`: 1x1, 48 → n_bins, followed by a softmax over bins.
+    conv_out: Conv2d,
+    n_bins: usize,
+}
+
+impl UdfNet {
+    /// Builds the network from a state dict in the authors' key layout (spec §1.7). `n_bins` is read from
+    /// `conv_out.0.weight`. Missing keys and wrong shapes are errors; unused keys are reported.
+    pub fn from_state_dict(mut sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
+        let n_bins = match sd.shape("conv_out.0.weight") {
+            Some(&[bins, c, 1, 1]) if c == EMBEDDING_DIM && bins > 0 => bins,
+            Some(s) => {
+                return Err(sd.architecture(format!("conv_out.0.weight has shape {s:?}, expected [n_bins, 48, 1, 1]")));
+            }
+            None => return Err(sd.architecture("no conv_out.0.weight (is this a UDFNet state_dict?)".into())),
+        };
+        let encoder = Encoder::from_state_dict(&mut sd, device)?;
+        let decoder = Decoder::from_state_dict(&mut sd, device)?;
+        let mvit = MiniVit::from_state_dict(&mut sd, n_bins, device)?;
+        let conv_out = conv2d_from(&mut sd, "conv_out.0", ConvSpec::new(EMBEDDING_DIM, n_bins, 1, 0), device)?;
+        let report = sd.finish()?;
+        Ok((Self { encoder, decoder, mvit, conv_out, n_bins }, report))
+    }
+
+    /// Loads a `.pth` (as `torch.save(model.state_dict())`) or `.safetensors` file.
+    pub fn load(path: &std::path::Path, device: &Device) -> Result<(Self, LoadReport)> {
+        Self::from_state_dict(StateDict::load(path)?, device)
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> UdfNetConfig {
+        UdfNetConfig { n_bins: self.n_bins }
+    }
+
+    /// Checks input sizes: RGB `[N, 3, H, W]` and prior `[N, 2, ceil(H/2), ceil(W/2)]` with a patch count the
+    /// mini-ViT accepts.
+    pub fn check_inputs(rgb: [usize; 4], prior: [usize; 4]) -> Result<()> {
+        let [n, c, h, w] = rgb;
+        let (h2, w2) = (h.div_ceil(2), w.div_ceil(2));
+        if c != 3 {
+            return Err(ModelError::Input(format!("RGB has {c} channels, expected 3")));
+        }
+        if prior != [n, PRIOR_CHANNELS, h2, w2] {
+            return Err(ModelError::Input(format!("prior has shape {prior:?}, expected [{n}, 2, {h2}, {w2}]")));
+        }
+        MiniVit::check_input(h2, w2).map(|_| ())
+    }
+
+    /// # Shapes
+    /// rgb `[N, 3, H, W]` in [0, 1], prior `[N, 2, H/2, W/2]` (S1 metres, S2) → depth `[N, 1, H/2, W/2]`
+    pub fn forward(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
+        Self::check_inputs(rgb.dims(), prior.dims())?;
+        Ok(self.run(rgb, prior, false).output)
+    }
+
+    /// [`forward`](Self::forward) keeping every intermediate.
+    pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
+        Self::check_inputs(rgb.dims(), prior.dims())?;
+        Ok(self.run(rgb, prior, true))
+    }
+
+    fn run(&self, rgb: Tensor<4>, prior: Tensor<4>, keep: bool) -> UdfNetTrace {
+        let encoder = self.encoder.forward(rgb);
+        let mut dec_trace = DecoderTrace { conv1x1: prior.clone(), up: Vec::new() };
+        let decoder_out = self.decoder.forward(&encoder, prior.clone(), keep.then_some(&mut dec_trace)); // [N, 46, h, w]
+        let x = Tensor::cat(vec![decoder_out.clone(), prior], 1); // [N, 48, h, w]
+        let mut mvit_trace = MvitTrace::default();
+        let bins = self.mvit.forward(x, keep.then_some(&mut mvit_trace));
+        let [n, _] = bins.widths.dims();
+        let device = bins.widths.device();
+        let zeros = Tensor::<2>::zeros([n, 1], &device);
+        let edges_normed = Tensor::cat(vec![zeros, bins.widths.clone().cumsum(1)], 1); // [N, n_bins + 1]
+        let edges = edges_normed * bins.max_depth.clone(); // [N, n_bins + 1]
+        let nb = self.n_bins;
+        let centers = (edges.clone().narrow(1, 0, nb) + edges.clone().narrow(1, 1, nb)).mul_scalar(0.5); // [N, n_bins]
+        let probs = softmax(self.conv_out.forward(bins.range_attention_maps.clone()), 1); // [N, n_bins, h, w]
+        let depth = (probs * centers.clone().reshape([n, nb, 1, 1])).sum_dim(1); // [N, 1, h, w]
+        UdfNetTrace {
+            encoder,
+            decoder: dec_trace,
+            decoder_out,
+            mvit: mvit_trace,
+            max_depth: bins.max_depth,
+            widths: bins.widths,
+            range_attention_maps: bins.range_attention_maps,
+            bin_centers_m: centers,
+            output: UdfNetOutput { depth_m: depth, bin_edges_m: edges },
+        }
+    }
+}

@@ -1,0 +1,102 @@
+//! UDFNet against the authors' PyTorch outputs on example frame 0 (`uw_1.pth` weights, `uw_1.safetensors`
+//! inputs and intermediates, spec §12.1), with the tolerances of spec §12.1: encoder features ≤ 1e-3, decoder and
+//! mViT intermediates ≤ 1e-4, bin edges and prediction ≤ 1e-5 (absolute). One exception: `dec_conv1x1`, a 1x1
+//! conv over the 1280 channels of `feats[19]`, carries the encoder's error and gets the spec's encoder rule
+//! (2e-4 × its abs-max, 4.1e-4); the reference's own float32 result is 1.0e-4 from float64 there.
+#![allow(clippy::unwrap_used)]
+
+use burn::tensor::{Tensor, TensorData};
+use uwdepth_model::{UdfNet, default_device};
+use uwdepth_testkit::{Fixture, reference_path};
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap()
+}
+
+fn input(fx: &Fixture, key: &str) -> Tensor<4> {
+    let t = fx.tensor(key);
+    Tensor::from_data(TensorData::new(t.f32(), t.shape.clone()), &default_device())
+}
+
+struct Check<'a> {
+    fx: &'a Fixture,
+    report: Vec<String>,
+    failures: Vec<String>,
+}
+
+impl Check<'_> {
+    fn compare(&mut self, key: &str, got: Vec<f32>, tol: f32) {
+        let want: Vec<f32> = self.fx.tensor(key).values.iter().map(|&v| v as f32).collect();
+        if got.len() != want.len() {
+            self.failures.push(format!("{key}: {} values, fixture has {}", got.len(), want.len()));
+            return;
+        }
+        let max = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let line = format!("{key}: max |diff| {max:.3e} (tolerance {tol:e})");
+        if max.is_nan() || max > tol {
+            self.failures.push(line.clone());
+        }
+        self.report.push(line);
+    }
+}
+
+#[test]
+fn every_intermediate_matches_the_reference() {
+    let fx = Fixture::load("uw_1.safetensors");
+    let device = default_device();
+    let (model, report) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
+    assert!(report.unexpected.is_empty(), "{:?}", report.unexpected);
+    assert_eq!(model.config().n_bins, 80);
+    let trace = model.forward_traced(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
+    let mut check = Check { fx: &fx, report: Vec::new(), failures: Vec::new() };
+    for (i, idx) in [2, 4, 6, 9, 15, 18, 19].iter().enumerate() {
+        check.compare(&format!("enc_features_{idx}"), to_vec(trace.encoder.skips[i].clone()), 1e-3);
+    }
+    let conv1x1_tol = 2e-4 * fx.tensor("dec_conv1x1").values.iter().fold(0.0f64, |m, v| m.max(v.abs())) as f32;
+    check.compare("dec_conv1x1", to_vec(trace.decoder.conv1x1.clone()), conv1x1_tol);
+    for (i, up) in trace.decoder.up.iter().enumerate().take(5) {
+        check.compare(&format!("dec_up{i}"), to_vec(up.clone()), 1e-4);
+    }
+    check.compare("decoder_out", to_vec(trace.decoder_out.clone()), 1e-4);
+    check.compare("mvit_patch_conv", to_vec(trace.mvit.patch_conv.clone().unwrap()), 1e-4);
+    check.compare("mvit_tokens_in", to_vec(trace.mvit.tokens_in.clone().unwrap()), 1e-4);
+    for (i, out) in trace.mvit.layer_out.iter().enumerate() {
+        check.compare(&format!("mvit_layer{i}_out"), to_vec(out.clone()), 1e-4);
+    }
+    check.compare("mvit_max_depth", to_vec(trace.max_depth.clone()), 1e-5);
+    check.compare("mvit_bin_widths_normed", to_vec(trace.widths.clone()), 1e-5);
+    check.compare("mvit_range_attention_maps", to_vec(trace.range_attention_maps.clone()), 1e-4);
+    check.compare("bin_edges", to_vec(trace.output.bin_edges_m.clone()), 1e-5);
+    check.compare("bin_centers", to_vec(trace.bin_centers_m.clone()), 1e-5);
+    check.compare("prediction", to_vec(trace.output.depth_m.clone()), 1e-5);
+    // The same model run in float64 by the reference: the "true" values.
+    check.compare("prediction_f64", to_vec(trace.output.depth_m.clone()), 1e-5);
+    check.compare("bin_edges_f64", to_vec(trace.output.bin_edges_m.clone()), 1e-5);
+
+    let zeros = Tensor::<4>::zeros([1, 2, 240, 320], &device);
+    let null = model.forward(input(&fx, "rgb"), zeros).unwrap();
+    check.compare("prediction_nullprior", to_vec(null.depth_m), 1e-5);
+    check.compare("bin_edges_nullprior", to_vec(null.bin_edges_m), 1e-5);
+    println!("{}", check.report.join("\n"));
+    assert!(check.failures.is_empty(), "out of tolerance:\n{}", check.failures.join("\n"));
+}
+
+#[test]
+fn bad_inputs_are_errors_not_panics() {
+    let device = default_device();
+    let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
+    // 64x64 RGB → 32x32 decoder output → 4 patches: fewer than the 49 the kernels need.
+    let err = model.forward(Tensor::zeros([1, 3, 64, 64], &device), Tensor::zeros([1, 2, 32, 32], &device));
+    assert!(err.unwrap_err().to_string().contains("patches"));
+    let err = model.forward(Tensor::zeros([1, 3, 480, 640], &device), Tensor::zeros([1, 2, 480, 640], &device));
+    assert!(err.unwrap_err().to_string().contains("prior has shape"));
+}
+
+#[test]
+fn another_architecture_is_a_clear_error() {
+    // The losses fixture is a safetensors file of other tensors: not a UDFNet checkpoint.
+    let err = UdfNet::load(&reference_path("losses.safetensors"), &default_device()).unwrap_err().to_string();
+    assert!(err.contains("not a UDFNet checkpoint"), "{err}");
+    let err = UdfNet::load(&reference_path("tolerances.json"), &default_device()).unwrap_err().to_string();
+    assert!(err.contains("cannot read weights"), "{err}");
+}
