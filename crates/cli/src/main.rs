@@ -17,6 +17,8 @@ struct Cli {
 
 #[derive(Subcommand, Debug)]
 enum Command {
+    /// Predict depth maps with a UDFNet checkpoint from images and sparse priors.
+    Infer(commands::infer::Args),
     /// Build the dense prior maps (S1 nearest-prior depth, S2 proximity) of every frame, with heatmaps.
     PriorMaps(commands::prior_maps::Args),
     /// Measure the speed of a component.
@@ -26,6 +28,7 @@ enum Command {
 fn main() -> std::process::ExitCode {
     let cli = Cli::parse();
     let result = match cli.command {
+        Command::Infer(args) => commands::infer::run(&args),
         Command::PriorMaps(args) => commands::prior_maps::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
     };

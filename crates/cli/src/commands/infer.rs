@@ -1,0 +1,268 @@
+//! `uwdepth infer`: depth maps from RGB images and sparse priors with a UDFNet checkpoint.
+
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use anyhow::{Context, Result, bail};
+use uwdepth_core::io::depth::{DepthFormat, write_depth};
+use uwdepth_core::io::rgb::write_rgb_png;
+use uwdepth_core::resize::{pillow, resize_bilinear_f32};
+use uwdepth_core::{Grid, RgbImage};
+use uwdepth_data::index::read_index_csv;
+use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample};
+use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
+use uwdepth_model::io::{batch_inputs, depth_grids};
+use uwdepth_model::{UdfNet, default_device};
+use uwdepth_viz::{Colormap, Normalisation, heatmap};
+
+use crate::commands::prior_maps::FormatArg;
+use crate::progress;
+
+/// Arguments of `uwdepth infer`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// UDFNet weights: the authors' `.pth` (`torch.save(state_dict)`) or a `.safetensors` export.
+    #[arg(long, value_name = "FILE")]
+    weights: PathBuf,
+    /// One RGB image (TIFF, PNG, JPEG); give its priors with --priors unless --no-priors.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["dataset", "images"])]
+    image: Option<PathBuf>,
+    /// Prior CSV of --image (`row,column,depth` in the 240x320 grid).
+    #[arg(long, value_name = "CSV", requires = "image")]
+    priors: Option<PathBuf>,
+    /// An index CSV (`rgb,depth,features`); the depth column is not needed for inference.
+    #[arg(long, value_name = "CSV", conflicts_with = "images")]
+    dataset: Option<PathBuf>,
+    /// A folder of images; the priors of `<stem>.<ext>` are `<stem>_features.csv` in --priors-dir.
+    #[arg(long, value_name = "DIR")]
+    images: Option<PathBuf>,
+    /// Where the prior CSVs of --images are (default: the images folder).
+    #[arg(long, value_name = "DIR", requires = "images")]
+    priors_dir: Option<PathBuf>,
+    /// Run the RGB-only model with the all-zero null prior (use with a null-prior checkpoint).
+    #[arg(long)]
+    no_priors: bool,
+    /// At most this many priors per image (seeded subset; fewer are kept in file order).
+    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS)]
+    max_priors: usize,
+    /// Seed of the prior subsets.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Output folder.
+    #[arg(long, default_value = "out/infer")]
+    out: PathBuf,
+    /// Depth file format.
+    #[arg(long, value_enum, default_value_t = FormatArg::Tif)]
+    format: FormatArg,
+    /// Also write `<stem>_rgb_heatmap.png`: the network's RGB input beside the heatmap.
+    #[arg(long)]
+    side_by_side: bool,
+    /// Also write `<stem>_depth_full.<ext>`: the depth upsampled (bilinear) to the input image's resolution.
+    #[arg(long)]
+    full_res: bool,
+    /// Images per forward pass.
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// CPU threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    if let Some(n) = args.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
+    }
+    if args.batch_size == 0 {
+        bail!("--batch-size must be at least 1");
+    }
+    let index = input_index(args)?;
+    let device = default_device();
+    let (model, report) = UdfNet::load(&args.weights, &device)?;
+    if !report.unexpected.is_empty() {
+        eprintln!(
+            "warning: {} unexpected key(s) in {} ignored: {}",
+            report.unexpected.len(),
+            args.weights.display(),
+            report.unexpected.join(", ")
+        );
+    }
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let bar = progress::bar(index.samples.len(), "infer");
+    let (mut done, mut failed, mut model_secs) = (0usize, 0usize, 0.0f64);
+    for chunk in index.samples.chunks(args.batch_size).enumerate() {
+        let (chunk_i, files) = chunk;
+        let mut samples: Vec<Sample> = Vec::new();
+        for (j, f) in files.iter().enumerate() {
+            match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
+                Ok(s) => samples.push(s),
+                Err(e) => {
+                    progress::warn(&bar, &format!("{}: skipped: {e:#}", f.stem()));
+                    failed += 1;
+                    bar.inc(1);
+                }
+            }
+        }
+        if samples.is_empty() {
+            continue;
+        }
+        let pairs: Vec<_> = samples.iter().map(|s| (&s.rgb, &s.prior_maps)).collect();
+        let (rgb, prior) = batch_inputs(&pairs, &device)?;
+        let start = Instant::now();
+        let depth = depth_grids(model.forward(rgb, prior)?.depth_m)?;
+        let secs = start.elapsed().as_secs_f64();
+        model_secs += secs;
+        for (sample, depth_m) in samples.iter().zip(&depth) {
+            write_outputs(args, sample, depth_m)?;
+            let line = format!(
+                "{}: {} priors, depth {:.3}-{:.3} m, {:.0} ms",
+                sample.stem,
+                sample.priors.len(),
+                min_max(depth_m).0,
+                min_max(depth_m).1,
+                1e3 * secs / samples.len() as f64
+            );
+            progress::info(&bar, &line);
+            done += 1;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    let fps = if model_secs > 0.0 { done as f64 / model_secs } else { 0.0 };
+    println!(
+        "{done} image(s) written to {}, {failed} skipped; network {:.3} s per image ({fps:.2} FPS)",
+        args.out.display(),
+        if done > 0 { model_secs / done as f64 } else { 0.0 }
+    );
+    if done == 0 {
+        bail!("no image could be processed");
+    }
+    Ok(())
+}
+
+fn min_max(g: &Grid<f32>) -> (f32, f32) {
+    g.as_slice().iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)))
+}
+
+/// The samples to run, from --image, --dataset or --images.
+fn input_index(args: &Args) -> Result<DatasetIndex> {
+    let index = if let Some(image) = &args.image {
+        if args.priors.is_none() && !args.no_priors {
+            bail!("--image needs --priors CSV (or --no-priors for the RGB-only model)");
+        }
+        DatasetIndex {
+            source_name: image.display().to_string(),
+            samples: vec![SampleFiles { rgb: image.clone(), depth: None, features: args.priors.clone() }],
+        }
+    } else if let Some(csv) = &args.dataset {
+        let mut index = read_index_csv(csv).with_context(|| format!("reading {}", csv.display()))?;
+        for s in &mut index.samples {
+            s.depth = None;
+        }
+        index
+    } else if let Some(dir) = &args.images {
+        folder_index(dir, args.priors_dir.as_deref().unwrap_or(dir))?
+    } else {
+        bail!("give one of --image FILE, --dataset CSV or --images DIR");
+    };
+    let mut index = index;
+    if args.no_priors {
+        for s in &mut index.samples {
+            s.features = None;
+        }
+    } else {
+        let missing: Vec<String> =
+            index.samples.iter().filter(|s| s.features.is_none()).map(|s| s.rgb.display().to_string()).collect();
+        if !missing.is_empty() {
+            bail!(
+                "{} image(s) have no prior file (use --no-priors for the RGB-only model): {}",
+                missing.len(),
+                missing.join(", ")
+            );
+        }
+    }
+    index.check_files_exist()?;
+    Ok(index)
+}
+
+/// Image files of a folder, sorted, with `<stem>_features.csv` from `priors_dir` where it exists.
+fn folder_index(dir: &Path, priors_dir: &Path) -> Result<DatasetIndex> {
+    let mut images: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let ext = p.extension().and_then(|e| e.to_str()).unwrap_or_default().to_ascii_lowercase();
+            p.is_file() && matches!(ext.as_str(), "tif" | "tiff" | "png" | "jpg" | "jpeg")
+        })
+        .collect();
+    images.sort();
+    if images.is_empty() {
+        bail!("{}: no .tif/.tiff/.png/.jpg images", dir.display());
+    }
+    let samples = images
+        .into_iter()
+        .map(|rgb| {
+            let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let csv = priors_dir.join(format!("{stem}_features.csv"));
+            SampleFiles { rgb, depth: None, features: csv.is_file().then_some(csv) }
+        })
+        .collect();
+    Ok(DatasetIndex { source_name: dir.display().to_string(), samples })
+}
+
+fn load_for_inference(files: &SampleFiles, index: usize, options: &LoadOptions, no_priors: bool) -> Result<Sample> {
+    let sample = load_sample(files, index, options)?;
+    if !no_priors && sample.prior_maps.is_null() {
+        bail!("no usable prior in {}", files.features.as_ref().map_or("-".into(), |p| p.display().to_string()));
+    }
+    Ok(sample)
+}
+
+fn write_outputs(args: &Args, sample: &Sample, depth_m: &Grid<f32>) -> Result<()> {
+    let format = DepthFormat::from(args.format);
+    let stem = &sample.stem;
+    write_depth(&args.out.join(format!("{stem}_depth.{}", format.extension())), depth_m, format)?;
+    let heat = heatmap(depth_m, Colormap::InfernoR, Normalisation::MinMax)?;
+    write_rgb_png(&args.out.join(format!("{stem}_heatmap.png")), &heat)?;
+    if args.side_by_side {
+        write_rgb_png(&args.out.join(format!("{stem}_rgb_heatmap.png")), &side_by_side(&sample.rgb, &heat)?)?;
+    }
+    if args.full_res {
+        let (w, h) = sample.original_size;
+        let full = resize_bilinear_f32(depth_m, w, h)?;
+        write_depth(&args.out.join(format!("{stem}_depth_full.{}", format.extension())), &full, format)?;
+    }
+    Ok(())
+}
+
+/// Padding of the side-by-side image, like torchvision's `make_grid` (2 px, black).
+const GRID_PADDING: usize = 2;
+
+/// The RGB input and the heatmap (nearest-upsampled to the RGB size) side by side, as the reference's
+/// `{idx}_rgb_heatmap.png` lays them out.
+fn side_by_side(rgb: &RgbImage, heat: &RgbImage) -> Result<RgbImage> {
+    let (w, h) = (rgb.width(), rgb.height());
+    let heat_up = if (heat.width(), heat.height()) == (w, h) {
+        heat.clone()
+    } else {
+        let cols = pillow::nearest_indices(heat.width(), w);
+        let rows = pillow::nearest_indices(heat.height(), h);
+        let mut data = Vec::with_capacity(w * h * 3);
+        for &r in &rows {
+            for &c in &cols {
+                data.extend(heat.pixel(r, c).unwrap_or([0; 3]));
+            }
+        }
+        RgbImage::new(w, h, data)?
+    };
+    let (out_w, out_h) = (2 * w + 3 * GRID_PADDING, h + 2 * GRID_PADDING);
+    let mut out = vec![0u8; out_w * out_h * 3];
+    for (k, img) in [rgb, &heat_up].into_iter().enumerate() {
+        let x0 = GRID_PADDING + k * (w + GRID_PADDING);
+        for row in 0..h {
+            let dst = ((row + GRID_PADDING) * out_w + x0) * 3;
+            out[dst..dst + w * 3].copy_from_slice(&img.as_raw()[row * w * 3..(row + 1) * w * 3]);
+        }
+    }
+    Ok(RgbImage::new(out_w, out_h, out)?)
+}

@@ -1,0 +1,118 @@
+//! `uwdepth infer` end to end: frame 0 with the reference's 200 selected priors reproduces the authors'
+//! prediction; a folder run writes every output; missing priors are an error unless --no-priors.
+#![allow(clippy::unwrap_used)]
+
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+use uwdepth_core::SparsePoint;
+use uwdepth_core::io::depth::read_depth;
+use uwdepth_core::io::prior_csv::write_sparse_priors;
+use uwdepth_core::io::rgb::read_rgb;
+use uwdepth_testkit::{Fixture, examples_dir, reference_path};
+
+fn uwdepth(args: &[&str]) -> std::process::Output {
+    Command::new(env!("CARGO_BIN_EXE_uwdepth")).args(args).output().unwrap()
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let dir = std::env::temp_dir().join(format!("uwdepth-infer-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    dir
+}
+
+fn s(p: &Path) -> &str {
+    p.to_str().unwrap()
+}
+
+#[test]
+fn frame0_with_the_reference_priors_matches_the_reference_prediction() {
+    let dir = scratch("frame0");
+    let fx = Fixture::load("uw_1.safetensors");
+    let rows = fx.tensor("features_selected").values;
+    let points: Vec<SparsePoint> =
+        rows.chunks_exact(3).map(|r| SparsePoint { row: r[0], col: r[1], depth_m: r[2] }).collect();
+    assert_eq!(points.len(), 200);
+    let csv = dir.join("0000_selected.csv");
+    write_sparse_priors(&csv, &points).unwrap();
+    let weights = reference_path("uw_1.pth");
+    let image = examples_dir().join("rgb/0000.tiff");
+    let out = dir.join("out");
+    let run = uwdepth(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--image",
+        s(&image),
+        "--priors",
+        s(&csv),
+        "--out",
+        s(&out),
+        "--side-by-side",
+        "--full-res",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let depth = read_depth(&out.join("0000_depth.tif")).unwrap();
+    assert_eq!((depth.width(), depth.height()), (320, 240));
+    let want = fx.tensor("prediction").f32();
+    let max = depth.as_slice().iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(max <= 1e-5, "prediction differs by {max:e}");
+    let side = read_rgb(&out.join("0000_rgb_heatmap.png")).unwrap();
+    assert_eq!((side.width(), side.height()), (1286, 484));
+    let full = read_depth(&out.join("0000_depth_full.tif")).unwrap();
+    assert_eq!((full.width(), full.height()), (968, 608));
+    assert!(out.join("0000_heatmap.png").is_file());
+}
+
+#[test]
+fn folder_input_formats_and_missing_priors() {
+    let dir = scratch("folder");
+    let imgs = dir.join("imgs");
+    std::fs::create_dir_all(&imgs).unwrap();
+    for stem in ["0003", "0008"] {
+        std::fs::copy(examples_dir().join(format!("rgb/{stem}.tiff")), imgs.join(format!("{stem}.tiff"))).unwrap();
+    }
+    let weights = reference_path("uw_1.pth");
+    let feats = examples_dir().join("features");
+    let out = dir.join("out");
+    let run = uwdepth(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&imgs),
+        "--priors-dir",
+        s(&feats),
+        "--out",
+        s(&out),
+        "--format",
+        "png16",
+        "--batch-size",
+        "2",
+        "--threads",
+        "1",
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("2 image(s) written"));
+    assert!(out.join("0003_depth.png").is_file() && out.join("0008_depth.png").is_file());
+
+    // Without a prior folder the CSVs are not found: an error naming the images, unless --no-priors.
+    let run = uwdepth(&["infer", "--weights", s(&weights), "--images", s(&imgs), "--out", s(&out)]);
+    assert!(!run.status.success());
+    assert!(String::from_utf8_lossy(&run.stderr).contains("no prior file"));
+    let run = uwdepth(&["infer", "--weights", s(&weights), "--images", s(&imgs), "--out", s(&out), "--no-priors"]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+#[test]
+fn a_file_that_is_not_a_checkpoint_is_a_clear_error() {
+    let dir = scratch("badweights");
+    let bogus = dir.join("model.pth");
+    std::fs::write(&bogus, b"not a checkpoint").unwrap();
+    let image = examples_dir().join("rgb/0000.tiff");
+    let run = uwdepth(&["infer", "--weights", s(&bogus), "--image", s(&image), "--no-priors", "--out", s(&dir)]);
+    assert!(!run.status.success());
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(stderr.contains("model.pth") && stderr.contains("cannot read weights"), "{stderr}");
+}
