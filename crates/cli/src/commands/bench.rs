@@ -2,12 +2,18 @@
 
 use std::time::Instant;
 
-use anyhow::Result;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result};
 use clap::Subcommand;
 use uwdepth_core::SparsePoint;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_dense_priors::nearest::nearest_sites_brute_force;
+use uwdepth_data::index::read_index_csv;
+use uwdepth_data::{LoadOptions, load_sample};
 use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
+use uwdepth_model::io::batch_inputs;
+use uwdepth_model::{UdfNet, default_device};
 
 /// Arguments of `uwdepth bench`.
 #[derive(clap::Args, Debug)]
@@ -21,7 +27,7 @@ enum What {
     /// S1/S2 prior maps for 200 and 2000 random priors at 240x320 and 480x640 (single thread), beside the
     /// reference's K x H x W nearest-neighbour scan.
     PriorMaps {
-        /// Timed runs per case (after as many warm-up runs, capped at 5).
+        /// Timed runs per case (after min(iters, 5) warm-up runs).
         #[arg(long, default_value_t = 100)]
         iters: usize,
         /// Seed of the random prior locations.
@@ -31,17 +37,33 @@ enum What {
         #[arg(long)]
         no_baseline: bool,
     },
+    /// UDFNet forward latency (eval, no grad) at 480x640 on an example frame.
+    Model {
+        /// UDFNet weights (.pth or .safetensors).
+        #[arg(long, value_name = "FILE")]
+        weights: PathBuf,
+        /// CPU threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Timed forward passes (after 2 warm-up passes).
+        #[arg(long, default_value_t = 10)]
+        iters: usize,
+        /// Images per forward pass.
+        #[arg(long, default_value_t = 1)]
+        batch_size: usize,
+    },
 }
 
 pub fn run(args: &Args) -> Result<()> {
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
+        What::Model { weights, threads, iters, batch_size } => bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1)),
     }
 }
 
-/// Median and minimum wall time of `f` in milliseconds.
-fn time_ms(iters: usize, mut f: impl FnMut()) -> (f64, f64) {
-    for _ in 0..iters.min(5) {
+/// Median and minimum wall time of `f` in milliseconds over `iters` runs after `warmup` runs.
+fn time_ms(warmup: usize, iters: usize, mut f: impl FnMut()) -> (f64, f64) {
+    for _ in 0..warmup {
         f();
     }
     let mut times: Vec<f64> = (0..iters)
@@ -76,7 +98,7 @@ fn bench_prior_maps(iters: usize, seed: u64, baseline: bool) -> Result<()> {
             let config = PriorMapConfig { height, width, ..PriorMapConfig::default() };
             let points = random_points(k, height, width, seed);
             let mut result = Ok(());
-            let (ours, ours_min) = time_ms(iters, || {
+            let (ours, ours_min) = time_ms(iters.min(5), iters, || {
                 result = prior_maps(std::hint::black_box(&points), &config).map(|m| {
                     std::hint::black_box(m);
                 });
@@ -86,7 +108,7 @@ fn bench_prior_maps(iters: usize, seed: u64, baseline: bool) -> Result<()> {
                 let sites: Vec<(i64, i64)> =
                     points.iter().map(|p| (p.row.round_ties_even() as i64, p.col.round_ties_even() as i64)).collect();
                 // The scan is slow: a few runs suffice for a stable median.
-                let (scan, _) = time_ms(iters.min(5), || {
+                let (scan, _) = time_ms(1, iters.min(5), || {
                     std::hint::black_box(nearest_sites_brute_force(std::hint::black_box(&sites), height, width));
                 });
                 (format!("{scan:.2} ms"), format!("{:.0}x", scan / ours))
@@ -96,5 +118,43 @@ fn bench_prior_maps(iters: usize, seed: u64, baseline: bool) -> Result<()> {
             println!("| {height}x{width} | {k} | {ours:.3} ms ({ours_min:.3} ms) | {scan} | {ratio} |");
         }
     }
+    Ok(())
+}
+
+/// Untimed forward passes before the model is timed.
+const MODEL_WARMUP: usize = 2;
+
+/// The bundled example index, relative to the workspace root (the bench runs from there).
+const EXAMPLE_INDEX: &str = "examples/flsea/dataset.csv";
+
+fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize) -> Result<()> {
+    if let Some(n) = threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
+    }
+    let device = default_device();
+    let (model, _) = UdfNet::load(weights, &device)?;
+    let index = read_index_csv(Path::new(EXAMPLE_INDEX)).context("the model bench runs from the workspace root")?;
+    let sample = load_sample(&index.samples[0], 0, &LoadOptions::default())?;
+    let batch: Vec<_> = (0..batch_size).map(|_| (&sample.rgb, &sample.prior_maps)).collect();
+    let (rgb, prior) = batch_inputs(&batch, &device)?;
+    let mut result = Ok(());
+    let (median, min) = time_ms(MODEL_WARMUP, iters, || {
+        result = model.forward(rgb.clone(), prior.clone()).map(|out| {
+            // Reading the output back waits for the computation to finish.
+            std::hint::black_box(out.depth_m.into_data());
+        });
+    });
+    result?;
+    let threads = rayon::current_num_threads();
+    println!("| batch | threads | forward median | min | per image | FPS |");
+    println!("|---|---|---|---|---|---|");
+    let per_image = median / batch_size as f64;
+    println!(
+        "| {batch_size} | {threads} | {:.3} s | {:.3} s | {:.3} s | {:.2} |",
+        median / 1e3,
+        min / 1e3,
+        per_image / 1e3,
+        1e3 / per_image
+    );
     Ok(())
 }
