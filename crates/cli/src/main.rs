@@ -21,6 +21,8 @@ enum Command {
     Infer(commands::infer::Args),
     /// Build the dense prior maps (S1 nearest-prior depth, S2 proximity) of every frame, with heatmaps.
     PriorMaps(commands::prior_maps::Args),
+    /// Convert a UDFNet checkpoint (.pth or .safetensors) to safetensors with the authors' key names.
+    Convert(commands::convert::Args),
     /// Measure the speed of a component.
     Bench(commands::bench::Args),
 }
@@ -31,6 +33,7 @@ fn main() -> std::process::ExitCode {
         Command::Infer(args) => commands::infer::run(&args),
         Command::PriorMaps(args) => commands::prior_maps::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
+        Command::Convert(args) => commands::convert::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -116,3 +116,25 @@ fn a_file_that_is_not_a_checkpoint_is_a_clear_error() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(stderr.contains("model.pth") && stderr.contains("cannot read weights"), "{stderr}");
 }
+
+#[test]
+fn converted_checkpoint_gives_the_same_depth() {
+    let dir = scratch("convert");
+    let weights = reference_path("uw_1.pth");
+    let converted = dir.join("ckpt/udfnet.safetensors");
+    let run = uwdepth(&["convert", "--weights", s(&weights), "--out", s(&converted)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(dir.join("ckpt/udfnet.json").is_file());
+    let image = examples_dir().join("rgb/0008.tiff");
+    let priors = examples_dir().join("features/0008_features.csv");
+    let mut depths = Vec::new();
+    for (w, name) in [(&weights, "a"), (&converted, "b")] {
+        let out = dir.join(name);
+        let run =
+            uwdepth(&["infer", "--weights", s(w), "--image", s(&image), "--priors", s(&priors), "--out", s(&out)]);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+        depths.push(read_depth(&out.join("0008_depth.tif")).unwrap());
+    }
+    let max = depths[0].as_slice().iter().zip(depths[1].as_slice()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    assert!(max <= 1e-6, "{max:e}");
+}

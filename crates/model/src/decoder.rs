@@ -9,6 +9,7 @@ use burn::tensor::{Device, Tensor};
 
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
+use crate::export::Exporter;
 use crate::layers::{ConvSpec, conv2d_from};
 use crate::state_dict::StateDict;
 
@@ -85,6 +86,15 @@ const STAGES: [(usize, usize, usize); 6] =
     [(768, 320, 384), (384, 160, 384), (384, 64, 192), (192, 32, 96), (96, 24, 96), (96, 16, OUT_CHANNELS)];
 
 impl Decoder {
+    /// Writes `decoder.*`.
+    pub fn export(&self, ex: &mut Exporter) {
+        ex.conv("decoder.conv1x1", &self.conv1x1);
+        for (i, up) in self.up.iter().enumerate() {
+            ex.conv(&format!("decoder.up{i}.convA"), &up.conv_a);
+            ex.conv(&format!("decoder.up{i}.convB"), &up.conv_b);
+        }
+    }
+
     /// Loads `decoder.*`.
     pub fn from_state_dict(sd: &mut StateDict, device: &Device) -> Result<Self> {
         let conv1x1 =

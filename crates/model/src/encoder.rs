@@ -6,6 +6,7 @@ use burn::tensor::activation::relu6;
 use burn::tensor::{Device, Tensor};
 
 use crate::error::Result;
+use crate::export::Exporter;
 use crate::layers::{ConvSpec, conv_bn_folded};
 use crate::state_dict::StateDict;
 
@@ -44,6 +45,20 @@ pub struct InvertedResidual {
 }
 
 impl InvertedResidual {
+    fn export(&self, ex: &mut Exporter, prefix: &str) {
+        match &self.expand {
+            None => {
+                ex.conv_bn(&format!("{prefix}.conv.0.0"), &format!("{prefix}.conv.0.1"), &self.depthwise.conv);
+                ex.conv_bn(&format!("{prefix}.conv.1"), &format!("{prefix}.conv.2"), &self.project.conv);
+            }
+            Some(e) => {
+                ex.conv_bn(&format!("{prefix}.conv.0.0"), &format!("{prefix}.conv.0.1"), &e.conv);
+                ex.conv_bn(&format!("{prefix}.conv.1.0"), &format!("{prefix}.conv.1.1"), &self.depthwise.conv);
+                ex.conv_bn(&format!("{prefix}.conv.2"), &format!("{prefix}.conv.3"), &self.project.conv);
+            }
+        }
+    }
+
     /// # Shapes
     /// `[N, c_in, H, W]` → `[N, c_out, H/stride, W/stride]`
     fn forward(&self, x: Tensor<4>) -> Tensor<4> {
@@ -100,6 +115,16 @@ pub struct EncoderFeatures {
 }
 
 impl Encoder {
+    /// Writes `encoder.original_model.features.*` (BN as identity plus bias, see [`crate::export`]).
+    pub fn export(&self, ex: &mut Exporter) {
+        let p = "encoder.original_model.features";
+        ex.conv_bn(&format!("{p}.0.0"), &format!("{p}.0.1"), &self.stem.conv);
+        for (i, b) in self.blocks.iter().enumerate() {
+            b.export(ex, &format!("{p}.{}", i + 1));
+        }
+        ex.conv_bn(&format!("{p}.18.0"), &format!("{p}.18.1"), &self.head.conv);
+    }
+
     /// Loads `encoder.original_model.features.*`.
     pub fn from_state_dict(sd: &mut StateDict, device: &Device) -> Result<Self> {
         let p = "encoder.original_model.features";

@@ -15,6 +15,7 @@
 pub mod decoder;
 pub mod encoder;
 pub mod error;
+pub mod export;
 pub mod io;
 pub mod layers;
 pub mod mvit;

@@ -8,6 +8,7 @@ use burn::tensor::activation::{leaky_relu, softplus};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::{ModelError, Result};
+use crate::export::Exporter;
 use crate::layers::{ConvSpec, conv2d_from, linear_from, to_tensor};
 use crate::state_dict::StateDict;
 use crate::transformer::{EMBEDDING_DIM, TransformerEncoderLayer};
@@ -62,6 +63,19 @@ pub struct MiniVit {
 }
 
 impl MiniVit {
+    /// Writes `mViT.*`.
+    pub fn export(&self, ex: &mut Exporter) {
+        let p = "mViT.patch_transformer_encoder";
+        ex.conv(&format!("{p}.embedding_convPxP"), &self.embedding_conv);
+        ex.tensor(&format!("{p}.positional_encodings"), self.positional_encodings.val());
+        for (i, layer) in self.layers.iter().enumerate() {
+            layer.export(ex, &format!("{p}.transformer_encoder.layers.{i}"));
+        }
+        for (linear, idx) in self.mlp.iter().zip([0, 2, 4]) {
+            ex.linear(&format!("mViT.mlp.{idx}"), linear);
+        }
+    }
+
     /// Loads `mViT.*` for `n_bins` bins.
     pub fn from_state_dict(sd: &mut StateDict, n_bins: usize, device: &Device) -> Result<Self> {
         let e = EMBEDDING_DIM;

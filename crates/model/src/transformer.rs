@@ -7,6 +7,7 @@ use burn::tensor::activation::{relu, softmax};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::Result;
+use crate::export::Exporter;
 use crate::layers::{layer_norm_from, linear, linear_from};
 use crate::state_dict::StateDict;
 
@@ -30,6 +31,21 @@ pub struct TransformerEncoderLayer {
 }
 
 impl TransformerEncoderLayer {
+    /// Writes `prefix.*` in PyTorch layout (`in_proj` as `self_attn.in_proj_weight` / `in_proj_bias`).
+    pub fn export(&self, ex: &mut Exporter, prefix: &str) {
+        let mut qkv = Exporter::default();
+        qkv.linear("in_proj", &self.in_proj);
+        for (k, t) in qkv.floats() {
+            let name = if k.ends_with("weight") { "in_proj_weight" } else { "in_proj_bias" };
+            ex.put(format!("{prefix}.self_attn.{name}"), t.clone());
+        }
+        ex.linear(&format!("{prefix}.self_attn.out_proj"), &self.out_proj);
+        ex.linear(&format!("{prefix}.linear1"), &self.linear1);
+        ex.linear(&format!("{prefix}.linear2"), &self.linear2);
+        ex.layer_norm(&format!("{prefix}.norm1"), &self.norm1);
+        ex.layer_norm(&format!("{prefix}.norm2"), &self.norm2);
+    }
+
     /// Loads `prefix.{self_attn,linear1,linear2,norm1,norm2}.*`.
     pub fn from_state_dict(sd: &mut StateDict, prefix: &str, device: &Device) -> Result<Self> {
         let e = EMBEDDING_DIM;

@@ -9,6 +9,7 @@ use serde::{Deserialize, Serialize};
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
+use crate::export::{Exporter, config_path};
 use crate::layers::{ConvSpec, conv2d_from};
 use crate::mvit::{MiniVit, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
@@ -96,6 +97,28 @@ impl UdfNet {
     /// Loads a `.pth` (as `torch.save(model.state_dict())`) or `.safetensors` file.
     pub fn load(path: &std::path::Path, device: &Device) -> Result<(Self, LoadReport)> {
         Self::from_state_dict(StateDict::load(path)?, device)
+    }
+
+    /// All weights in the authors' state-dict layout (BatchNorm as identity plus bias).
+    pub fn exporter(&self) -> Exporter {
+        let mut ex = Exporter::default();
+        self.encoder.export(&mut ex);
+        self.decoder.export(&mut ex);
+        self.mvit.export(&mut ex);
+        ex.conv("conv_out.0", &self.conv_out);
+        ex
+    }
+
+    /// Saves a checkpoint: safetensors with the authors' keys (loadable by their PyTorch code with a strict
+    /// `load_state_dict`) and the config as JSON beside it ([`config_path`]). Both are written atomically.
+    pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        let config = serde_json::to_string_pretty(&self.config())
+            .map_err(|e| ModelError::Write { path: path.to_path_buf(), reason: e.to_string() })?;
+        let meta = [("format".to_string(), "pt".to_string()), ("uwdepth_config".to_string(), config.clone())];
+        self.exporter().write(path, meta.into_iter().collect())?;
+        let json = config_path(path);
+        uwdepth_core::io::atomic::write_bytes_atomic(&json, config.as_bytes())
+            .map_err(|e| ModelError::Write { path: json.clone(), reason: e.to_string() })
     }
 
     /// The configuration.

@@ -8,9 +8,9 @@ use anyhow::{Context, Result};
 use clap::Subcommand;
 use uwdepth_core::SparsePoint;
 use uwdepth_core::rng::SplitMix64;
-use uwdepth_dense_priors::nearest::nearest_sites_brute_force;
 use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{LoadOptions, load_sample};
+use uwdepth_dense_priors::nearest::nearest_sites_brute_force;
 use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_model::io::batch_inputs;
 use uwdepth_model::{UdfNet, default_device};
@@ -57,7 +57,9 @@ enum What {
 pub fn run(args: &Args) -> Result<()> {
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
-        What::Model { weights, threads, iters, batch_size } => bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1)),
+        What::Model { weights, threads, iters, batch_size } => {
+            bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1))
+        }
     }
 }
 

@@ -1,0 +1,59 @@
+//! Export → import round trip: our safetensors has exactly the keys, shapes and dtypes of the authors'
+//! `state_dict` (so their strict `load_state_dict` accepts it), a config JSON beside it, and reloads to the same
+//! predictions.
+#![allow(clippy::unwrap_used)]
+
+use std::collections::BTreeMap;
+
+use burn::tensor::{Tensor, TensorData};
+use uwdepth_model::{UdfNet, UdfNetConfig, default_device};
+use uwdepth_testkit::{Fixture, reference_path};
+
+fn input(fx: &Fixture, key: &str) -> Tensor<4> {
+    let t = fx.tensor(key);
+    Tensor::from_data(TensorData::new(t.f32(), t.shape.clone()), &default_device())
+}
+
+#[test]
+fn export_has_the_reference_layout_and_reloads_identically() {
+    let device = default_device();
+    let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
+    let dir = std::env::temp_dir().join(format!("uwdepth-export-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let path = dir.join("udfnet.safetensors");
+    model.save(&path).unwrap();
+
+    // Same keys, shapes and dtypes as the authors' torch.save(state_dict).
+    let reference = pytorch_reader::PytorchReader::new(reference_path("uw_1.pth")).unwrap();
+    let want: BTreeMap<String, (Vec<usize>, bool)> = reference
+        .tensors()
+        .iter()
+        .map(|(k, t)| (k.clone(), (t.shape().to_vec(), t.dtype() == pytorch_reader::DType::I64)))
+        .collect();
+    let bytes = std::fs::read(&path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    let got: BTreeMap<String, (Vec<usize>, bool)> = st
+        .tensors()
+        .into_iter()
+        .map(|(k, v)| (k, (v.shape().to_vec(), v.dtype() == safetensors::Dtype::I64)))
+        .collect();
+    assert_eq!(got.len(), 399);
+    assert_eq!(got, want);
+
+    let config: UdfNetConfig =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("udfnet.json")).unwrap()).unwrap();
+    assert_eq!(config, UdfNetConfig { n_bins: 80 });
+
+    let (reloaded, report) = UdfNet::load(&path, &device).unwrap();
+    assert!(report.unexpected.is_empty());
+    let fx = Fixture::load("uw_1.safetensors");
+    let a = model.forward(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
+    let b = reloaded.forward(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
+    let (a, b) =
+        (a.depth_m.into_data().try_into_vec::<f32>().unwrap(), b.depth_m.into_data().try_into_vec::<f32>().unwrap());
+    let max = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(max <= 1e-6, "reloaded prediction differs by {max:e}");
+    let want_pred = fx.tensor("prediction").f32();
+    let max_ref = b.iter().zip(&want_pred).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    assert!(max_ref <= 1e-5, "reloaded prediction is {max_ref:e} from the reference");
+}
