@@ -3,11 +3,12 @@
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu6;
+use burn::tensor::module::{batch_norm, batch_norm_train};
 use burn::tensor::{Device, Tensor};
 
 use crate::error::Result;
 use crate::export::Exporter;
-use crate::layers::{ConvSpec, conv_bn_folded};
+use crate::layers::{BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv2d_no_bias_from};
 use crate::state_dict::StateDict;
 
 /// torchvision's inverted-residual settings `(expansion t, channels c, repeats n, first stride s)`.
@@ -20,17 +21,85 @@ pub const LAST_CHANNELS: usize = 1280;
 /// The `feats` indices the decoder uses (spec §1.2: outputs of torchvision blocks 1, 3, 5, 8, 14, 17, 18).
 pub const SKIP_INDICES: [usize; 7] = [2, 4, 6, 9, 15, 18, 19];
 
-/// A convolution (BN folded) with an optional ReLU6.
+/// Batch statistics of one BatchNorm in a train-mode forward pass.
+#[derive(Clone, Debug)]
+pub struct BatchStats {
+    /// Batch mean per channel.
+    pub mean: Tensor<1>,
+    /// Biased batch variance per channel.
+    pub variance: Tensor<1>,
+    /// Values per channel (N·H·W), for the unbiased running variance.
+    pub count: usize,
+}
+
+/// A convolution followed by BatchNorm and an optional ReLU6. In inference form the BatchNorm is folded into the
+/// convolution (`bn` is `None`); in training form it is kept.
 #[derive(Module, Debug)]
 pub struct ConvAct {
     conv: Conv2d,
+    bn: Option<BatchNorm2d>,
     relu6: bool,
 }
 
 impl ConvAct {
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    /// Loads `conv_prefix` + `bn_prefix`, folded or not.
+    fn load(
+        sd: &mut StateDict,
+        conv: &str,
+        bn: &str,
+        spec: ConvSpec,
+        relu6: bool,
+        fold: bool,
+        device: &Device,
+    ) -> Result<Self> {
+        if fold {
+            Ok(Self { conv: conv_bn_folded(sd, conv, bn, spec, device)?, bn: None, relu6 })
+        } else {
+            let c = spec.c_out;
+            Ok(Self {
+                conv: conv2d_no_bias_from(sd, conv, spec, device)?,
+                bn: Some(batch_norm_from(sd, bn, c, device)?),
+                relu6,
+            })
+        }
+    }
+
+    /// With `stats`, BatchNorm uses the batch statistics (train mode) and records them; without, the running ones.
+    fn forward(&self, x: Tensor<4>, stats: Option<&mut Vec<BatchStats>>) -> Tensor<4> {
         let y = self.conv.forward(x);
+        let y = match (&self.bn, stats) {
+            (None, _) => y,
+            (Some(bn), None) => {
+                batch_norm(y, bn.weight.val(), bn.bias.val(), bn.running_mean.val(), bn.running_var.val(), BN_EPS)
+            }
+            (Some(bn), Some(stats)) => {
+                let [n, _, h, w] = y.dims();
+                let out = batch_norm_train(y, bn.weight.val(), bn.bias.val(), BN_EPS);
+                stats.push(BatchStats { mean: out.mean, variance: out.variance, count: n * h * w });
+                out.output
+            }
+        };
         if self.relu6 { relu6(y) } else { y }
+    }
+
+    /// `running = (1 - momentum)·running + momentum·batch` with the unbiased batch variance, as PyTorch does.
+    fn update_running_stats(&mut self, stats: &mut std::slice::Iter<'_, BatchStats>, momentum: f64) {
+        let (Some(bn), Some(s)) = (self.bn.as_mut(), stats.next()) else { return };
+        let unbias = s.count as f64 / (s.count.max(2) - 1) as f64;
+        let mean = bn.running_mean.val().mul_scalar(1.0 - momentum) + s.mean.clone().mul_scalar(momentum);
+        let var = bn.running_var.val().mul_scalar(1.0 - momentum) + s.variance.clone().mul_scalar(momentum * unbias);
+        bn.running_mean = burn::module::Param::from_tensor(mean);
+        bn.running_var = burn::module::Param::from_tensor(var);
+    }
+
+    fn export(&self, ex: &mut Exporter, conv: &str, bn: &str) {
+        match &self.bn {
+            None => ex.conv_bn(conv, bn, &self.conv),
+            Some(b) => {
+                ex.tensor(&format!("{conv}.weight"), self.conv.weight.val());
+                ex.batch_norm(bn, b);
+            }
+        }
     }
 }
 
@@ -48,37 +117,43 @@ impl InvertedResidual {
     fn export(&self, ex: &mut Exporter, prefix: &str) {
         match &self.expand {
             None => {
-                ex.conv_bn(&format!("{prefix}.conv.0.0"), &format!("{prefix}.conv.0.1"), &self.depthwise.conv);
-                ex.conv_bn(&format!("{prefix}.conv.1"), &format!("{prefix}.conv.2"), &self.project.conv);
+                self.depthwise.export(ex, &format!("{prefix}.conv.0.0"), &format!("{prefix}.conv.0.1"));
+                self.project.export(ex, &format!("{prefix}.conv.1"), &format!("{prefix}.conv.2"));
             }
             Some(e) => {
-                ex.conv_bn(&format!("{prefix}.conv.0.0"), &format!("{prefix}.conv.0.1"), &e.conv);
-                ex.conv_bn(&format!("{prefix}.conv.1.0"), &format!("{prefix}.conv.1.1"), &self.depthwise.conv);
-                ex.conv_bn(&format!("{prefix}.conv.2"), &format!("{prefix}.conv.3"), &self.project.conv);
+                e.export(ex, &format!("{prefix}.conv.0.0"), &format!("{prefix}.conv.0.1"));
+                self.depthwise.export(ex, &format!("{prefix}.conv.1.0"), &format!("{prefix}.conv.1.1"));
+                self.project.export(ex, &format!("{prefix}.conv.2"), &format!("{prefix}.conv.3"));
             }
         }
     }
 
     /// # Shapes
     /// `[N, c_in, H, W]` → `[N, c_out, H/stride, W/stride]`
-    fn forward(&self, x: Tensor<4>) -> Tensor<4> {
+    fn forward(&self, x: Tensor<4>, mut stats: Option<&mut Vec<BatchStats>>) -> Tensor<4> {
         let h = match &self.expand {
-            Some(e) => e.forward(x.clone()),
+            Some(e) => e.forward(x.clone(), stats.as_deref_mut()),
             None => x.clone(),
         };
-        let y = self.project.forward(self.depthwise.forward(h));
+        let h = self.depthwise.forward(h, stats.as_deref_mut());
+        let y = self.project.forward(h, stats);
         if self.residual { y + x } else { y }
+    }
+
+    fn convs_mut(&mut self) -> impl Iterator<Item = &mut ConvAct> {
+        self.expand.iter_mut().chain([&mut self.depthwise, &mut self.project])
     }
 
     fn from_state_dict(
         sd: &mut StateDict,
         prefix: &str,
         (c_in, c_out, t, stride): (usize, usize, usize, usize),
+        fold: bool,
         device: &Device,
     ) -> Result<Self> {
         let hidden = c_in * t;
         let conv_act = |sd: &mut StateDict, conv: &str, bn: &str, spec: ConvSpec, relu6: bool| -> Result<ConvAct> {
-            Ok(ConvAct { conv: conv_bn_folded(sd, conv, bn, spec, device)?, relu6 })
+            ConvAct::load(sd, conv, bn, spec, relu6, fold, device)
         };
         let dw = ConvSpec { c_in: hidden, c_out: hidden, kernel: 3, stride, padding: 1, groups: hidden };
         let (expand, depthwise, project) = if t == 1 {
@@ -115,59 +190,63 @@ pub struct EncoderFeatures {
 }
 
 impl Encoder {
-    /// Writes `encoder.original_model.features.*` (BN as identity plus bias, see [`crate::export`]).
+    /// Writes `encoder.original_model.features.*` (folded BN as identity plus bias, see [`crate::export`]).
     pub fn export(&self, ex: &mut Exporter) {
         let p = "encoder.original_model.features";
-        ex.conv_bn(&format!("{p}.0.0"), &format!("{p}.0.1"), &self.stem.conv);
+        self.stem.export(ex, &format!("{p}.0.0"), &format!("{p}.0.1"));
         for (i, b) in self.blocks.iter().enumerate() {
             b.export(ex, &format!("{p}.{}", i + 1));
         }
-        ex.conv_bn(&format!("{p}.18.0"), &format!("{p}.18.1"), &self.head.conv);
+        self.head.export(ex, &format!("{p}.18.0"), &format!("{p}.18.1"));
     }
 
-    /// Loads `encoder.original_model.features.*`.
-    pub fn from_state_dict(sd: &mut StateDict, device: &Device) -> Result<Self> {
+    /// Applies the batch statistics of a train-mode pass ([`forward`](Self::forward) with `stats`) to the running
+    /// statistics, in forward order.
+    pub fn update_running_stats(&mut self, stats: &[BatchStats], momentum: f64) {
+        let mut it = stats.iter();
+        self.stem.update_running_stats(&mut it, momentum);
+        for block in &mut self.blocks {
+            for conv in block.convs_mut() {
+                conv.update_running_stats(&mut it, momentum);
+            }
+        }
+        self.head.update_running_stats(&mut it, momentum);
+    }
+
+    /// Loads `encoder.original_model.features.*`, with BatchNorm folded (`fold`, inference) or kept (training).
+    pub fn from_state_dict(sd: &mut StateDict, fold: bool, device: &Device) -> Result<Self> {
         let p = "encoder.original_model.features";
         let stem_spec = ConvSpec { c_in: 3, c_out: STEM_CHANNELS, kernel: 3, stride: 2, padding: 1, groups: 1 };
-        let stem = ConvAct {
-            conv: conv_bn_folded(sd, &format!("{p}.0.0"), &format!("{p}.0.1"), stem_spec, device)?,
-            relu6: true,
-        };
+        let stem = ConvAct::load(sd, &format!("{p}.0.0"), &format!("{p}.0.1"), stem_spec, true, fold, device)?;
         let mut blocks = Vec::new();
         let mut c_in = STEM_CHANNELS;
         for (t, c, n, s) in IR_SETTINGS {
             for i in 0..n {
-                let idx = blocks.len() + 1;
+                let prefix = format!("{p}.{}", blocks.len() + 1);
                 let stride = if i == 0 { s } else { 1 };
-                blocks.push(InvertedResidual::from_state_dict(
-                    sd,
-                    &format!("{p}.{idx}"),
-                    (c_in, c, t, stride),
-                    device,
-                )?);
+                blocks.push(InvertedResidual::from_state_dict(sd, &prefix, (c_in, c, t, stride), fold, device)?);
                 c_in = c;
             }
         }
         let head_spec = ConvSpec::new(c_in, LAST_CHANNELS, 1, 0);
-        let head = ConvAct {
-            conv: conv_bn_folded(sd, &format!("{p}.18.0"), &format!("{p}.18.1"), head_spec, device)?,
-            relu6: true,
-        };
+        let head = ConvAct::load(sd, &format!("{p}.18.0"), &format!("{p}.18.1"), head_spec, true, fold, device)?;
         Ok(Self { stem, blocks, head })
     }
 
     /// # Shapes
     /// `[N, 3, H, W]` → skips at 1/2 (16 ch), 1/4 (24), 1/8 (32), 1/16 (64), 1/32 (160), 1/32 (320), 1/32 (1280)
-    pub fn forward(&self, rgb: Tensor<4>) -> EncoderFeatures {
+    ///
+    /// With `stats`, BatchNorm runs in train mode (batch statistics, recorded in forward order).
+    pub fn forward(&self, rgb: Tensor<4>, mut stats: Option<&mut Vec<BatchStats>>) -> EncoderFeatures {
         let mut feats: Vec<Tensor<4>> = Vec::with_capacity(SKIP_INDICES.len());
-        let mut x = self.stem.forward(rgb); // feats[1]
+        let mut x = self.stem.forward(rgb, stats.as_deref_mut()); // feats[1]
         for (i, block) in self.blocks.iter().enumerate() {
-            x = block.forward(x); // feats[i + 2]
+            x = block.forward(x, stats.as_deref_mut()); // feats[i + 2]
             if SKIP_INDICES.contains(&(i + 2)) {
                 feats.push(x.clone());
             }
         }
-        feats.push(self.head.forward(x)); // feats[19]
+        feats.push(self.head.forward(x, stats)); // feats[19]
         match <[Tensor<4>; 7]>::try_from(feats) {
             Ok(skips) => EncoderFeatures { skips },
             // Six block outputs are in SKIP_INDICES (2..=18) and the head adds feats[19]: always seven.

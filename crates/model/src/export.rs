@@ -63,6 +63,15 @@ impl Exporter {
         self.counters.push(format!("{bn_prefix}.num_batches_tracked"));
     }
 
+    /// An unfolded BatchNorm2d's parameters and running statistics.
+    pub fn batch_norm(&mut self, prefix: &str, bn: &crate::layers::BatchNorm2d) {
+        self.put(format!("{prefix}.weight"), values(bn.weight.val()));
+        self.put(format!("{prefix}.bias"), values(bn.bias.val()));
+        self.put(format!("{prefix}.running_mean"), values(bn.running_mean.val()));
+        self.put(format!("{prefix}.running_var"), values(bn.running_var.val()));
+        self.counters.push(format!("{prefix}.num_batches_tracked"));
+    }
+
     /// A Linear as PyTorch `[out, in]` weight and bias.
     pub fn linear(&mut self, prefix: &str, linear: &Linear) {
         let w = values(linear.weight.val()); // [in, out]

@@ -1,6 +1,6 @@
 //! Building burn layers from state-dict tensors (PyTorch layout → burn layout).
 
-use burn::module::Param;
+use burn::module::{Module, Param};
 use burn::nn::conv::Conv2d;
 use burn::nn::{LayerNorm, LayerNormConfig, Linear, PaddingConfig2d};
 use burn::tensor::{Device, Tensor, TensorData};
@@ -125,4 +125,45 @@ pub fn layer_norm_from(sd: &mut StateDict, prefix: &str, d: usize, device: &Devi
     ln.gamma = Param::from_tensor(to_tensor(gamma, device));
     ln.beta = Some(Param::from_tensor(to_tensor(beta, device)));
     Ok(ln)
+}
+
+/// BatchNorm2d parameters and running statistics, kept unfolded for training.
+#[derive(Module, Debug)]
+pub struct BatchNorm2d {
+    /// γ.
+    pub weight: Param<Tensor<1>>,
+    /// β.
+    pub bias: Param<Tensor<1>>,
+    /// Running mean.
+    pub running_mean: Param<Tensor<1>>,
+    /// Running (unbiased) variance.
+    pub running_var: Param<Tensor<1>>,
+}
+
+/// `prefix.{weight,bias,running_mean,running_var}` of a BatchNorm2d with `c` channels.
+pub fn batch_norm_from(sd: &mut StateDict, prefix: &str, c: usize, device: &Device) -> Result<BatchNorm2d> {
+    let mut get = |name: &str| -> Result<Param<Tensor<1>>> {
+        Ok(Param::from_tensor(to_tensor(sd.require(&format!("{prefix}.{name}"), &[c])?, device)))
+    };
+    Ok(BatchNorm2d {
+        weight: get("weight")?,
+        bias: get("bias")?,
+        running_mean: get("running_mean")?,
+        running_var: get("running_var")?,
+    })
+}
+
+/// A bias-free convolution `prefix.weight`.
+pub fn conv2d_no_bias_from(sd: &mut StateDict, prefix: &str, spec: ConvSpec, device: &Device) -> Result<Conv2d> {
+    let weight = sd.require(&format!("{prefix}.weight"), &spec.weight_shape())?;
+    let p = spec.padding;
+    Ok(Conv2d {
+        weight: Param::from_tensor(to_tensor(weight, device)),
+        bias: None,
+        stride: [spec.stride; 2],
+        kernel_size: [spec.kernel; 2],
+        dilation: [1, 1],
+        groups: spec.groups,
+        padding: PaddingConfig2d::Explicit(p, p, p, p),
+    })
 }

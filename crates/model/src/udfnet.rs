@@ -7,7 +7,7 @@ use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
-use crate::encoder::{Encoder, EncoderFeatures};
+use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, config_path};
 use crate::layers::{ConvSpec, conv2d_from};
@@ -76,9 +76,20 @@ pub struct UdfNet {
 }
 
 impl UdfNet {
-    /// Builds the network from a state dict in the authors' key layout (spec §1.7). `n_bins` is read from
-    /// `conv_out.0.weight`. Missing keys and wrong shapes are errors; unused keys are reported.
-    pub fn from_state_dict(mut sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
+    /// Builds the network for inference from a state dict in the authors' key layout (spec §1.7), with
+    /// BatchNorm folded into the convolutions. `n_bins` is read from `conv_out.0.weight`. Missing keys and wrong
+    /// shapes are errors; unused keys are reported.
+    pub fn from_state_dict(sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
+        Self::build(sd, true, device)
+    }
+
+    /// Like [`from_state_dict`](Self::from_state_dict) but keeps BatchNorm unfolded, for training
+    /// ([`forward_train`](Self::forward_train)).
+    pub fn from_state_dict_for_training(sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
+        Self::build(sd, false, device)
+    }
+
+    fn build(mut sd: StateDict, fold: bool, device: &Device) -> Result<(Self, LoadReport)> {
         let n_bins = match sd.shape("conv_out.0.weight") {
             Some(&[bins, c, 1, 1]) if c == EMBEDDING_DIM && bins > 0 => bins,
             Some(s) => {
@@ -86,7 +97,7 @@ impl UdfNet {
             }
             None => return Err(sd.architecture("no conv_out.0.weight (is this a UDFNet state_dict?)".into())),
         };
-        let encoder = Encoder::from_state_dict(&mut sd, device)?;
+        let encoder = Encoder::from_state_dict(&mut sd, fold, device)?;
         let decoder = Decoder::from_state_dict(&mut sd, device)?;
         let mvit = MiniVit::from_state_dict(&mut sd, n_bins, device)?;
         let conv_out = conv2d_from(&mut sd, "conv_out.0", ConvSpec::new(EMBEDDING_DIM, n_bins, 1, 0), device)?;
@@ -121,6 +132,11 @@ impl UdfNet {
             .map_err(|e| ModelError::Write { path: json.clone(), reason: e.to_string() })
     }
 
+    /// Loads a checkpoint for training (BatchNorm kept unfolded).
+    pub fn load_for_training(path: &std::path::Path, device: &Device) -> Result<(Self, LoadReport)> {
+        Self::from_state_dict_for_training(StateDict::load(path)?, device)
+    }
+
     /// The configuration.
     pub fn config(&self) -> UdfNetConfig {
         UdfNetConfig { n_bins: self.n_bins }
@@ -144,17 +160,36 @@ impl UdfNet {
     /// rgb `[N, 3, H, W]` in [0, 1], prior `[N, 2, H/2, W/2]` (S1 metres, S2) → depth `[N, 1, H/2, W/2]`
     pub fn forward(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, false).output)
+        Ok(self.run(rgb, prior, false, None).output)
+    }
+
+    /// Train-mode forward pass: BatchNorm normalises with the batch statistics, which are returned for
+    /// [`update_running_stats`](Self::update_running_stats). Needs a model built with
+    /// [`from_state_dict_for_training`](Self::from_state_dict_for_training). Dropout is not applied (p = 0, as the
+    /// reference's one-step fixture uses).
+    pub fn forward_train(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<(UdfNetOutput, Vec<BatchStats>)> {
+        Self::check_inputs(rgb.dims(), prior.dims())?;
+        let mut stats = Vec::new();
+        let trace = self.run(rgb, prior, false, Some(&mut stats));
+        if stats.is_empty() {
+            return Err(ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into()));
+        }
+        Ok((trace.output, stats))
+    }
+
+    /// Updates the BatchNorm running statistics from a train-mode pass (PyTorch momentum, default 0.1).
+    pub fn update_running_stats(&mut self, stats: &[BatchStats], momentum: f64) {
+        self.encoder.update_running_stats(stats, momentum);
     }
 
     /// [`forward`](Self::forward) keeping every intermediate.
     pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, true))
+        Ok(self.run(rgb, prior, true, None))
     }
 
-    fn run(&self, rgb: Tensor<4>, prior: Tensor<4>, keep: bool) -> UdfNetTrace {
-        let encoder = self.encoder.forward(rgb);
+    fn run(&self, rgb: Tensor<4>, prior: Tensor<4>, keep: bool, stats: Option<&mut Vec<BatchStats>>) -> UdfNetTrace {
+        let encoder = self.encoder.forward(rgb, stats);
         let mut dec_trace = DecoderTrace { conv1x1: prior.clone(), up: Vec::new() };
         let decoder_out = self.decoder.forward(&encoder, prior.clone(), keep.then_some(&mut dec_trace)); // [N, 46, h, w]
         let x = Tensor::cat(vec![decoder_out.clone(), prior], 1); // [N, 48, h, w]
