@@ -109,9 +109,11 @@ impl MiniVit {
         Ok(patches)
     }
 
+    /// `dropout_p` is the transformer's dropout (0 in eval mode).
+    ///
     /// # Shapes
     /// `[N, 48, H, W]` → max_depth `[N, 1]`, widths `[N, n_bins]`, RAM `[N, 48, H, W]`
-    pub fn forward(&self, x: Tensor<4>, mut trace: Option<&mut MvitTrace>) -> MvitOutput {
+    pub fn forward(&self, x: Tensor<4>, mut trace: Option<&mut MvitTrace>, dropout_p: f64) -> MvitOutput {
         let [n, c, h, w] = x.dims();
         let emb = self.embedding_conv.forward(x.clone()); // [N, 48, h/16, w/16]
         let [_, e, ph, pw] = emb.dims();
@@ -125,7 +127,7 @@ impl MiniVit {
             t.tokens_in = Some(tokens.clone());
         }
         for layer in &self.layers {
-            tokens = layer.forward(tokens);
+            tokens = layer.forward(tokens, dropout_p);
             if let Some(t) = trace.as_deref_mut() {
                 t.layer_out.push(tokens.clone());
             }

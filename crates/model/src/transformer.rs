@@ -4,7 +4,7 @@
 use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::{relu, softmax};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Distribution, Tensor};
 
 use crate::error::Result;
 use crate::export::Exporter;
@@ -17,6 +17,18 @@ pub const EMBEDDING_DIM: usize = 48;
 pub const NUM_HEADS: usize = 4;
 /// Hidden width of the feed-forward block.
 pub const FEEDFORWARD_DIM: usize = 1024;
+/// `nn.TransformerEncoderLayer`'s dropout probability in train mode.
+pub const TRAIN_DROPOUT: f64 = 0.1;
+
+/// Inverted dropout: zero each value with probability `p` and scale the rest by `1 / (1 - p)`; identity at `p = 0`.
+pub fn dropout<const D: usize>(x: Tensor<D>, p: f64) -> Tensor<D> {
+    if p <= 0.0 {
+        return x;
+    }
+    let keep = 1.0 - p;
+    let mask = x.random_like(Distribution::Bernoulli(keep));
+    (x * mask).mul_scalar(1.0 / keep)
+}
 
 /// One post-norm encoder layer. Field names follow the PyTorch keys (`self_attn.in_proj_*` is one Linear
 /// producing q, k and v stacked).
@@ -61,16 +73,21 @@ impl TransformerEncoderLayer {
         })
     }
 
+    /// `dropout_p` is applied where PyTorch applies it in train mode (attention weights, after attention, inside
+    /// the FFN, after the FFN); 0 in eval mode.
+    ///
     /// # Shapes
     /// `[N, S, E]` → `[N, S, E]` (batch-first here; the reference's sequence-first layout only transposes the same
     /// computation)
-    pub fn forward(&self, x: Tensor<3>) -> Tensor<3> {
-        let x = self.norm1.forward(x.clone() + self.self_attention(x));
-        let ff = self.linear2.forward(relu(self.linear1.forward(x.clone())));
+    pub fn forward(&self, x: Tensor<3>, dropout_p: f64) -> Tensor<3> {
+        let attn = dropout(self.self_attention(x.clone(), dropout_p), dropout_p);
+        let x = self.norm1.forward(x + attn);
+        let hidden = dropout(relu(self.linear1.forward(x.clone())), dropout_p);
+        let ff = dropout(self.linear2.forward(hidden), dropout_p);
         self.norm2.forward(x + ff)
     }
 
-    fn self_attention(&self, x: Tensor<3>) -> Tensor<3> {
+    fn self_attention(&self, x: Tensor<3>, dropout_p: f64) -> Tensor<3> {
         let [n, s, e] = x.dims();
         let head_dim = e / NUM_HEADS;
         let qkv = self.in_proj.forward(x); // [N, S, 3E]
@@ -83,7 +100,7 @@ impl TransformerEncoderLayer {
         let (q, k, v) = (heads(0), heads(1), heads(2));
         let scale = 1.0 / (head_dim as f64).sqrt();
         let scores = q.matmul(k.swap_dims(2, 3)).mul_scalar(scale); // [N, heads, S, S]
-        let context = softmax(scores, 3).matmul(v); // [N, heads, S, head_dim]
+        let context = dropout(softmax(scores, 3), dropout_p).matmul(v); // [N, heads, S, head_dim]
         self.out_proj.forward(context.swap_dims(1, 2).reshape([n, s, e]))
     }
 }

@@ -160,17 +160,26 @@ impl UdfNet {
     /// rgb `[N, 3, H, W]` in [0, 1], prior `[N, 2, H/2, W/2]` (S1 metres, S2) → depth `[N, 1, H/2, W/2]`
     pub fn forward(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, false, None).output)
+        Ok(self.run(rgb, prior, false, None, 0.0).output)
     }
 
     /// Train-mode forward pass: BatchNorm normalises with the batch statistics, which are returned for
     /// [`update_running_stats`](Self::update_running_stats). Needs a model built with
-    /// [`from_state_dict_for_training`](Self::from_state_dict_for_training). Dropout is not applied (p = 0, as the
-    /// reference's one-step fixture uses).
-    pub fn forward_train(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<(UdfNetOutput, Vec<BatchStats>)> {
+    /// [`from_state_dict_for_training`](Self::from_state_dict_for_training). `dropout_p` is the transformer's
+    /// dropout ([`TRAIN_DROPOUT`](crate::transformer::TRAIN_DROPOUT) = 0.1 in the reference's training; the
+    /// one-step fixture uses 0).
+    pub fn forward_train(
+        &self,
+        rgb: Tensor<4>,
+        prior: Tensor<4>,
+        dropout_p: f64,
+    ) -> Result<(UdfNetOutput, Vec<BatchStats>)> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
+        if !(0.0..1.0).contains(&dropout_p) {
+            return Err(ModelError::Input(format!("dropout probability {dropout_p} is not in [0, 1)")));
+        }
         let mut stats = Vec::new();
-        let trace = self.run(rgb, prior, false, Some(&mut stats));
+        let trace = self.run(rgb, prior, false, Some(&mut stats), dropout_p);
         if stats.is_empty() {
             return Err(ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into()));
         }
@@ -185,16 +194,23 @@ impl UdfNet {
     /// [`forward`](Self::forward) keeping every intermediate.
     pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, true, None))
+        Ok(self.run(rgb, prior, true, None, 0.0))
     }
 
-    fn run(&self, rgb: Tensor<4>, prior: Tensor<4>, keep: bool, stats: Option<&mut Vec<BatchStats>>) -> UdfNetTrace {
+    fn run(
+        &self,
+        rgb: Tensor<4>,
+        prior: Tensor<4>,
+        keep: bool,
+        stats: Option<&mut Vec<BatchStats>>,
+        dropout_p: f64,
+    ) -> UdfNetTrace {
         let encoder = self.encoder.forward(rgb, stats);
         let mut dec_trace = DecoderTrace { conv1x1: prior.clone(), up: Vec::new() };
         let decoder_out = self.decoder.forward(&encoder, prior.clone(), keep.then_some(&mut dec_trace)); // [N, 46, h, w]
         let x = Tensor::cat(vec![decoder_out.clone(), prior], 1); // [N, 48, h, w]
         let mut mvit_trace = MvitTrace::default();
-        let bins = self.mvit.forward(x, keep.then_some(&mut mvit_trace));
+        let bins = self.mvit.forward(x, keep.then_some(&mut mvit_trace), dropout_p);
         let [n, _] = bins.widths.dims();
         let device = bins.widths.device();
         let zeros = Tensor::<2>::zeros([n, 1], &device);

@@ -24,7 +24,7 @@ fn train_mode_batch_norm_matches_the_reference_step() {
     let fx = Fixture::load("train_step.safetensors");
     let device = default_device();
     let (mut model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &device).unwrap();
-    let (out, stats) = model.forward_train(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
+    let (out, stats) = model.forward_train(input(&fx, "rgb"), input(&fx, "prior"), 0.0).unwrap();
     assert_eq!(stats.len(), 52);
     let pred = max_diff(out.depth_m, &fx.tensor("train_prediction").f32());
     let edges = max_diff(out.bin_edges_m, &fx.tensor("train_bin_edges").f32());
@@ -53,5 +53,12 @@ fn unfolded_eval_equals_folded_inference() {
     let a = max_diff(folded.forward(input(&fx, "rgb"), input(&fx, "prior")).unwrap().depth_m, &want);
     let b = max_diff(unfolded.forward(input(&fx, "rgb"), input(&fx, "prior")).unwrap().depth_m, &want);
     assert!(a <= 1e-5 && b <= 1e-5, "folded {a:e}, unfolded {b:e}");
-    assert!(folded.forward_train(input(&fx, "rgb"), input(&fx, "prior")).is_err());
+    assert!(folded.forward_train(input(&fx, "rgb"), input(&fx, "prior"), 0.0).is_err());
+    // Train-mode dropout changes the output but keeps it finite; an invalid probability is an error.
+    let (with_dropout, _) = unfolded.forward_train(input(&fx, "rgb"), input(&fx, "prior"), 0.5).unwrap();
+    let (without, _) = unfolded.forward_train(input(&fx, "rgb"), input(&fx, "prior"), 0.0).unwrap();
+    let a = with_dropout.depth_m.into_data().try_into_vec::<f32>().unwrap();
+    let b = without.depth_m.into_data().try_into_vec::<f32>().unwrap();
+    assert!(a.iter().all(|v| v.is_finite()) && a != b);
+    assert!(unfolded.forward_train(input(&fx, "rgb"), input(&fx, "prior"), 1.0).is_err());
 }
