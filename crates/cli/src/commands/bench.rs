@@ -51,14 +51,17 @@ enum What {
         /// Images per forward pass.
         #[arg(long, default_value_t = 1)]
         batch_size: usize,
+        /// Keep BatchNorm as separate layers (the training form) instead of folding it into the convolutions.
+        #[arg(long)]
+        unfolded: bool,
     },
 }
 
 pub fn run(args: &Args) -> Result<()> {
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
-        What::Model { weights, threads, iters, batch_size } => {
-            bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1))
+        What::Model { weights, threads, iters, batch_size, unfolded } => {
+            bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1), *unfolded)
         }
     }
 }
@@ -129,12 +132,13 @@ const MODEL_WARMUP: usize = 2;
 /// The bundled example index, relative to the workspace root (the bench runs from there).
 const EXAMPLE_INDEX: &str = "examples/flsea/dataset.csv";
 
-fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize) -> Result<()> {
+fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize, unfolded: bool) -> Result<()> {
     if let Some(n) = threads {
         rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
     }
     let device = default_device();
-    let (model, _) = UdfNet::load(weights, &device)?;
+    let (model, _) =
+        if unfolded { UdfNet::load_for_training(weights, &device)? } else { UdfNet::load(weights, &device)? };
     let index = read_index_csv(Path::new(EXAMPLE_INDEX)).context("the model bench runs from the workspace root")?;
     let sample = load_sample(&index.samples[0], 0, &LoadOptions::default())?;
     let batch: Vec<_> = (0..batch_size).map(|_| (&sample.rgb, &sample.prior_maps)).collect();
