@@ -2,29 +2,15 @@
 //! prediction; a folder run writes every output; missing priors are an error unless --no-priors.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+
+use common::{s, scratch, uwdepth};
 
 use uwdepth_core::SparsePoint;
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::prior_csv::write_sparse_priors;
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_testkit::{Fixture, examples_dir, reference_path};
-
-fn uwdepth(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_uwdepth")).args(args).output().unwrap()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("uwdepth-infer-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 #[test]
 fn frame0_with_the_reference_priors_matches_the_reference_prediction() {

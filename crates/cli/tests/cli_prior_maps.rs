@@ -1,29 +1,15 @@
 //! `uwdepth prior-maps` end to end on the bundled example frames, and its handling of bad input.
 #![allow(clippy::unwrap_used)]
 
-use std::path::{Path, PathBuf};
-use std::process::Command;
+mod common;
+
+use common::{s, scratch, uwdepth};
 
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::prior_csv::read_sparse_priors;
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_testkit::examples_dir;
-
-fn uwdepth(args: &[&str]) -> std::process::Output {
-    Command::new(env!("CARGO_BIN_EXE_uwdepth")).args(args).output().unwrap()
-}
-
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("uwdepth-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
-}
-
-fn s(p: &Path) -> &str {
-    p.to_str().unwrap()
-}
 
 #[test]
 fn writes_maps_heatmaps_and_used_priors_for_every_example_frame() {

@@ -3,16 +3,13 @@
 //! predictions.
 #![allow(clippy::unwrap_used)]
 
+mod common;
+
 use std::collections::BTreeMap;
 
-use burn::tensor::{Tensor, TensorData};
+use common::input;
 use uwdepth_model::{UdfNet, UdfNetConfig, default_device};
 use uwdepth_testkit::{Fixture, reference_path};
-
-fn input(fx: &Fixture, key: &str) -> Tensor<4> {
-    let t = fx.tensor(key);
-    Tensor::from_data(TensorData::new(t.f32(), t.shape.clone()), &default_device())
-}
 
 #[test]
 fn export_has_the_reference_layout_and_reloads_identically() {

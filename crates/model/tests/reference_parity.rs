@@ -5,18 +5,12 @@
 //! (2e-4 × its abs-max, 4.1e-4); the reference's own float32 result is 1.0e-4 from float64 there.
 #![allow(clippy::unwrap_used)]
 
-use burn::tensor::{Tensor, TensorData};
+mod common;
+
+use burn::tensor::Tensor;
+use common::input;
 use uwdepth_model::{UdfNet, default_device};
 use uwdepth_testkit::{Fixture, reference_path};
-
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_into_vec::<f32>().unwrap()
-}
-
-fn input(fx: &Fixture, key: &str) -> Tensor<4> {
-    let t = fx.tensor(key);
-    Tensor::from_data(TensorData::new(t.f32(), t.shape.clone()), &default_device())
-}
 
 struct Check<'a> {
     fx: &'a Fixture,
@@ -50,33 +44,33 @@ fn every_intermediate_matches_the_reference() {
     let trace = model.forward_traced(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
     let mut check = Check { fx: &fx, report: Vec::new(), failures: Vec::new() };
     for (i, idx) in [2, 4, 6, 9, 15, 18, 19].iter().enumerate() {
-        check.compare(&format!("enc_features_{idx}"), to_vec(trace.encoder.skips[i].clone()), 1e-3);
+        check.compare(&format!("enc_features_{idx}"), common::values(trace.encoder.skips[i].clone()), 1e-3);
     }
     let conv1x1_tol = 2e-4 * fx.tensor("dec_conv1x1").values.iter().fold(0.0f64, |m, v| m.max(v.abs())) as f32;
-    check.compare("dec_conv1x1", to_vec(trace.decoder.conv1x1.clone()), conv1x1_tol);
+    check.compare("dec_conv1x1", common::values(trace.decoder.conv1x1.clone()), conv1x1_tol);
     for (i, up) in trace.decoder.up.iter().enumerate().take(5) {
-        check.compare(&format!("dec_up{i}"), to_vec(up.clone()), 1e-4);
+        check.compare(&format!("dec_up{i}"), common::values(up.clone()), 1e-4);
     }
-    check.compare("decoder_out", to_vec(trace.decoder_out.clone()), 1e-4);
-    check.compare("mvit_patch_conv", to_vec(trace.mvit.patch_conv.clone().unwrap()), 1e-4);
-    check.compare("mvit_tokens_in", to_vec(trace.mvit.tokens_in.clone().unwrap()), 1e-4);
+    check.compare("decoder_out", common::values(trace.decoder_out.clone()), 1e-4);
+    check.compare("mvit_patch_conv", common::values(trace.mvit.patch_conv.clone().unwrap()), 1e-4);
+    check.compare("mvit_tokens_in", common::values(trace.mvit.tokens_in.clone().unwrap()), 1e-4);
     for (i, out) in trace.mvit.layer_out.iter().enumerate() {
-        check.compare(&format!("mvit_layer{i}_out"), to_vec(out.clone()), 1e-4);
+        check.compare(&format!("mvit_layer{i}_out"), common::values(out.clone()), 1e-4);
     }
-    check.compare("mvit_max_depth", to_vec(trace.max_depth.clone()), 1e-5);
-    check.compare("mvit_bin_widths_normed", to_vec(trace.widths.clone()), 1e-5);
-    check.compare("mvit_range_attention_maps", to_vec(trace.range_attention_maps.clone()), 1e-4);
-    check.compare("bin_edges", to_vec(trace.output.bin_edges_m.clone()), 1e-5);
-    check.compare("bin_centers", to_vec(trace.bin_centers_m.clone()), 1e-5);
-    check.compare("prediction", to_vec(trace.output.depth_m.clone()), 1e-5);
+    check.compare("mvit_max_depth", common::values(trace.max_depth.clone()), 1e-5);
+    check.compare("mvit_bin_widths_normed", common::values(trace.widths.clone()), 1e-5);
+    check.compare("mvit_range_attention_maps", common::values(trace.range_attention_maps.clone()), 1e-4);
+    check.compare("bin_edges", common::values(trace.output.bin_edges_m.clone()), 1e-5);
+    check.compare("bin_centers", common::values(trace.bin_centers_m.clone()), 1e-5);
+    check.compare("prediction", common::values(trace.output.depth_m.clone()), 1e-5);
     // The same model run in float64 by the reference: the "true" values.
-    check.compare("prediction_f64", to_vec(trace.output.depth_m.clone()), 1e-5);
-    check.compare("bin_edges_f64", to_vec(trace.output.bin_edges_m.clone()), 1e-5);
+    check.compare("prediction_f64", common::values(trace.output.depth_m.clone()), 1e-5);
+    check.compare("bin_edges_f64", common::values(trace.output.bin_edges_m.clone()), 1e-5);
 
     let zeros = Tensor::<4>::zeros([1, 2, 240, 320], &device);
     let null = model.forward(input(&fx, "rgb"), zeros).unwrap();
-    check.compare("prediction_nullprior", to_vec(null.depth_m), 1e-5);
-    check.compare("bin_edges_nullprior", to_vec(null.bin_edges_m), 1e-5);
+    check.compare("prediction_nullprior", common::values(null.depth_m), 1e-5);
+    check.compare("bin_edges_nullprior", common::values(null.bin_edges_m), 1e-5);
     println!("{}", check.report.join("\n"));
     assert!(check.failures.is_empty(), "out of tolerance:\n{}", check.failures.join("\n"));
 }

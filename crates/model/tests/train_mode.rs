@@ -4,19 +4,15 @@
 //! model in eval mode gives the same prediction as the folded inference model.
 #![allow(clippy::unwrap_used)]
 
-use burn::tensor::{Tensor, TensorData};
+mod common;
+
+use burn::tensor::Tensor;
+use common::input;
 use uwdepth_model::{UdfNet, default_device};
 use uwdepth_testkit::{Fixture, reference_path};
 
-fn input(fx: &Fixture, key: &str) -> Tensor<4> {
-    let t = fx.tensor(key);
-    Tensor::from_data(TensorData::new(t.f32(), t.shape.clone()), &default_device())
-}
-
 fn max_diff<const D: usize>(t: Tensor<D>, want: &[f32]) -> f32 {
-    let got = t.into_data().try_into_vec::<f32>().unwrap();
-    assert_eq!(got.len(), want.len());
-    got.iter().zip(want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max)
+    common::max_abs_diff(&common::values(t), want)
 }
 
 #[test]
