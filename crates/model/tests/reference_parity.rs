@@ -1,8 +1,13 @@
 //! UDFNet against the authors' PyTorch outputs on example frame 0 (`uw_1.pth` weights, `uw_1.safetensors`
 //! inputs and intermediates, spec §12.1), with the tolerances of spec §12.1: encoder features ≤ 1e-3, decoder and
-//! mViT intermediates ≤ 1e-4, bin edges and prediction ≤ 1e-5 (absolute). One exception: `dec_conv1x1`, a 1x1
-//! conv over the 1280 channels of `feats[19]`, carries the encoder's error and gets the spec's encoder rule
-//! (2e-4 × its abs-max, 4.1e-4); the reference's own float32 result is 1.0e-4 from float64 there.
+//! mViT intermediates ≤ 1e-4, bin edges and prediction ≤ 1e-5 (absolute).
+//!
+//! Both forms are checked. The training form (BatchNorm as separate layers, as the reference computes it) meets
+//! these tolerances everywhere (`dec_conv1x1`: 9.0e-5). The inference form folds BatchNorm into the convolution
+//! weights; the rounding of the folded weights moves `feats[19]` and the 1x1 bottleneck over its 1280 channels a
+//! little further (`dec_conv1x1`: 1.5e-4), so there `dec_conv1x1` gets the spec's encoder rule (2e-4 × its
+//! abs-max = 4.1e-4; the reference's own float32 result is 1.0e-4 from float64 there). Everything downstream,
+//! prediction included, is within the strict tolerances in both forms.
 #![allow(clippy::unwrap_used)]
 
 mod common;
@@ -35,18 +40,29 @@ impl Check<'_> {
 }
 
 #[test]
-fn every_intermediate_matches_the_reference() {
+fn every_intermediate_matches_the_reference_unfolded() {
+    let (model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &default_device()).unwrap();
+    check_every_intermediate(&model, 1e-4);
+}
+
+#[test]
+fn every_intermediate_matches_the_reference_folded() {
+    let (model, report) = UdfNet::load(&reference_path("uw_1.pth"), &default_device()).unwrap();
+    assert!(report.unexpected.is_empty(), "{:?}", report.unexpected);
+    let fx = Fixture::load("uw_1.safetensors");
+    let abs_max = fx.tensor("dec_conv1x1").values.iter().fold(0.0f64, |m, v| m.max(v.abs()));
+    check_every_intermediate(&model, (2e-4 * abs_max) as f32);
+}
+
+fn check_every_intermediate(model: &UdfNet, conv1x1_tol: f32) {
     let fx = Fixture::load("uw_1.safetensors");
     let device = default_device();
-    let (model, report) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
-    assert!(report.unexpected.is_empty(), "{:?}", report.unexpected);
     assert_eq!(model.config().n_bins, 80);
     let trace = model.forward_traced(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
     let mut check = Check { fx: &fx, report: Vec::new(), failures: Vec::new() };
     for (i, idx) in [2, 4, 6, 9, 15, 18, 19].iter().enumerate() {
         check.compare(&format!("enc_features_{idx}"), common::values(trace.encoder.skips[i].clone()), 1e-3);
     }
-    let conv1x1_tol = 2e-4 * fx.tensor("dec_conv1x1").values.iter().fold(0.0f64, |m, v| m.max(v.abs())) as f32;
     check.compare("dec_conv1x1", common::values(trace.decoder.conv1x1.clone()), conv1x1_tol);
     for (i, up) in trace.decoder.up.iter().enumerate().take(5) {
         check.compare(&format!("dec_up{i}"), common::values(up.clone()), 1e-4);
