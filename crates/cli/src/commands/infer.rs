@@ -90,8 +90,7 @@ pub fn run(args: &Args) -> Result<()> {
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let bar = progress::bar(index.samples.len(), "infer");
     let (mut done, mut failed, mut model_secs) = (0usize, 0usize, 0.0f64);
-    for chunk in index.samples.chunks(args.batch_size).enumerate() {
-        let (chunk_i, files) = chunk;
+    for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
         let mut samples: Vec<Sample> = Vec::new();
         for (j, f) in files.iter().enumerate() {
             match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
@@ -114,13 +113,12 @@ pub fn run(args: &Args) -> Result<()> {
         model_secs += secs;
         for (sample, depth_m) in samples.iter().zip(&depth) {
             write_outputs(args, sample, depth_m)?;
+            let (near_m, far_m) = min_max(depth_m);
+            let per_image_ms = 1e3 * secs / samples.len() as f64;
             let line = format!(
-                "{}: {} priors, depth {:.3}-{:.3} m, {:.0} ms",
+                "{}: {} priors, depth {near_m:.3}-{far_m:.3} m, {per_image_ms:.0} ms",
                 sample.stem,
-                sample.priors.len(),
-                min_max(depth_m).0,
-                min_max(depth_m).1,
-                1e3 * secs / samples.len() as f64
+                sample.priors.len()
             );
             progress::info(&bar, &line);
             done += 1;
