@@ -47,3 +47,18 @@ fn pooled_batches_match_test_py() {
     }
     assert_eq!(checked, 12);
 }
+
+#[test]
+fn frame0_losses_of_the_reference_prediction() {
+    // uw_1.safetensors holds the reference's loss terms of its own prediction on frame 0 (spec §12.1):
+    // L2 = RMSE over valid pixels, "L2 close" = the same below 5 m, "L2 log" = RMSE of the logs.
+    let fx = Fixture::load("uw_1.safetensors");
+    let pred = fx.tensor("prediction").f32();
+    let target = fx.tensor("target").f32();
+    let mask: Vec<bool> = fx.tensor("mask").bytes.iter().map(|&m| m != 0).collect();
+    let full = uwdepth_metrics::pooled::pooled_metrics(&pred, &target, &mask, None).unwrap().unwrap();
+    let below_5m = uwdepth_metrics::pooled::pooled_metrics(&pred, &target, &mask, Some(5.0)).unwrap().unwrap();
+    close(full.rmse_lin, fx.tensor("loss_l2").scalar(), "loss_l2");
+    close(full.rmse_log, fx.tensor("loss_l2_log").scalar(), "loss_l2_log");
+    close(below_5m.rmse_lin, fx.tensor("loss_l2_close").scalar(), "loss_l2_close");
+}
