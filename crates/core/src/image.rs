@@ -123,6 +123,13 @@ impl<T: Copy> Grid<T> {
     }
 }
 
+impl Grid<f32> {
+    /// `(min, max)` over all values, ignoring NaN; `(inf, -inf)` when every value is NaN.
+    pub fn value_range(&self) -> (f32, f32) {
+        self.data.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)))
+    }
+}
+
 /// Rejects empty sizes.
 pub(crate) fn check_size(what: &'static str, width: usize, height: usize) -> Result<()> {
     if width == 0 || height == 0 {

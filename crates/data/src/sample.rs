@@ -69,6 +69,28 @@ pub fn sample_seed(seed: u64, index: usize) -> u64 {
     SplitMix64::new(base ^ (index as u64)).next_u64()
 }
 
+/// The priors of one sample as the network gets them.
+#[derive(Clone, Debug, PartialEq)]
+pub struct SelectedPriors {
+    /// The selected points, in the order given to the maps.
+    pub points: Vec<SparsePoint>,
+    /// Usable rows in the file (before subsetting).
+    pub available: usize,
+    /// Rows dropped for a depth ≤ 0 or non-finite.
+    pub dropped: usize,
+}
+
+/// Reads the prior CSV of sample `index` (none: no priors) and takes its seeded subset of at most
+/// `options.max_priors` points. Every command that builds prior maps goes through this, so they agree on the subset.
+pub fn load_priors(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<SelectedPriors, DataError> {
+    let Some(path) = &files.features else {
+        return Ok(SelectedPriors { points: Vec::new(), available: 0, dropped: 0 });
+    };
+    let read = read_sparse_priors(path)?;
+    let points = select_priors(&read.points, options.max_priors, sample_seed(options.seed, index));
+    Ok(SelectedPriors { points, available: read.points.len(), dropped: read.dropped })
+}
+
 /// Loads sample `index` of a dataset. Fails (for this sample only) when a file is missing or corrupt, or when the
 /// ground truth has no valid pixel.
 pub fn load_sample(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<Sample, DataError> {
@@ -83,13 +105,7 @@ pub fn load_sample(files: &SampleFiles, index: usize, options: &LoadOptions) -> 
         }
         None => None,
     };
-    let (priors, dropped_priors) = match &files.features {
-        Some(path) => {
-            let read = read_sparse_priors(path)?;
-            (select_priors(&read.points, options.max_priors, sample_seed(options.seed, index)), read.dropped)
-        }
-        None => (Vec::new(), 0),
-    };
+    let SelectedPriors { points: priors, dropped: dropped_priors, .. } = load_priors(files, index, options)?;
     let prior_maps = prior_maps(&priors, &options.prior)?;
     Ok(Sample {
         stem: files.stem(),

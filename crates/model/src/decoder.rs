@@ -65,10 +65,10 @@ impl CombinedUpsample {
 }
 
 /// The decoder's intermediate outputs (for parity checks).
-#[derive(Clone, Debug)]
+#[derive(Clone, Debug, Default)]
 pub struct DecoderTrace {
     /// After the padded 1x1 conv, `[N, 768, h + 2, w + 2]`.
-    pub conv1x1: Tensor<4>,
+    pub conv1x1: Option<Tensor<4>>,
     /// Outputs of up0..up5.
     pub up: Vec<Tensor<4>>,
 }
@@ -111,13 +111,14 @@ impl Decoder {
 
     /// # Shapes
     /// features of `[N, 3, H, W]`, prior `[N, 2, H/2, W/2]` → `[N, 46, H/2, W/2]`
-    pub fn forward(&self, feats: &EncoderFeatures, prior: Tensor<4>, trace: Option<&mut DecoderTrace>) -> Tensor<4> {
-        let [f2, f4, f6, f9, f15, f18, f19] = feats.skips.clone();
+    ///
+    /// The skips are consumed, so each is freed as soon as its stage has used it.
+    pub fn forward(&self, feats: EncoderFeatures, prior: Tensor<4>, mut trace: Option<&mut DecoderTrace>) -> Tensor<4> {
+        let [f2, f4, f6, f9, f15, f18, f19] = feats.skips;
         let mut x = self.conv1x1.forward(f19); // [N, 768, h + 2, w + 2]
-        let mut trace = trace.map(|t| {
-            *t = DecoderTrace { conv1x1: x.clone(), up: Vec::new() };
-            t
-        });
+        if let Some(t) = trace.as_deref_mut() {
+            t.conv1x1 = Some(x.clone());
+        }
         for (stage, skip) in self.up.iter().zip([f18, f15, f9, f6, f4, f2]) {
             x = stage.forward(x, skip, prior.clone());
             if let Some(t) = trace.as_deref_mut() {

@@ -72,8 +72,13 @@ impl Exporter {
         self.counters.push(format!("{prefix}.num_batches_tracked"));
     }
 
-    /// A Linear as PyTorch `[out, in]` weight and bias.
+    /// A Linear as PyTorch `prefix.weight` (`[out, in]`) and `prefix.bias`.
     pub fn linear(&mut self, prefix: &str, linear: &Linear) {
+        self.linear_as(&format!("{prefix}.weight"), &format!("{prefix}.bias"), linear);
+    }
+
+    /// A Linear as PyTorch `[out, in]` weight and bias under the given keys.
+    pub fn linear_as(&mut self, weight_key: &str, bias_key: &str, linear: &Linear) {
         let w = values(linear.weight.val()); // [in, out]
         let (d_in, d_out) = (w.shape[0], w.shape[1]);
         let mut t = vec![0f32; d_in * d_out];
@@ -82,9 +87,9 @@ impl Exporter {
                 t[o * d_in + i] = w.data[i * d_out + o];
             }
         }
-        self.put(format!("{prefix}.weight"), RawTensor { shape: vec![d_out, d_in], data: t });
+        self.put(weight_key.to_string(), RawTensor { shape: vec![d_out, d_in], data: t });
         if let Some(b) = &linear.bias {
-            self.put(format!("{prefix}.bias"), values(b.val()));
+            self.put(bias_key.to_string(), values(b.val()));
         }
     }
 

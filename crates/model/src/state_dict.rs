@@ -70,8 +70,8 @@ impl StateDict {
         self.tensors.get(key).map(|t| t.shape.as_slice())
     }
 
-    /// Takes `key`, checking its shape. A missing key is recorded (see [`finish`](Self::finish)) and returns
-    /// `None`; a wrong shape is an architecture error at once.
+    /// Takes `key` out of the dict (no copy), checking its shape. A missing key is recorded (see
+    /// [`finish`](Self::finish)) and returns `None`; a wrong shape is an architecture error at once.
     pub fn take(&mut self, key: &str, shape: &[usize]) -> Result<Option<RawTensor>> {
         let Some(t) = self.tensors.get(key) else {
             self.missing.push(key.to_string());
@@ -81,7 +81,7 @@ impl StateDict {
             return Err(self.architecture(format!("{key} has shape {:?}, UDFNet needs {shape:?}", t.shape)));
         }
         self.used.insert(key.to_string());
-        Ok(Some(t.clone()))
+        Ok(self.tensors.remove(key))
     }
 
     /// Like [`take`](Self::take), but a missing key is an error immediately.
@@ -105,7 +105,8 @@ impl StateDict {
             });
         }
         let (mut ignored, mut unexpected) = (Vec::new(), Vec::new());
-        for key in self.tensors.keys().filter(|k| !self.used.contains(*k)) {
+        // Used tensors were removed by `take`: what is left was not used.
+        for key in self.tensors.keys() {
             if is_expected_unused(key) { ignored.push(key.clone()) } else { unexpected.push(key.clone()) }
         }
         Ok(LoadReport { used: self.used.len(), ignored, unexpected })

@@ -45,12 +45,8 @@ pub struct TransformerEncoderLayer {
 impl TransformerEncoderLayer {
     /// Writes `prefix.*` in PyTorch layout (`in_proj` as `self_attn.in_proj_weight` / `in_proj_bias`).
     pub fn export(&self, ex: &mut Exporter, prefix: &str) {
-        let mut qkv = Exporter::default();
-        qkv.linear("in_proj", &self.in_proj);
-        for (k, t) in qkv.floats() {
-            let name = if k.ends_with("weight") { "in_proj_weight" } else { "in_proj_bias" };
-            ex.put(format!("{prefix}.self_attn.{name}"), t.clone());
-        }
+        let attn = format!("{prefix}.self_attn");
+        ex.linear_as(&format!("{attn}.in_proj_weight"), &format!("{attn}.in_proj_bias"), &self.in_proj);
         ex.linear(&format!("{prefix}.self_attn.out_proj"), &self.out_proj);
         ex.linear(&format!("{prefix}.linear1"), &self.linear1);
         ex.linear(&format!("{prefix}.linear2"), &self.linear2);

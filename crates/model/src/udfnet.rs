@@ -11,7 +11,7 @@ use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, config_path};
 use crate::layers::{ConvSpec, conv2d_from};
-use crate::mvit::{MiniVit, MvitTrace};
+use crate::mvit::{MiniVit, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
 
@@ -160,7 +160,7 @@ impl UdfNet {
     /// rgb `[N, 3, H, W]` in [0, 1], prior `[N, 2, H/2, W/2]` (S1 metres, S2) → depth `[N, 1, H/2, W/2]`
     pub fn forward(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, false, None, 0.0).output)
+        Ok(self.run(rgb, prior, None, None, 0.0))
     }
 
     /// Train-mode forward pass: BatchNorm normalises with the batch statistics, which are returned for
@@ -179,11 +179,11 @@ impl UdfNet {
             return Err(ModelError::Input(format!("dropout probability {dropout_p} is not in [0, 1)")));
         }
         let mut stats = Vec::new();
-        let trace = self.run(rgb, prior, false, Some(&mut stats), dropout_p);
+        let output = self.run(rgb, prior, None, Some(&mut stats), dropout_p);
         if stats.is_empty() {
             return Err(ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into()));
         }
-        Ok((trace.output, stats))
+        Ok((output, stats))
     }
 
     /// Updates the BatchNorm running statistics from a train-mode pass (PyTorch momentum, default 0.1).
@@ -194,23 +194,43 @@ impl UdfNet {
     /// [`forward`](Self::forward) keeping every intermediate.
     pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, true, None, 0.0))
+        let mut parts = TraceParts::default();
+        let output = self.run(rgb, prior, Some(&mut parts), None, 0.0);
+        let missing = || ModelError::Input("tracing recorded no intermediates".into());
+        let (bins, bin_centers_m) = parts.bins.ok_or_else(missing)?;
+        Ok(UdfNetTrace {
+            encoder: parts.encoder.ok_or_else(missing)?,
+            decoder: parts.decoder,
+            decoder_out: parts.decoder_out.ok_or_else(missing)?,
+            mvit: parts.mvit,
+            max_depth: bins.max_depth,
+            widths: bins.widths,
+            range_attention_maps: bins.range_attention_maps,
+            bin_centers_m,
+            output,
+        })
     }
 
+    /// The forward pass. With `trace`, every intermediate is cloned into it; without, no tensor outlives its use.
     fn run(
         &self,
         rgb: Tensor<4>,
         prior: Tensor<4>,
-        keep: bool,
+        mut trace: Option<&mut TraceParts>,
         stats: Option<&mut Vec<BatchStats>>,
         dropout_p: f64,
-    ) -> UdfNetTrace {
+    ) -> UdfNetOutput {
         let encoder = self.encoder.forward(rgb, stats);
-        let mut dec_trace = DecoderTrace { conv1x1: prior.clone(), up: Vec::new() };
-        let decoder_out = self.decoder.forward(&encoder, prior.clone(), keep.then_some(&mut dec_trace)); // [N, 46, h, w]
-        let x = Tensor::cat(vec![decoder_out.clone(), prior], 1); // [N, 48, h, w]
-        let mut mvit_trace = MvitTrace::default();
-        let bins = self.mvit.forward(x, keep.then_some(&mut mvit_trace), dropout_p);
+        let dec_trace = trace.as_deref_mut().map(|t| {
+            t.encoder = Some(encoder.clone());
+            &mut t.decoder
+        });
+        let decoder_out = self.decoder.forward(encoder, prior.clone(), dec_trace); // [N, 46, h, w]
+        if let Some(t) = trace.as_deref_mut() {
+            t.decoder_out = Some(decoder_out.clone());
+        }
+        let x = Tensor::cat(vec![decoder_out, prior], 1); // [N, 48, h, w]
+        let bins = self.mvit.forward(x, trace.as_deref_mut().map(|t| &mut t.mvit), dropout_p);
         let [n, _] = bins.widths.dims();
         let device = bins.widths.device();
         let zeros = Tensor::<2>::zeros([n, 1], &device);
@@ -218,18 +238,21 @@ impl UdfNet {
         let edges = edges_normed * bins.max_depth.clone(); // [N, n_bins + 1]
         let nb = self.n_bins;
         let centers = (edges.clone().narrow(1, 0, nb) + edges.clone().narrow(1, 1, nb)).mul_scalar(0.5); // [N, n_bins]
-        let probs = softmax(self.conv_out.forward(bins.range_attention_maps.clone()), 1); // [N, n_bins, h, w]
-        let depth = (probs * centers.clone().reshape([n, nb, 1, 1])).sum_dim(1); // [N, 1, h, w]
-        UdfNetTrace {
-            encoder,
-            decoder: dec_trace,
-            decoder_out,
-            mvit: mvit_trace,
-            max_depth: bins.max_depth,
-            widths: bins.widths,
-            range_attention_maps: bins.range_attention_maps,
-            bin_centers_m: centers,
-            output: UdfNetOutput { depth_m: depth, bin_edges_m: edges },
+        if let Some(t) = trace {
+            t.bins = Some((bins.clone(), centers.clone()));
         }
+        let probs = softmax(self.conv_out.forward(bins.range_attention_maps), 1); // [N, n_bins, h, w]
+        let depth = (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1); // [N, 1, h, w]
+        UdfNetOutput { depth_m: depth, bin_edges_m: edges }
     }
+}
+
+/// What `UdfNet::run` records while tracing.
+#[derive(Default)]
+struct TraceParts {
+    encoder: Option<EncoderFeatures>,
+    decoder: DecoderTrace,
+    decoder_out: Option<Tensor<4>>,
+    mvit: MvitTrace,
+    bins: Option<(MvitOutput, Tensor<2>)>,
 }

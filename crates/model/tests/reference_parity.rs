@@ -63,7 +63,7 @@ fn check_every_intermediate(model: &UdfNet, conv1x1_tol: f32) {
     for (i, idx) in [2, 4, 6, 9, 15, 18, 19].iter().enumerate() {
         check.compare(&format!("enc_features_{idx}"), common::values(trace.encoder.skips[i].clone()), 1e-3);
     }
-    check.compare("dec_conv1x1", common::values(trace.decoder.conv1x1.clone()), conv1x1_tol);
+    check.compare("dec_conv1x1", common::values(trace.decoder.conv1x1.clone().unwrap()), conv1x1_tol);
     for (i, up) in trace.decoder.up.iter().enumerate().take(5) {
         check.compare(&format!("dec_up{i}"), common::values(up.clone()), 1e-4);
     }

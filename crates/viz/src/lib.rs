@@ -75,8 +75,7 @@ pub fn normalise(depth: &Grid<f32>, norm: Normalisation) -> Vec<f32> {
     let values = depth.as_slice();
     match norm {
         Normalisation::MinMax => {
-            let (min, max) =
-                values.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(lo, hi), &v| (lo.min(v), hi.max(v)));
+            let (min, max) = depth.value_range();
             values.iter().map(|&v| (v - min) / (max - min)).collect()
         }
         Normalisation::Fixed { near_m, far_m } => {

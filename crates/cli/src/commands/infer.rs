@@ -113,7 +113,7 @@ pub fn run(args: &Args) -> Result<()> {
         model_secs += secs;
         for (sample, depth_m) in samples.iter().zip(&depth) {
             write_outputs(args, sample, depth_m)?;
-            let (near_m, far_m) = min_max(depth_m);
+            let (near_m, far_m) = depth_m.value_range();
             let per_image_ms = 1e3 * secs / samples.len() as f64;
             let line = format!(
                 "{}: {} priors, depth {near_m:.3}-{far_m:.3} m, {per_image_ms:.0} ms",
@@ -138,13 +138,9 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
-fn min_max(g: &Grid<f32>) -> (f32, f32) {
-    g.as_slice().iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)))
-}
-
 /// The samples to run, from --image, --dataset or --images.
 fn input_index(args: &Args) -> Result<DatasetIndex> {
-    let index = if let Some(image) = &args.image {
+    let mut index = if let Some(image) = &args.image {
         if args.priors.is_none() && !args.no_priors {
             bail!("--image needs --priors CSV (or --no-priors for the RGB-only model)");
         }
@@ -163,7 +159,6 @@ fn input_index(args: &Args) -> Result<DatasetIndex> {
     } else {
         bail!("give one of --image FILE, --dataset CSV or --images DIR");
     };
-    let mut index = index;
     if args.no_priors {
         for s in &mut index.samples {
             s.features = None;

@@ -7,12 +7,11 @@ use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use uwdepth_core::io::depth::{DepthFormat, write_depth};
 use uwdepth_core::io::npy::write_npy_f32;
-use uwdepth_core::io::prior_csv::{read_sparse_priors, write_sparse_priors};
+use uwdepth_core::io::prior_csv::write_sparse_priors;
 use uwdepth_core::io::rgb::write_rgb_png;
 use uwdepth_core::{Grid, SparsePoint};
-use uwdepth_data::SampleFiles;
-use uwdepth_data::sample::sample_seed;
-use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors};
+use uwdepth_data::{LoadOptions, SampleFiles, load_priors};
+use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::input::DatasetArgs;
@@ -131,21 +130,21 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 fn process_frame(files: &SampleFiles, index: usize, args: &Args, config: &PriorMapConfig) -> Result<FrameReport> {
-    let (points, dropped): (Vec<SparsePoint>, usize) = match &files.features {
-        Some(path) => {
-            let read = read_sparse_priors(path)?;
-            (read.points, read.dropped)
-        }
-        None => (Vec::new(), 0),
-    };
-    let selected = select_priors(&points, args.max_priors, sample_seed(args.seed, index));
+    let options =
+        LoadOptions { prior: *config, max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let priors = load_priors(files, index, &options)?;
     let start = Instant::now();
-    let maps = prior_maps(&selected, config)?;
+    let maps = prior_maps(&priors.points, config)?;
     let millis = start.elapsed().as_secs_f64() * 1e3;
-    write_outputs(&args.out, &files.stem(), &maps, &selected, args)?;
-    let s1 = maps.s1_depth_m.as_slice();
-    let s1_range_m = s1.iter().fold((f32::INFINITY, f32::NEG_INFINITY), |(a, b), &v| (a.min(v), b.max(v)));
-    Ok(FrameReport { used: selected.len(), available: points.len(), dropped, null: maps.is_null(), s1_range_m, millis })
+    write_outputs(&args.out, &files.stem(), &maps, &priors.points, args)?;
+    Ok(FrameReport {
+        used: priors.points.len(),
+        available: priors.available,
+        dropped: priors.dropped,
+        null: maps.is_null(),
+        s1_range_m: maps.s1_depth_m.value_range(),
+        millis,
+    })
 }
 
 fn write_outputs(out: &Path, stem: &str, maps: &PriorMaps, selected: &[SparsePoint], args: &Args) -> Result<()> {

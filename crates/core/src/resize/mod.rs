@@ -11,20 +11,13 @@
 pub mod opencv;
 pub mod pillow;
 
-use crate::error::{CoreError, Result};
-
-/// Rejects a zero-sized target.
-fn check_target(what: &'static str, width: usize, height: usize) -> Result<()> {
-    if width == 0 || height == 0 {
-        return Err(CoreError::InvalidSize { what, width, height });
-    }
-    Ok(())
-}
+use crate::error::Result;
+use crate::image::check_size;
 
 /// Bilinear resize of a float grid with half-pixel centres (`align_corners=False`, edges clamped), e.g. to bring
 /// a 320x240 depth prediction back to the camera's resolution.
 pub fn resize_bilinear_f32(src: &crate::Grid<f32>, width: usize, height: usize) -> Result<crate::Grid<f32>> {
-    check_target("bilinear resize", width, height)?;
+    check_size("bilinear resize", width, height)?;
     let taps = |in_size: usize, out_size: usize| -> Vec<(usize, usize, f32)> {
         let scale = in_size as f64 / out_size as f64;
         (0..out_size)

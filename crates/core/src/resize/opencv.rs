@@ -1,8 +1,8 @@
 //! OpenCV's `cv::resize` for `INTER_LINEAR` (8-bit, fixed point) and `INTER_NEAREST`, re-implemented exactly
 //! (OpenCV `modules/imgproc/src/resize.cpp`).
 
-use super::check_target;
 use crate::error::Result;
+use crate::image::check_size;
 use crate::image::{Grid, RGB_CHANNELS, RgbImage};
 use crate::resize::pillow::gather;
 
@@ -46,7 +46,7 @@ fn vertical_8u(s0: i32, s1: i32, b0: i32, b1: i32) -> u8 {
 
 /// `cv::resize(src, (width, height), interpolation=INTER_LINEAR)` of an 8-bit RGB (or BGR) image.
 pub fn resize_linear_rgb(src: &RgbImage, width: usize, height: usize) -> Result<RgbImage> {
-    check_target("OpenCV linear resize", width, height)?;
+    check_size("OpenCV linear resize", width, height)?;
     let (in_w, in_h) = (src.width(), src.height());
     let xs = linear_taps(in_w, width);
     let ys = linear_taps(in_h, height);
@@ -86,7 +86,7 @@ pub fn nearest_indices(in_size: usize, out_size: usize) -> Vec<usize> {
 
 /// `cv::resize(src, (width, height), interpolation=INTER_NEAREST)` of a single-channel grid.
 pub fn resize_nearest<T: Copy>(src: &Grid<T>, width: usize, height: usize) -> Result<Grid<T>> {
-    check_target("OpenCV nearest resize", width, height)?;
+    check_size("OpenCV nearest resize", width, height)?;
     gather(src, &nearest_indices(src.height(), height), &nearest_indices(src.width(), width))
 }
 

@@ -1,7 +1,7 @@
 //! Pillow's resampling, re-implemented exactly (Pillow `libImaging/Resample.c` and `Geometry.c`).
 
-use super::check_target;
 use crate::error::Result;
+use crate::image::check_size;
 use crate::image::{Grid, RGB_CHANNELS, RgbImage};
 
 /// Fixed-point precision of Pillow's 8-bit convolution (`PRECISION_BITS = 32 - 8 - 2`).
@@ -66,7 +66,7 @@ fn clip8(acc: i32) -> u8 {
 ///
 /// Separable, horizontal pass first into an 8-bit intermediate, then vertical (spec §2.2). Bit-exact with Pillow.
 pub fn resize_bicubic_rgb(src: &RgbImage, width: usize, height: usize) -> Result<RgbImage> {
-    check_target("Pillow bicubic resize", width, height)?;
+    check_size("Pillow bicubic resize", width, height)?;
     let rounding = 1i32 << (PRECISION_BITS - 1);
     let mut horizontal = src.as_raw().to_vec();
     let mut cur_width = src.width();
@@ -124,7 +124,7 @@ pub fn nearest_indices(in_size: usize, out_size: usize) -> Vec<usize> {
 
 /// Pillow `Image.resize((width, height), Image.NEAREST)` of a single-channel grid (mode `F` for depth).
 pub fn resize_nearest<T: Copy>(src: &Grid<T>, width: usize, height: usize) -> Result<Grid<T>> {
-    check_target("Pillow nearest resize", width, height)?;
+    check_size("Pillow nearest resize", width, height)?;
     let cols = nearest_indices(src.width(), width);
     let rows = nearest_indices(src.height(), height);
     gather(src, &rows, &cols)
