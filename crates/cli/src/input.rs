@@ -36,6 +36,13 @@ pub enum SplitArg {
 impl DatasetArgs {
     /// Reads the index and checks that every file exists (all missing files are reported together).
     pub fn load(&self) -> Result<DatasetIndex> {
+        let index = self.load_unchecked()?;
+        index.check_files_exist()?;
+        Ok(index)
+    }
+
+    /// Reads the index without checking the files (for commands that report and skip bad samples one by one).
+    pub fn load_unchecked(&self) -> Result<DatasetIndex> {
         let index = match (&self.dataset, &self.flsea) {
             (Some(csv), None) => read_index_csv(csv).with_context(|| format!("reading index {}", csv.display()))?,
             (None, Some(root)) => {
@@ -48,7 +55,22 @@ impl DatasetArgs {
             }
             _ => bail!("give one of --dataset CSV or --flsea DIR"),
         };
-        index.check_files_exist()?;
         Ok(index)
+    }
+
+    /// How the data set was given, for reports.
+    pub fn describe(&self) -> String {
+        match (&self.dataset, &self.flsea) {
+            (Some(csv), _) => csv.display().to_string(),
+            (_, Some(root)) => {
+                let split = match self.split {
+                    SplitArg::Train => "train",
+                    SplitArg::Test => "test",
+                    SplitArg::All => "all",
+                };
+                format!("FLSea {} (split {split})", root.display())
+            }
+            _ => String::new(),
+        }
     }
 }

@@ -4,11 +4,9 @@
 
 mod common;
 
-use common::{s, scratch, uwdepth};
+use common::{s, scratch, uwdepth, write_reference_frame0_priors};
 
-use uwdepth_core::SparsePoint;
 use uwdepth_core::io::depth::read_depth;
-use uwdepth_core::io::prior_csv::write_sparse_priors;
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_testkit::{Fixture, examples_dir, reference_path};
 
@@ -16,12 +14,7 @@ use uwdepth_testkit::{Fixture, examples_dir, reference_path};
 fn frame0_with_the_reference_priors_matches_the_reference_prediction() {
     let dir = scratch("frame0");
     let fx = Fixture::load("uw_1.safetensors");
-    let rows = fx.tensor("features_selected").values;
-    let points: Vec<SparsePoint> =
-        rows.chunks_exact(3).map(|r| SparsePoint { row: r[0], col: r[1], depth_m: r[2] }).collect();
-    assert_eq!(points.len(), 200);
-    let csv = dir.join("0000_selected.csv");
-    write_sparse_priors(&csv, &points).unwrap();
+    let csv = write_reference_frame0_priors(&dir);
     let weights = reference_path("uw_1.pth");
     let image = examples_dir().join("rgb/0000.tiff");
     let out = dir.join("out");

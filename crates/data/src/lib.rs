@@ -16,7 +16,7 @@ pub mod sample;
 use std::path::PathBuf;
 
 pub use index::{DatasetIndex, SampleFiles};
-pub use sample::{LoadOptions, Sample, SelectedPriors, Skipped, load_all, load_priors, load_sample};
+pub use sample::{LoadOptions, Sample, SelectedPriors, Skipped, load_all, load_priors, load_sample, sample_seed};
 
 /// An error of the data crate.
 #[derive(Debug, thiserror::Error)]

@@ -29,7 +29,7 @@ impl DepthWindow {
 }
 
 /// The metrics of one image.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct ImageMetrics {
     /// `mean(|p - t| / t)`.
     pub abs_rel: f64,

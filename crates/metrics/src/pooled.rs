@@ -7,7 +7,7 @@ use crate::{LOG_EPS, MetricsError, check_lengths};
 pub const REFERENCE_RANGES_M: [Option<f64>; 3] = [None, Some(5.0), Some(1.0)];
 
 /// The four metrics of one batch.
-#[derive(Clone, Copy, Debug, PartialEq)]
+#[derive(Clone, Copy, Debug, PartialEq, serde::Serialize)]
 pub struct PooledMetrics {
     /// `sqrt(mean((p - t)²))`, metres.
     pub rmse_lin: f64,
@@ -18,6 +18,8 @@ pub struct PooledMetrics {
     pub rmse_silog: f64,
     /// `mean(|p - t| / t)`.
     pub mare: f64,
+    /// `mean(|p - t|)`, metres (the reference's logged `L1Loss`).
+    pub mae: f64,
     /// Number of pooled pixels.
     pub pixels: usize,
 }
@@ -31,7 +33,7 @@ pub fn pooled_metrics(
     max_depth_m: Option<f64>,
 ) -> Result<Option<PooledMetrics>, MetricsError> {
     check_lengths(pred, target, mask)?;
-    let (mut n, mut se, mut sd, mut sd2, mut sare) = (0usize, 0.0, 0.0, 0.0, 0.0);
+    let (mut n, mut se, mut sd, mut sd2, mut sare, mut sae) = (0usize, 0.0, 0.0, 0.0, 0.0, 0.0);
     for ((&p, &t), &m) in pred.iter().zip(target).zip(mask) {
         let (p, t) = (f64::from(p), f64::from(t));
         if !m || max_depth_m.is_some_and(|r| t >= r) {
@@ -43,6 +45,7 @@ pub fn pooled_metrics(
         sd += d;
         sd2 += d * d;
         sare += (p - t).abs() / t;
+        sae += (p - t).abs();
     }
     if n == 0 {
         return Ok(None);
@@ -54,6 +57,7 @@ pub fn pooled_metrics(
         rmse_log: mean_d2.sqrt(),
         rmse_silog: (mean_d2 - mean_d * mean_d).sqrt(),
         mare: sare / nf,
+        mae: sae / nf,
         pixels: n,
     }))
 }

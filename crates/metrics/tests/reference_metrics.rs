@@ -61,4 +61,5 @@ fn frame0_losses_of_the_reference_prediction() {
     close(full.rmse_lin, fx.tensor("loss_l2").scalar(), "loss_l2");
     close(full.rmse_log, fx.tensor("loss_l2_log").scalar(), "loss_l2_log");
     close(below_5m.rmse_lin, fx.tensor("loss_l2_close").scalar(), "loss_l2_close");
+    close(full.mae, fx.tensor("loss_l1").scalar(), "loss_l1");
 }

@@ -27,7 +27,10 @@ pub use error::{ModelError, Result};
 pub use state_dict::{LoadReport, StateDict};
 pub use udfnet::{UdfNet, UdfNetConfig, UdfNetOutput, UdfNetTrace};
 
+/// The compute device type, re-exported so that callers need no direct burn dependency.
+pub use burn::tensor::Device;
+
 /// The default compute device (burn's flex CPU backend unless another backend feature is enabled).
-pub fn default_device() -> burn::tensor::Device {
-    burn::tensor::Device::default()
+pub fn default_device() -> Device {
+    Device::default()
 }

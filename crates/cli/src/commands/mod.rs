@@ -2,5 +2,6 @@
 
 pub mod bench;
 pub mod convert;
+pub mod eval;
 pub mod infer;
 pub mod prior_maps;

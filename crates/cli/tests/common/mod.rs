@@ -17,6 +17,19 @@ pub fn scratch(name: &str) -> PathBuf {
     dir
 }
 
+/// Writes the 200 priors the reference fed its frame-0 prediction (uw_1.safetensors `features_selected`, in
+/// that order) as a CSV in `dir`; with 200 rows the CLI keeps them all, in file order.
+pub fn write_reference_frame0_priors(dir: &Path) -> PathBuf {
+    let fx = uwdepth_testkit::Fixture::load("uw_1.safetensors");
+    let rows = fx.tensor("features_selected").values;
+    let points: Vec<uwdepth_core::SparsePoint> =
+        rows.chunks_exact(3).map(|r| uwdepth_core::SparsePoint { row: r[0], col: r[1], depth_m: r[2] }).collect();
+    assert_eq!(points.len(), 200);
+    let csv = dir.join("0000_selected.csv");
+    uwdepth_core::io::prior_csv::write_sparse_priors(&csv, &points).unwrap();
+    csv
+}
+
 /// A path as a command-line argument.
 pub fn s(p: &Path) -> &str {
     p.to_str().unwrap()

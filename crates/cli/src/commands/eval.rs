@@ -1,0 +1,466 @@
+//! `uwdepth eval`: a checkpoint on a data set with ground truth, by the paper's protocol (test.py) and the
+//! per-image protocol, beside the null prior and the prior-only baseline; figure panels, plots, a JSON report.
+
+use std::collections::BTreeMap;
+use std::io::Read;
+use std::path::{Path, PathBuf};
+
+use anyhow::{Context, Result, bail};
+use sha2::{Digest, Sha256};
+use uwdepth_core::io::atomic::write_bytes_atomic;
+use uwdepth_core::io::depth::read_depth;
+use uwdepth_core::io::rgb::write_rgb_png;
+use uwdepth_core::{Grid, RgbImage, SparsePoint};
+use uwdepth_data::{LoadOptions, Sample, SampleFiles, load_priors, load_sample, sample_seed};
+use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMaps, prior_maps, select_priors};
+use uwdepth_eval::method::TEST_PY_BATCH;
+use uwdepth_eval::panel::{PanelFrame, render_panel};
+use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFrame, SweepPoint, WeightsId};
+use uwdepth_eval::{GroundTruth, MethodAccumulator, Pooling, plots};
+use uwdepth_model::io::{batch_inputs, depth_grids};
+use uwdepth_model::{Device, UdfNet, default_device};
+
+use crate::input::DatasetArgs;
+use crate::progress;
+
+/// What is evaluated.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
+pub enum Method {
+    /// The model with the seeded prior subset (the paper's UDFNet row).
+    Priors,
+    /// The model with the all-zero null prior (the RGB-only row; see --null-weights).
+    Null,
+    /// S1, the nearest-prior depth map, as the prediction (the paper's Table II "Prior" row).
+    PriorOnly,
+}
+
+impl Method {
+    fn key(self) -> &'static str {
+        match self {
+            Self::Priors => "udfnet_priors",
+            Self::Null => "udfnet_null_prior",
+            Self::PriorOnly => "prior_only",
+        }
+    }
+}
+
+/// Arguments of `uwdepth eval`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export.
+    #[arg(long, value_name = "FILE")]
+    weights: PathBuf,
+    #[command(flatten)]
+    data: DatasetArgs,
+    /// Weights of the null-prior row (the authors' RGB-only checkpoint); default: --weights.
+    #[arg(long, value_name = "FILE")]
+    null_weights: Option<PathBuf>,
+    /// Methods, comma-separated, in table order.
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Method::Priors, Method::Null, Method::PriorOnly])]
+    methods: Vec<Method>,
+    /// Priors per frame (seeded subset of the CSV; fewer are all used).
+    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS)]
+    max_priors: usize,
+    /// Seed of the prior subsets (results are deterministic for a given seed).
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Frames pooled per batch in the test.py protocol.
+    #[arg(long, default_value_t = TEST_PY_BATCH)]
+    pool_batch: usize,
+    /// Drop an incomplete last batch, as test.py's DataLoader(drop_last=True); with the default --pool-batch 8
+    /// this reproduces test.py exactly (on the 12 example frames: frames 0-7 only).
+    #[arg(long)]
+    drop_last: bool,
+    /// Prior counts of the error-vs-priors sweep, comma-separated (`all` = every usable prior; `none` = no sweep).
+    #[arg(long, value_delimiter = ',', default_value = "0,10,25,50,100,200,all")]
+    prior_counts: Vec<String>,
+    /// Frames (stems or positions in the data set) drawn in the figure panels; default: the first four evaluated.
+    #[arg(long, value_delimiter = ',')]
+    panel_frames: Vec<String>,
+    /// Frames per panel image.
+    #[arg(long, default_value_t = 4)]
+    panel_columns: usize,
+    /// Write no figure panels.
+    #[arg(long)]
+    no_panels: bool,
+    /// Write no plots.
+    #[arg(long)]
+    no_plots: bool,
+    /// Output folder: eval.json, panels/, plots/.
+    #[arg(long, default_value = "out/eval")]
+    out: PathBuf,
+    /// Images per forward pass.
+    #[arg(long, default_value_t = 1)]
+    batch_size: usize,
+    /// CPU threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+/// A sweep point: the requested count (`None` = all).
+#[derive(Clone, Copy, Debug, PartialEq)]
+struct Count(Option<usize>);
+
+impl Count {
+    fn parse(s: &str) -> Result<Self> {
+        match s.trim() {
+            "all" => Ok(Self(None)),
+            t => t
+                .parse()
+                .map(|n| Self(Some(n)))
+                .with_context(|| format!("--prior-counts: `{t}` is not a count or `all`")),
+        }
+    }
+    fn label(self) -> String {
+        self.0.map_or("all".into(), |n| n.to_string())
+    }
+    fn limit(self) -> usize {
+        self.0.unwrap_or(usize::MAX)
+    }
+}
+
+/// A frame ready for the network.
+struct Loaded {
+    index: usize,
+    sample: Sample,
+    truth: GroundTruth,
+    /// Every usable prior of the CSV, in file order (for the sweep).
+    all_priors: Vec<SparsePoint>,
+}
+
+/// What a panel column needs.
+struct PanelData {
+    stem: String,
+    rgb: RgbImage,
+    truth: GroundTruth,
+    maps: PriorMaps,
+    pred_m: Grid<f32>,
+}
+
+/// One point of the sweep while it accumulates.
+struct SweepAcc {
+    count: Count,
+    model: MethodAccumulator,
+    prior_only: Option<MethodAccumulator>,
+    priors_used: usize,
+    frames: usize,
+}
+
+/// The models of a run.
+struct Models {
+    main: UdfNet,
+    /// A separate null-prior checkpoint (`None`: the main model takes the null prior too).
+    null: Option<UdfNet>,
+    device: Device,
+}
+
+impl Models {
+    fn predict(&self, null_model: bool, inputs: &[(&RgbImage, &PriorMaps)]) -> Result<Vec<Grid<f32>>> {
+        let model = if null_model { self.null.as_ref().unwrap_or(&self.main) } else { &self.main };
+        let (rgb, prior) = batch_inputs(inputs, &self.device)?;
+        Ok(depth_grids(model.forward(rgb, prior)?.depth_m)?)
+    }
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    if let Some(n) = args.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
+    }
+    if args.batch_size == 0 || args.panel_columns == 0 {
+        bail!("--batch-size and --panel-columns must be at least 1");
+    }
+    if args.methods.is_empty() {
+        bail!("--methods: give at least one of priors, null, prior-only");
+    }
+    let counts: Vec<Count> = if args.prior_counts.iter().any(|c| c.trim() == "none") {
+        Vec::new()
+    } else {
+        args.prior_counts.iter().map(|c| Count::parse(c)).collect::<Result<_>>()?
+    };
+    let index = args.data.load_unchecked()?;
+    let device = default_device();
+    let main = load_model(&args.weights, &device)?;
+    let null = args.null_weights.as_deref().map(|p| load_model(p, &device)).transpose()?;
+    let models = Models { main, null, device };
+    let config = RunConfig {
+        weights: weights_id(&args.weights)?,
+        null_weights: args.null_weights.as_deref().map(weights_id).transpose()?,
+        dataset: args.data.describe(),
+        max_priors: args.max_priors,
+        seed: args.seed,
+        methods: args.methods.iter().map(|m| m.key().to_string()).collect(),
+        prior_counts: counts.iter().map(|c| c.label()).collect(),
+    };
+    let pooling = Pooling { batch: args.pool_batch, drop_last: args.drop_last };
+    let mut methods: BTreeMap<Method, MethodAccumulator> = BTreeMap::new();
+    for &m in &args.methods {
+        let label = match m {
+            Method::Priors => format!("UDFNet ({} priors)", args.max_priors),
+            Method::Null => "UDFNet (null prior)".to_string(),
+            Method::PriorOnly => format!("prior only (S1, {} priors)", args.max_priors),
+        };
+        methods.insert(m, MethodAccumulator::new(m.key(), &label, pooling, true)?);
+    }
+    let mut sweep: Vec<SweepAcc> = counts
+        .iter()
+        .map(|&count| -> Result<SweepAcc> {
+            let name = format!("sweep_{}", count.label());
+            Ok(SweepAcc {
+                count,
+                model: MethodAccumulator::new(&name, &name, pooling, false)?,
+                prior_only: (count.0 != Some(0))
+                    .then(|| MethodAccumulator::new(&name, &name, pooling, false))
+                    .transpose()?,
+                priors_used: 0,
+                frames: 0,
+            })
+        })
+        .collect::<Result<_>>()?;
+
+    let needs_priors = args.methods.iter().any(|&m| m != Method::Null) || !sweep.is_empty();
+    let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let mut panel_data: Vec<PanelData> = Vec::new();
+    let mut skipped: Vec<SkippedFrame> = Vec::new();
+    let mut evaluated = 0usize;
+    let bar = progress::bar(index.samples.len(), "eval");
+    for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
+        let mut chunk = Vec::new();
+        for (j, f) in files.iter().enumerate() {
+            let i = chunk_i * args.batch_size + j;
+            match load_frame(f, i, &options, needs_priors) {
+                Ok(l) => chunk.push(l),
+                Err(e) => {
+                    progress::warn(&bar, &format!("{}: skipped: {e:#}", f.stem()));
+                    skipped.push(SkippedFrame { index: i, stem: f.stem(), reason: format!("{e:#}") });
+                    bar.inc(1);
+                }
+            }
+        }
+        if chunk.is_empty() {
+            continue;
+        }
+        let preds = evaluate_chunk(&models, &chunk, &args.methods, &options, &mut methods, &mut sweep)?;
+        for (k, l) in chunk.into_iter().enumerate() {
+            if wants_panel(args, &l, evaluated) {
+                let pred_m = preds.get(k).cloned().context("missing prediction")?;
+                panel_data.push(PanelData {
+                    stem: l.sample.stem.clone(),
+                    rgb: l.sample.rgb,
+                    truth: l.truth,
+                    maps: l.sample.prior_maps,
+                    pred_m,
+                });
+            }
+            progress::info(&bar, &format!("{}: {} priors", l.sample.stem, l.sample.priors.len()));
+            evaluated += 1;
+            bar.inc(1);
+        }
+    }
+    bar.finish_and_clear();
+    if evaluated == 0 {
+        bail!("no frame could be evaluated ({} skipped)", skipped.len());
+    }
+
+    let mut reports = Vec::new();
+    let mut densities = Vec::new();
+    for &m in &args.methods {
+        let acc = methods.remove(&m).context("method accumulator")?;
+        let (report, density) = acc.finish()?;
+        reports.push(report);
+        densities.push(density);
+    }
+    let mut prior_sweep = Vec::new();
+    for s in sweep {
+        let (model, _) = s.model.finish()?;
+        let prior_only = s.prior_only.map(|p| p.finish()).transpose()?.map(|(r, _)| r.sweep_metrics());
+        prior_sweep.push(SweepPoint {
+            requested: s.count.label(),
+            mean_priors_used: s.priors_used as f64 / s.frames.max(1) as f64,
+            model: model.sweep_metrics(),
+            prior_only,
+        });
+    }
+
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let mut outputs = Vec::new();
+    if !args.no_panels && !panel_data.is_empty() {
+        std::fs::create_dir_all(args.out.join("panels"))?;
+        for (p, group) in panel_data.chunks(args.panel_columns).enumerate() {
+            let frames: Vec<PanelFrame> = group
+                .iter()
+                .map(|d| PanelFrame {
+                    stem: &d.stem,
+                    rgb: &d.rgb,
+                    truth: &d.truth,
+                    s1_depth_m: &d.maps.s1_depth_m,
+                    s2_proximity: &d.maps.s2_proximity,
+                    pred_m: &d.pred_m,
+                })
+                .collect();
+            let name = format!("panels/panel_{p:03}.png");
+            write_rgb_png(&args.out.join(&name), &render_panel(&frames)?)?;
+            outputs.push(name);
+        }
+    }
+    if !args.no_plots {
+        std::fs::create_dir_all(args.out.join("plots"))?;
+        plots::error_vs_depth(&reports, &args.out.join("plots/error_vs_depth.png"))?;
+        outputs.push("plots/error_vs_depth.png".into());
+        let labelled: Vec<(&str, &_)> = reports.iter().map(|r| r.label.as_str()).zip(&densities).collect();
+        plots::predicted_vs_true(&labelled, &args.out.join("plots/predicted_vs_true.png"))?;
+        outputs.push("plots/predicted_vs_true.png".into());
+        if !prior_sweep.is_empty() {
+            plots::error_vs_priors(&prior_sweep, &args.out.join("plots/error_vs_priors.png"))?;
+            outputs.push("plots/error_vs_priors.png".into());
+        }
+    }
+    let report = EvalReport {
+        schema: SCHEMA,
+        uwdepth_version: env!("CARGO_PKG_VERSION").to_string(),
+        config,
+        frames: FrameCounts { listed: index.samples.len(), evaluated, skipped },
+        methods: reports,
+        prior_sweep,
+        outputs,
+    };
+    let json_path = args.out.join("eval.json");
+    let json = serde_json::to_vec_pretty(&report).context("serialising the report")?;
+    write_bytes_atomic(&json_path, &json)?;
+    print!("{}", report.markdown());
+    println!("\nreport: {}", json_path.display());
+    Ok(())
+}
+
+fn load_model(path: &Path, device: &Device) -> Result<UdfNet> {
+    let (model, report) = UdfNet::load(path, device)?;
+    if !report.unexpected.is_empty() {
+        eprintln!(
+            "warning: {} unexpected key(s) in {} ignored: {}",
+            report.unexpected.len(),
+            path.display(),
+            report.unexpected.join(", ")
+        );
+    }
+    Ok(model)
+}
+
+/// The path and SHA-256 of a weights file.
+fn weights_id(path: &Path) -> Result<WeightsId> {
+    let mut file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
+    let mut hasher = Sha256::new();
+    let mut buf = vec![0u8; 1 << 20];
+    loop {
+        let n = file.read(&mut buf).with_context(|| format!("reading {}", path.display()))?;
+        if n == 0 {
+            break;
+        }
+        hasher.update(&buf[..n]);
+    }
+    let sha256 = hasher.finalize().iter().map(|b| format!("{b:02x}")).collect();
+    Ok(WeightsId { path: path.display().to_string(), sha256 })
+}
+
+/// Loads a frame with its ground truth at both resolutions; an error says why the frame cannot be evaluated.
+fn load_frame(files: &SampleFiles, index: usize, options: &LoadOptions, needs_priors: bool) -> Result<Loaded> {
+    let Some(depth_path) = &files.depth else { bail!("no ground-truth depth file") };
+    let sample = load_sample(files, index, options)?;
+    let target = sample.target.clone().context("no ground truth")?;
+    let full = read_depth(depth_path)?;
+    let truth = GroundTruth::new(target, full, &depth_path.display().to_string())?;
+    let all_priors = if needs_priors {
+        let Some(csv) = &files.features else { bail!("no prior file") };
+        if sample.prior_maps.is_null() {
+            bail!("{}: no usable prior (every row has depth <= 0 or the file is empty)", csv.display());
+        }
+        load_priors(files, index, &LoadOptions { max_priors: usize::MAX, ..*options })?.points
+    } else {
+        Vec::new()
+    };
+    Ok(Loaded { index, sample, truth, all_priors })
+}
+
+fn wants_panel(args: &Args, l: &Loaded, evaluated_before: usize) -> bool {
+    if args.no_panels {
+        return false;
+    }
+    if args.panel_frames.is_empty() {
+        return evaluated_before < args.panel_columns;
+    }
+    args.panel_frames.iter().any(|p| p == &l.sample.stem || p.parse::<usize>().is_ok_and(|i| i == l.index))
+}
+
+/// Runs every method and sweep point on a chunk of frames; returns the prediction drawn in panels (with priors
+/// if that method runs, else the null prior's).
+fn evaluate_chunk(
+    models: &Models,
+    chunk: &[Loaded],
+    methods: &[Method],
+    options: &LoadOptions,
+    accs: &mut BTreeMap<Method, MethodAccumulator>,
+    sweep: &mut [SweepAcc],
+) -> Result<Vec<Grid<f32>>> {
+    let null_maps = prior_maps(&[], &options.prior)?;
+    let with_priors: Vec<_> = chunk.iter().map(|l| (&l.sample.rgb, &l.sample.prior_maps)).collect();
+    let with_null: Vec<_> = chunk.iter().map(|l| (&l.sample.rgb, &null_maps)).collect();
+    let need_priors_pred = methods.contains(&Method::Priors) || !sweep.is_empty();
+    let need_null_pred = methods.contains(&Method::Null) || sweep.iter().any(|s| s.count.0 == Some(0));
+    let pred_priors = if need_priors_pred { Some(models.predict(false, &with_priors)?) } else { None };
+    let pred_null = if need_null_pred { Some(models.predict(true, &with_null)?) } else { None };
+
+    for (&m, acc) in accs.iter_mut() {
+        for (k, l) in chunk.iter().enumerate() {
+            let pred = match m {
+                Method::Priors => pred_priors.as_ref().map(|p| &p[k]),
+                Method::Null => pred_null.as_ref().map(|p| &p[k]),
+                Method::PriorOnly => Some(&l.sample.prior_maps.s1_depth_m),
+            };
+            acc.add_frame(&l.sample.stem, pred.context("prediction")?, &l.truth)?;
+        }
+    }
+
+    for s in sweep.iter_mut() {
+        // The maps of this count; `None` where the frame's main prediction already used exactly this subset.
+        let mut maps: Vec<Option<PriorMaps>> = Vec::new();
+        for l in chunk {
+            let available = l.all_priors.len();
+            let same_as_main = s.count.0 == Some(options.max_priors)
+                || (s.count.limit() >= available && options.max_priors >= available);
+            maps.push(if same_as_main || s.count.0 == Some(0) {
+                None
+            } else {
+                let seed = sample_seed(options.seed, l.index);
+                Some(prior_maps(&select_priors(&l.all_priors, s.count.limit(), seed), &options.prior)?)
+            });
+        }
+        let todo: Vec<usize> = (0..chunk.len()).filter(|&k| maps[k].is_some()).collect();
+        let inputs: Vec<_> = todo.iter().filter_map(|&k| maps[k].as_ref().map(|m| (&chunk[k].sample.rgb, m))).collect();
+        let fresh = if inputs.is_empty() { Vec::new() } else { models.predict(false, &inputs)? };
+        let models_null_is_main = models.null.is_none();
+        for (k, l) in chunk.iter().enumerate() {
+            let (pred, s1, used) = if s.count.0 == Some(0) {
+                // 0 priors is the null prior through the model evaluated with priors.
+                let pred = if models_null_is_main {
+                    pred_null.as_ref().map(|p| p[k].clone()).context("null prediction")?
+                } else {
+                    models.predict(false, &[(&l.sample.rgb, &null_maps)])?.remove(0)
+                };
+                (pred, None, 0)
+            } else if let Some(m) = &maps[k] {
+                let pos = todo.iter().position(|&t| t == k).context("sweep prediction")?;
+                (fresh[pos].clone(), Some(&m.s1_depth_m), m.used_points)
+            } else {
+                let p = pred_priors.as_ref().map(|p| p[k].clone()).context("prediction")?;
+                (p, Some(&l.sample.prior_maps.s1_depth_m), l.sample.prior_maps.used_points)
+            };
+            s.model.add_frame(&l.sample.stem, &pred, &l.truth)?;
+            if let (Some(acc), Some(s1)) = (s.prior_only.as_mut(), s1) {
+                acc.add_frame(&l.sample.stem, s1, &l.truth)?;
+            }
+            s.priors_used += used;
+            s.frames += 1;
+        }
+    }
+    Ok(pred_priors
+        .or(pred_null)
+        .unwrap_or_else(|| chunk.iter().map(|l| l.sample.prior_maps.s1_depth_m.clone()).collect()))
+}
