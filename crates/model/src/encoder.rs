@@ -86,10 +86,12 @@ impl ConvAct {
     fn update_running_stats(&mut self, stats: &mut std::slice::Iter<'_, BatchStats>, momentum: f64) {
         let (Some(bn), Some(s)) = (self.bn.as_mut(), stats.next()) else { return };
         let unbias = s.count as f64 / (s.count.max(2) - 1) as f64;
-        let mean = bn.running_mean.val().mul_scalar(1.0 - momentum) + s.mean.clone().mul_scalar(momentum);
-        let var = bn.running_var.val().mul_scalar(1.0 - momentum) + s.variance.clone().mul_scalar(momentum * unbias);
-        bn.running_mean = burn::module::Param::from_tensor(mean);
-        bn.running_var = burn::module::Param::from_tensor(var);
+        // Running statistics are buffers, not parameters: detached from any autodiff graph, never trained.
+        let mean = bn.running_mean.val().mul_scalar(1.0 - momentum) + s.mean.clone().detach().mul_scalar(momentum);
+        let var =
+            bn.running_var.val().mul_scalar(1.0 - momentum) + s.variance.clone().detach().mul_scalar(momentum * unbias);
+        bn.running_mean = bn.running_mean.clone().map(|_| mean.detach()).set_require_grad(false);
+        bn.running_var = bn.running_var.clone().map(|_| var.detach()).set_require_grad(false);
     }
 
     fn export(&self, ex: &mut Exporter, conv: &str, bn: &str) {

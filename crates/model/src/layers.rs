@@ -148,8 +148,9 @@ pub fn batch_norm_from(sd: &mut StateDict, prefix: &str, c: usize, device: &Devi
     Ok(BatchNorm2d {
         weight: get("weight")?,
         bias: get("bias")?,
-        running_mean: get("running_mean")?,
-        running_var: get("running_var")?,
+        // Buffers, not parameters: no gradient, no optimizer state.
+        running_mean: get("running_mean")?.set_require_grad(false),
+        running_var: get("running_var")?.set_require_grad(false),
     })
 }
 

@@ -1,0 +1,29 @@
+//! # uwdepth-train
+//!
+//! Training UDFNet as the authors' `train.py` does (spec §3–§5), on burn with autodiff (`Device::autodiff()`).
+//!
+//! * [`loss`]: SILog, RMSE, scale-invariant Chamfer, MARE and the train/validation objectives, differentiable,
+//!   matching the reference's values and gradients (`losses.safetensors`).
+//! * [`optim`]: the reference's AdamW and learning-rate schedule.
+//!
+//! Together with `UdfNet::forward_train` they reproduce one reference training step (`train_step.safetensors`):
+//! the objective, the gradients and the weights after the step.
+
+pub mod loss;
+pub mod optim;
+
+/// A training error.
+#[derive(Debug, thiserror::Error)]
+pub enum TrainError {
+    /// Inputs of a loss do not fit together.
+    #[error("{what}: {reason}")]
+    Input {
+        /// Which computation.
+        what: &'static str,
+        /// What is wrong.
+        reason: String,
+    },
+    /// The model failed.
+    #[error(transparent)]
+    Model(#[from] uwdepth_model::ModelError),
+}
