@@ -22,6 +22,8 @@ enum Command {
     /// Evaluate a checkpoint against ground truth: the paper's protocol and the per-image protocol, with the
     /// null prior and the prior-only baseline beside it; figure panels, plots and a JSON report.
     Eval(commands::eval::Args),
+    /// Train or fine-tune UDFNet (the reference's losses, AdamW and schedule), with logs and atomic checkpoints.
+    Train(commands::train::Args),
     /// Build the dense prior maps (S1 nearest-prior depth, S2 proximity) of every frame, with heatmaps.
     PriorMaps(commands::prior_maps::Args),
     /// Convert a UDFNet checkpoint (.pth or .safetensors) to safetensors with the authors' key names.
@@ -35,6 +37,7 @@ fn main() -> std::process::ExitCode {
     let result = match cli.command {
         Command::Infer(args) => commands::infer::run(&args),
         Command::Eval(args) => commands::eval::run(&args),
+        Command::Train(args) => commands::train::run(&args),
         Command::PriorMaps(args) => commands::prior_maps::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::Convert(args) => commands::convert::run(&args),

@@ -13,7 +13,11 @@ use uwdepth_data::{LoadOptions, load_sample};
 use uwdepth_dense_priors::nearest::nearest_sites_brute_force;
 use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_model::io::batch_inputs;
+use uwdepth_model::transformer::TRAIN_DROPOUT;
 use uwdepth_model::{UdfNet, default_device};
+use uwdepth_train::batch::training_batch;
+use uwdepth_train::optim::{LEARNING_RATE, reference_adamw};
+use uwdepth_train::step::{StepOptions, train_step};
 
 /// Arguments of `uwdepth bench`.
 #[derive(clap::Args, Debug)]
@@ -55,6 +59,22 @@ enum What {
         #[arg(long)]
         unfolded: bool,
     },
+    /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
+    /// first example frames, as spec §11.2 measures PyTorch.
+    TrainStep {
+        /// UDFNet weights (.pth or .safetensors).
+        #[arg(long, value_name = "FILE")]
+        weights: PathBuf,
+        /// CPU threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+        /// Timed steps (after 1 warm-up step).
+        #[arg(long, default_value_t = 5)]
+        iters: usize,
+        /// Frames per batch.
+        #[arg(long, default_value_t = 2)]
+        batch_size: usize,
+    },
 }
 
 pub fn run(args: &Args) -> Result<()> {
@@ -62,6 +82,9 @@ pub fn run(args: &Args) -> Result<()> {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
         What::Model { weights, threads, iters, batch_size, unfolded } => {
             bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1), *unfolded)
+        }
+        What::TrainStep { weights, threads, iters, batch_size } => {
+            bench_train_step(weights, *threads, (*iters).max(1), (*batch_size).max(1))
         }
     }
 }
@@ -132,10 +155,15 @@ const MODEL_WARMUP: usize = 2;
 /// The bundled example index, relative to the workspace root (the bench runs from there).
 const EXAMPLE_INDEX: &str = "examples/flsea/dataset.csv";
 
-fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize, unfolded: bool) -> Result<()> {
+fn set_threads(threads: Option<usize>) -> Result<()> {
     if let Some(n) = threads {
         rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
     }
+    Ok(())
+}
+
+fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize, unfolded: bool) -> Result<()> {
+    set_threads(threads)?;
     let device = default_device();
     let (model, _) =
         if unfolded { UdfNet::load_for_training(weights, &device)? } else { UdfNet::load(weights, &device)? };
@@ -161,6 +189,42 @@ fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size:
         min / 1e3,
         per_image / 1e3,
         1e3 / per_image
+    );
+    Ok(())
+}
+
+fn bench_train_step(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize) -> Result<()> {
+    set_threads(threads)?;
+    let device = default_device().autodiff();
+    let (mut model, _) = UdfNet::load_for_training(weights, &device)?;
+    let index =
+        read_index_csv(Path::new(EXAMPLE_INDEX)).context("the train-step bench runs from the workspace root")?;
+    let samples = (0..batch_size)
+        .map(|i| load_sample(&index.samples[i % index.samples.len()], i, &LoadOptions::default()))
+        .collect::<Result<Vec<_>, _>>()?;
+    let batch = training_batch(&samples, &device)?;
+    let mut optim = reference_adamw();
+    let options = StepOptions { lr: LEARNING_RATE, inf_guidance: true, dropout_p: TRAIN_DROPOUT };
+    let mut times = Vec::new();
+    let mut last = None;
+    for i in 0..=iters {
+        let t = Instant::now();
+        let (next, losses) = train_step(model, &mut optim, &batch, options)?;
+        model = next;
+        if i > 0 {
+            times.push(t.elapsed().as_secs_f64());
+        }
+        last = Some(losses.total);
+    }
+    times.sort_by(f64::total_cmp);
+    println!("| batch | threads | step median | min | objective after the steps |");
+    println!("|---|---|---|---|---|");
+    println!(
+        "| {batch_size} | {} | {:.2} s | {:.2} s | {:.4} |",
+        rayon::current_num_threads(),
+        times[times.len() / 2],
+        times[0],
+        last.unwrap_or(f64::NAN)
     );
     Ok(())
 }

@@ -5,3 +5,4 @@ pub mod convert;
 pub mod eval;
 pub mod infer;
 pub mod prior_maps;
+pub mod train;

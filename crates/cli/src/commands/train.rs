@@ -1,0 +1,163 @@
+//! `uwdepth train`: trains or fine-tunes UDFNet as the authors' train.py does (spec §3–§5).
+
+use std::path::PathBuf;
+
+use anyhow::{Context, Result, bail};
+use uwdepth_data::{LoadOptions, Sample, load_priors, load_sample};
+use uwdepth_model::{UdfNet, default_device};
+use uwdepth_train::trainer::{
+    BATCH_SIZE, EPOCHS, Run, TrainConfig, TrainSample, checkpoint_path, files, read_state, train,
+};
+
+use crate::input::DatasetArgs;
+use crate::progress;
+
+/// Arguments of `uwdepth train`.
+#[derive(clap::Args, Debug)]
+pub struct Args {
+    #[command(flatten)]
+    data: DatasetArgs,
+    /// Validation index CSV (default: no validation, or with --flsea the paper's test split).
+    #[arg(long, value_name = "CSV")]
+    val_dataset: Option<PathBuf>,
+    /// Initial weights: a UDFNet checkpoint (the authors' .pth or ours) to fine-tune.
+    #[arg(long, value_name = "FILE")]
+    weights: Option<PathBuf>,
+    /// Run folder: config.json, state.json, steps.jsonl, epochs.jsonl, checkpoints/.
+    #[arg(long, default_value = "out/train")]
+    out: PathBuf,
+    /// Continue the run in DIR from its last complete checkpoint (the weights; the AdamW moments restart).
+    #[arg(long, value_name = "DIR", conflicts_with = "weights")]
+    resume: Option<PathBuf>,
+    /// Epochs in total.
+    #[arg(long, default_value_t = EPOCHS)]
+    epochs: usize,
+    /// Samples per step.
+    #[arg(long, default_value_t = BATCH_SIZE)]
+    batch_size: usize,
+    /// Learning rate of epoch 0 (× 0.9 per epoch).
+    #[arg(long, default_value_t = uwdepth_train::optim::LEARNING_RATE)]
+    lr: f64,
+    /// Re-create AdamW every epoch, as the reference's train.py does.
+    #[arg(long)]
+    reset_optimizer_each_epoch: bool,
+    /// Train the RGB-only model (all-zero priors).
+    #[arg(long)]
+    null_priors: bool,
+    /// Leave out the 0.02-weighted terms on invalid pixels (how the authors' e22 checkpoint was trained).
+    #[arg(long)]
+    no_inf_guidance: bool,
+    /// Transformer dropout.
+    #[arg(long, default_value_t = uwdepth_model::transformer::TRAIN_DROPOUT)]
+    dropout: f64,
+    /// Priors per sample (a fresh seeded subset every epoch).
+    #[arg(long, default_value_t = uwdepth_dense_priors::DEFAULT_MAX_PRIORS)]
+    max_priors: usize,
+    /// Seed of shuffling and prior subsets.
+    #[arg(long, default_value_t = 0)]
+    seed: u64,
+    /// Also checkpoint every N steps.
+    #[arg(long, default_value_t = 0)]
+    checkpoint_every: usize,
+    /// CPU threads (default: all cores).
+    #[arg(long)]
+    threads: Option<usize>,
+}
+
+pub fn run(args: &Args) -> Result<()> {
+    if let Some(n) = args.threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
+    }
+    let config = TrainConfig {
+        epochs: args.epochs,
+        batch_size: args.batch_size,
+        lr0: args.lr,
+        reset_optimizer_each_epoch: args.reset_optimizer_each_epoch,
+        null_priors: args.null_priors,
+        inf_guidance: !args.no_inf_guidance,
+        dropout_p: args.dropout,
+        max_priors: args.max_priors,
+        seed: args.seed,
+        checkpoint_every_steps: args.checkpoint_every,
+    };
+    let run_dir = args.resume.clone().unwrap_or_else(|| args.out.clone());
+    let state = match &args.resume {
+        Some(dir) => {
+            Some(read_state(dir)?.with_context(|| format!("{}: no {} to resume from", dir.display(), files::STATE))?)
+        }
+        None => None,
+    };
+    let weights = match (&state, &args.weights) {
+        (Some(s), _) => checkpoint_path(&run_dir, s),
+        (None, Some(w)) => w.clone(),
+        (None, None) => bail!(
+            "give --weights (a UDFNet checkpoint to fine-tune) or --resume DIR; training from random or ImageNet \
+             initialisation is not available yet"
+        ),
+    };
+    let device = default_device().autodiff();
+    let (model, _) =
+        UdfNet::load_for_training(&weights, &device).with_context(|| format!("loading {}", weights.display()))?;
+
+    let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let index = args.data.load_unchecked()?;
+    let mut train_set = Vec::new();
+    let mut skipped = 0usize;
+    let bar = progress::bar(index.samples.len(), "load");
+    for (i, files) in index.samples.iter().enumerate() {
+        let loaded = load_sample(files, i, &options).map_err(anyhow::Error::from).and_then(|sample| {
+            if sample.target.is_none() {
+                bail!("no ground truth");
+            }
+            let all = load_priors(files, i, &LoadOptions { max_priors: usize::MAX, ..options })?.points;
+            Ok(TrainSample { sample, all_priors: all, index: i })
+        });
+        match loaded {
+            Ok(s) => train_set.push(s),
+            Err(e) => {
+                skipped += 1;
+                progress::warn(&bar, &format!("{}: skipped: {e:#}", files.stem()));
+            }
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    let val_set = load_validation(args, &options)?;
+    println!(
+        "training on {} sample(s) ({skipped} skipped), validating on {}; run folder {}",
+        train_set.len(),
+        val_set.len(),
+        run_dir.display()
+    );
+    let steps_per_epoch = train_set.len().div_ceil(args.batch_size.max(1));
+    let done = state.as_ref().map_or(0, |s| s.epochs_done);
+    let total_steps = steps_per_epoch * args.epochs.saturating_sub(done);
+    let bar = progress::bar(total_steps, "train");
+    let run = Run { config: &config, dir: &run_dir, resume: state.as_ref(), device: &device };
+    train(model, &mut train_set, &val_set, &run, |r| {
+        bar.set_message(format!("epoch {} loss {:.4}", r.epoch, r.total));
+        bar.inc(1);
+    })?;
+    bar.finish_and_clear();
+    println!("done: {} epoch(s); checkpoints in {}", args.epochs, run_dir.join(files::CHECKPOINTS).display());
+    Ok(())
+}
+
+fn load_validation(args: &Args, options: &LoadOptions) -> Result<Vec<Sample>> {
+    let index = match (&args.val_dataset, &args.data.flsea) {
+        (Some(csv), _) => {
+            uwdepth_data::index::read_index_csv(csv).with_context(|| format!("reading {}", csv.display()))?
+        }
+        (None, Some(root)) => uwdepth_data::flsea::read_flsea(root, uwdepth_data::flsea::Split::Test)?,
+        (None, None) => return Ok(Vec::new()),
+    };
+    let mut set = Vec::new();
+    for (i, files) in index.samples.iter().enumerate() {
+        match load_sample(files, i, options) {
+            Ok(s) if s.target.is_some() => set.push(s),
+            Ok(_) => eprintln!("warning: validation {}: no ground truth, skipped", files.stem()),
+            Err(e) => eprintln!("warning: validation {}: skipped: {e:#}", files.stem()),
+        }
+    }
+    Ok(set)
+}

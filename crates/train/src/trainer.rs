@@ -1,0 +1,339 @@
+//! The training loop (spec §5): epochs over shuffled batches with a fresh seeded prior subset per sample and
+//! epoch, `lr = lr0 · 0.9^epoch`, validation after every epoch, JSON-lines logs and atomic checkpoints.
+
+use std::io::Write as _;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+use burn::optim::ModuleOptimizer;
+use burn::tensor::Tensor;
+use serde::{Deserialize, Serialize};
+use uwdepth_core::SparsePoint;
+use uwdepth_core::io::atomic::write_bytes_atomic;
+use uwdepth_core::rng::SplitMix64;
+use uwdepth_data::{Sample, sample_seed};
+use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, prior_maps, select_priors};
+use uwdepth_metrics::pooled::PooledEvaluation;
+use uwdepth_model::transformer::TRAIN_DROPOUT;
+use uwdepth_model::{Device, UdfNet};
+
+use crate::TrainError;
+use crate::batch::training_batch;
+use crate::loss::{bin_centers, objective};
+use crate::optim::{LEARNING_RATE, learning_rate, reference_adamw};
+use crate::step::{StepLosses, StepOptions, train_step};
+
+/// The reference's batch size.
+pub const BATCH_SIZE: usize = 6;
+/// The reference's number of epochs.
+pub const EPOCHS: usize = 25;
+
+/// What a run does; saved as `config.json` in the run folder.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Epochs to train (in total, counting resumed ones).
+    pub epochs: usize,
+    /// Samples per step.
+    pub batch_size: usize,
+    /// Learning rate of epoch 0 (decayed by 0.9 per epoch).
+    pub lr0: f64,
+    /// Re-create AdamW at every epoch, as the reference's train.py does (its moments restart each epoch). Off by
+    /// default: the reset throws away the moment estimates, which looks unintended in the reference.
+    pub reset_optimizer_each_epoch: bool,
+    /// Train the RGB-only model: every prior is the all-zero null prior.
+    pub null_priors: bool,
+    /// Add the 0.02-weighted terms of the invalid pixels (train.py at HEAD; the e22 checkpoint was trained
+    /// without them).
+    pub inf_guidance: bool,
+    /// Transformer dropout.
+    pub dropout_p: f64,
+    /// Priors per sample (a fresh seeded subset per epoch).
+    pub max_priors: usize,
+    /// Seed of shuffling and prior subsets.
+    pub seed: u64,
+    /// Also checkpoint every this many steps (0: only at the end of each epoch).
+    pub checkpoint_every_steps: usize,
+}
+
+impl Default for TrainConfig {
+    /// The reference (spec §5): 25 epochs of batch 6, lr 1e-4 · 0.9^epoch, infguidance, dropout 0.1, 200 priors.
+    fn default() -> Self {
+        Self {
+            epochs: EPOCHS,
+            batch_size: BATCH_SIZE,
+            lr0: LEARNING_RATE,
+            reset_optimizer_each_epoch: false,
+            null_priors: false,
+            inf_guidance: true,
+            dropout_p: TRAIN_DROPOUT,
+            max_priors: DEFAULT_MAX_PRIORS,
+            seed: 0,
+            checkpoint_every_steps: 0,
+        }
+    }
+}
+
+/// A training sample: the loaded sample and every usable prior of its CSV (subsets are drawn per epoch).
+pub struct TrainSample {
+    /// The sample (RGB, target; its prior maps are replaced per epoch).
+    pub sample: Sample,
+    /// Every usable prior, in file order.
+    pub all_priors: Vec<SparsePoint>,
+    /// Position in the data set (seeds its prior subsets).
+    pub index: usize,
+}
+
+/// One line of `steps.jsonl`.
+#[derive(Clone, Debug, Serialize)]
+pub struct StepRecord {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Global step (1-based, counting resumed steps).
+    pub step: usize,
+    /// Learning rate.
+    pub lr: f64,
+    /// SILog term.
+    pub silog: f64,
+    /// Chamfer term.
+    pub chamfer: f64,
+    /// RMSE term.
+    pub l2: f64,
+    /// The objective.
+    pub total: f64,
+    /// Wall time of the step, seconds.
+    pub seconds: f64,
+}
+
+/// One line of `epochs.jsonl`.
+#[derive(Clone, Debug, Serialize)]
+pub struct EpochRecord {
+    /// Epoch (0-based).
+    pub epoch: usize,
+    /// Learning rate.
+    pub lr: f64,
+    /// Mean over the epoch's steps of the training objective.
+    pub train_objective: f64,
+    /// Validation objective (no infguidance), mean over validation batches.
+    pub val_objective: Option<f64>,
+    /// Validation RMSE, test.py protocol (mean over batches), metres.
+    pub val_rmse_m: Option<f64>,
+    /// Validation MARE, test.py protocol.
+    pub val_mare: Option<f64>,
+}
+
+/// Where a run stands; `state.json`, rewritten atomically after every checkpoint.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct RunState {
+    /// Epochs fully done.
+    pub epochs_done: usize,
+    /// Steps done.
+    pub steps_done: usize,
+    /// The checkpoint holding the weights of this state, relative to the run folder.
+    pub checkpoint: String,
+}
+
+/// File names inside a run folder.
+pub mod files {
+    /// The configuration.
+    pub const CONFIG: &str = "config.json";
+    /// The resume point.
+    pub const STATE: &str = "state.json";
+    /// Per-step log (JSON lines).
+    pub const STEPS: &str = "steps.jsonl";
+    /// Per-epoch log (JSON lines).
+    pub const EPOCHS: &str = "epochs.jsonl";
+    /// Checkpoints folder.
+    pub const CHECKPOINTS: &str = "checkpoints";
+}
+
+fn io_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
+    TrainError::Io { path: path.to_path_buf(), reason: e.to_string() }
+}
+
+fn append_line(path: &Path, record: &impl Serialize) -> Result<(), TrainError> {
+    let line = serde_json::to_string(record).map_err(|e| io_err(path, e))?;
+    let mut f = std::fs::OpenOptions::new().create(true).append(true).open(path).map_err(|e| io_err(path, e))?;
+    writeln!(f, "{line}").map_err(|e| io_err(path, e))
+}
+
+fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainError> {
+    let bytes = serde_json::to_vec_pretty(value).map_err(|e| io_err(path, e))?;
+    write_bytes_atomic(path, &bytes).map_err(|e| io_err(path, e))
+}
+
+/// The state of a run folder, if it has one.
+pub fn read_state(run_dir: &Path) -> Result<Option<RunState>, TrainError> {
+    let path = run_dir.join(files::STATE);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
+    serde_json::from_slice(&bytes).map(Some).map_err(|e| io_err(&path, e))
+}
+
+/// The sample order of `epoch`: a seeded shuffle (Fisher–Yates).
+fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
+    let mut rng = SplitMix64::new(sample_seed(seed, epoch));
+    let mut order: Vec<usize> = (0..n).collect();
+    for i in (1..n).rev() {
+        order.swap(i, rng.below(i as u64 + 1) as usize);
+    }
+    order
+}
+
+/// Where and how a run goes.
+pub struct Run<'a> {
+    /// The configuration.
+    pub config: &'a TrainConfig,
+    /// The run folder (logs, checkpoints, state).
+    pub dir: &'a Path,
+    /// Continue after this state (`None`: start at epoch 0).
+    pub resume: Option<&'a RunState>,
+    /// The autodiff device the model lives on.
+    pub device: &'a Device,
+}
+
+/// Trains `model` (loaded for training on an autodiff device) and returns it. `on_step` sees every step (for a
+/// progress bar). Checkpoints and logs go to the run folder; with a resume state the run continues after it.
+pub fn train(
+    mut model: UdfNet,
+    train_set: &mut [TrainSample],
+    val_set: &[Sample],
+    run: &Run,
+    mut on_step: impl FnMut(&StepRecord),
+) -> Result<UdfNet, TrainError> {
+    let (config, run_dir, resume, device) = (run.config, run.dir, run.resume, run.device);
+    if config.batch_size == 0 || train_set.is_empty() {
+        return Err(TrainError::Input { what: "training", reason: "need at least one sample and batch size 1".into() });
+    }
+    let ckpt_dir = run_dir.join(files::CHECKPOINTS);
+    std::fs::create_dir_all(&ckpt_dir).map_err(|e| io_err(&ckpt_dir, e))?;
+    write_json(&run_dir.join(files::CONFIG), config)?;
+    let (first_epoch, mut step) = resume.map_or((0, 0), |s| (s.epochs_done, s.steps_done));
+    let mut optim: ModuleOptimizer = reference_adamw();
+    for epoch in first_epoch..config.epochs {
+        let lr = learning_rate(config.lr0, epoch);
+        if config.reset_optimizer_each_epoch {
+            optim = reference_adamw();
+        }
+        refresh_priors(train_set, config, epoch)?;
+        let order = epoch_order(train_set.len(), config.seed, epoch);
+        let options = StepOptions { lr, inf_guidance: config.inf_guidance, dropout_p: config.dropout_p };
+        let mut sum = 0.0;
+        let mut steps_in_epoch = 0usize;
+        for chunk in order.chunks(config.batch_size) {
+            let samples: Vec<Sample> = chunk.iter().map(|&i| train_set[i].sample.clone()).collect();
+            let batch = training_batch(&samples, device)?;
+            let start = Instant::now();
+            let (next, losses): (UdfNet, StepLosses) = train_step(model, &mut optim, &batch, options)?;
+            model = next;
+            step += 1;
+            steps_in_epoch += 1;
+            sum += losses.total;
+            let record = StepRecord {
+                epoch,
+                step,
+                lr,
+                silog: losses.silog,
+                chamfer: losses.chamfer,
+                l2: losses.l2,
+                total: losses.total,
+                seconds: start.elapsed().as_secs_f64(),
+            };
+            append_line(&run_dir.join(files::STEPS), &record)?;
+            on_step(&record);
+            if config.checkpoint_every_steps > 0 && step % config.checkpoint_every_steps == 0 {
+                checkpoint(&model, run_dir, &format!("step_{step:07}"), epoch, step)?;
+            }
+        }
+        let val = validate(&model, val_set, config.batch_size, device)?;
+        let record = EpochRecord {
+            epoch,
+            lr,
+            train_objective: sum / steps_in_epoch.max(1) as f64,
+            val_objective: val.objective,
+            val_rmse_m: val.rmse_m,
+            val_mare: val.mare,
+        };
+        append_line(&run_dir.join(files::EPOCHS), &record)?;
+        checkpoint(&model, run_dir, &format!("epoch_{epoch:03}"), epoch + 1, step)?;
+    }
+    Ok(model)
+}
+
+/// Writes `checkpoints/<name>.safetensors` (+ config JSON), then points `state.json` at it. Both writes are
+/// atomic, and the state is only updated once the checkpoint is complete, so a kill at any moment leaves the
+/// previous state and its checkpoint intact.
+fn checkpoint(
+    model: &UdfNet,
+    run_dir: &Path,
+    name: &str,
+    epochs_done: usize,
+    steps_done: usize,
+) -> Result<(), TrainError> {
+    let rel = format!("{}/{name}.safetensors", files::CHECKPOINTS);
+    model.save(&run_dir.join(&rel))?;
+    write_json(&run_dir.join(files::STATE), &RunState { epochs_done, steps_done, checkpoint: rel })
+}
+
+/// The checkpoint path of a state.
+pub fn checkpoint_path(run_dir: &Path, state: &RunState) -> PathBuf {
+    run_dir.join(&state.checkpoint)
+}
+
+/// Draws each sample's prior subset for `epoch` (or the null prior) and rebuilds its maps.
+fn refresh_priors(set: &mut [TrainSample], config: &TrainConfig, epoch: usize) -> Result<(), TrainError> {
+    for s in set.iter_mut() {
+        let grid = PriorMapConfig {
+            height: s.sample.prior_maps.s1_depth_m.height(),
+            width: s.sample.prior_maps.s1_depth_m.width(),
+            ..PriorMapConfig::default()
+        };
+        let points = if config.null_priors {
+            Vec::new()
+        } else {
+            select_priors(&s.all_priors, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
+        };
+        s.sample.prior_maps = prior_maps(&points, &grid)
+            .map_err(|e| TrainError::Input { what: "prior maps", reason: format!("{}: {e}", s.sample.stem) })?;
+    }
+    Ok(())
+}
+
+/// Validation numbers of one epoch.
+#[derive(Clone, Copy, Debug, Default)]
+struct Validation {
+    objective: Option<f64>,
+    rmse_m: Option<f64>,
+    mare: Option<f64>,
+}
+
+fn values(t: Tensor<4>) -> Result<Vec<f32>, TrainError> {
+    t.into_data().try_into_vec::<f32>().map_err(|e| TrainError::Input { what: "validation", reason: format!("{e:?}") })
+}
+
+/// Validation: the objective without infguidance and the test.py metrics, eval mode.
+fn validate(model: &UdfNet, val_set: &[Sample], batch_size: usize, device: &Device) -> Result<Validation, TrainError> {
+    if val_set.is_empty() {
+        return Ok(Validation::default());
+    }
+    let mut eval = PooledEvaluation::new(&[None]);
+    let (mut sum, mut n) = (0.0, 0usize);
+    for chunk in val_set.chunks(batch_size) {
+        let batch = training_batch(chunk, device)?;
+        let out = model.forward(batch.rgb.clone().detach(), batch.prior.clone().detach())?;
+        let depth = out.depth_m.detach();
+        let centers = bin_centers(&out.bin_edges_m.detach());
+        let obj = objective(&depth, &batch.target_m, &centers, &batch.mask, false)?;
+        sum += f64::from(obj.total.into_scalar::<f32>());
+        n += 1;
+        let mask: Vec<bool> = chunk
+            .iter()
+            .flat_map(|s| s.target.as_ref().map(|t| t.mask.as_slice().to_vec()).unwrap_or_default())
+            .collect();
+        eval.add_batch(&values(depth)?, &values(batch.target_m)?, &mask)
+            .map_err(|e| TrainError::Input { what: "validation", reason: e.to_string() })?;
+    }
+    let full = eval.results().next().map(|(_, r)| (r.rmse_lin().mean, r.mare().mean));
+    Ok(Validation { objective: Some(sum / n as f64), rmse_m: full.map(|f| f.0), mare: full.map(|f| f.1) })
+}
