@@ -7,15 +7,13 @@ mod common;
 use common::{s, scratch, uwdepth};
 use uwdepth_testkit::{examples_dir, reference_path};
 
-#[test]
-fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
-    let dir = scratch("train");
+/// An index CSV of example frames `stems` in `dir`.
+fn example_index(dir: &std::path::Path, stems: &[&str]) -> std::path::PathBuf {
     let examples = examples_dir();
-    let index = dir.join("index.csv");
-    let lines: Vec<String> = ["0000", "0001"]
+    let p = |rel: String| examples.join(rel).to_str().unwrap().to_string();
+    let lines: Vec<String> = stems
         .iter()
         .map(|n| {
-            let p = |rel: String| examples.join(rel).to_str().unwrap().to_string();
             format!(
                 "{},{},{}",
                 p(format!("rgb/{n}.tiff")),
@@ -24,7 +22,15 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
             )
         })
         .collect();
+    let index = dir.join("index.csv");
     std::fs::write(&index, lines.join("\n")).unwrap();
+    index
+}
+
+#[test]
+fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
+    let dir = scratch("train");
+    let index = example_index(&dir, &["0000", "0001"]);
     let run = dir.join("run");
     let weights = reference_path("uw_1.pth");
     let common_args = ["--dataset", s(&index), "--batch-size", "2", "--val-dataset", s(&index)];
@@ -50,8 +56,8 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
     assert!(val.lines().all(|l| l.contains("\"val_rmse_m\":") && !l.contains("\"val_rmse_m\":null")), "{val}");
 
     let ckpt = run.join("checkpoints/epoch_001.safetensors");
-    let image = examples.join("rgb/0000.tiff");
-    let priors = examples.join("features/0000_features.csv");
+    let image = examples_dir().join("rgb/0000.tiff");
+    let priors = examples_dir().join("features/0000_features.csv");
     let infer_out = dir.join("infer");
     let out = uwdepth(&[
         "infer",
@@ -66,5 +72,74 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
     ]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(infer_out.join("0000_depth.tif").is_file());
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn a_run_killed_at_a_random_moment_resumes_to_the_same_weights() {
+    let dir = scratch("train-kill");
+    let index = example_index(&dir, &["0002", "0003"]);
+    let weights = reference_path("uw_1.pth");
+    // 2 epochs of 2 steps, a checkpoint after every step; dropout stays on (it is seeded per step).
+    let shared = [
+        "--dataset",
+        s(&index),
+        "--batch-size",
+        "1",
+        "--epochs",
+        "2",
+        "--input-size",
+        "320x256",
+        "--checkpoint-every",
+        "1",
+        "--threads",
+        "1",
+        "--seed",
+        "5",
+    ];
+    let reference = dir.join("reference");
+    let mut args = vec!["train", "--weights", s(&weights), "--out", s(&reference)];
+    args.extend(shared);
+    let out = uwdepth(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+
+    let killed = dir.join("killed");
+    let mut args = vec!["train", "--weights", s(&weights), "--out", s(&killed)];
+    args.extend(shared);
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_uwdepth"))
+        .args(&args)
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .spawn()
+        .unwrap();
+    // Wait for the first checkpoint, then kill (SIGKILL) after a random delay of up to 3 s.
+    while !killed.join("state.json").exists() && child.try_wait().unwrap().is_none() {
+        std::thread::sleep(std::time::Duration::from_millis(20));
+    }
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
+    std::thread::sleep(std::time::Duration::from_millis(u64::from(nanos % 3000)));
+    let finished_before_kill = child.try_wait().unwrap().is_some();
+    child.kill().unwrap_or(());
+    child.wait().unwrap();
+    let state = std::fs::read_to_string(killed.join("state.json")).unwrap();
+    println!("killed after {} ms (finished first: {finished_before_kill}); state: {state}", nanos % 3000);
+
+    let mut args = vec!["train", "--resume", s(&killed)];
+    args.extend(shared);
+    let out = uwdepth(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let last = "checkpoints/epoch_001.safetensors";
+    let a = std::fs::read(reference.join(last)).unwrap();
+    let b = std::fs::read(killed.join(last)).unwrap();
+    assert!(a == b, "the resumed run's final weights differ from the uninterrupted run's");
+    let losses = |run: &std::path::Path| -> Vec<String> {
+        std::fs::read_to_string(run.join("steps.jsonl"))
+            .unwrap()
+            .lines()
+            .map(|l| l.split(",\"seconds\"").next().unwrap().to_string())
+            .collect()
+    };
+    assert_eq!(losses(&reference), losses(&killed));
+    assert_eq!(losses(&reference).len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
 }

@@ -4,7 +4,7 @@
 //! burn's AdamW is PyTorch's step for step: decoupled decay `p ← p · (1 - lr · wd)`, then
 //! `p ← p - lr · m̂ / (√v̂ + eps)` with bias-corrected moments (checked against `train_step.safetensors`).
 
-use burn::module::{Module, ModuleMapper, Param};
+use burn::module::{Module, ModuleMapper, ModuleVisitor, Param, ParamId};
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::tensor::Tensor;
 
@@ -52,6 +52,38 @@ pub fn gradients_as_module<M: Module>(module: M, grads: &GradientsParams) -> M {
         }
     }
     module.map(&mut GradsAsParams { grads })
+}
+
+/// The ids of the module's float parameters, in traversal order. The optimizer keys its state by these ids; a
+/// model reloaded from a checkpoint gets fresh ids, so a resumed run gives the saved ids back with
+/// [`with_param_ids`] before loading the optimizer state.
+pub fn param_ids<M: Module>(module: &M) -> Vec<u64> {
+    struct Ids(Vec<u64>);
+    impl ModuleVisitor for Ids {
+        fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+            self.0.push(param.id.val());
+        }
+    }
+    let mut ids = Ids(Vec::new());
+    module.visit(&mut ids);
+    ids.0
+}
+
+/// `module` with its float parameters' ids set to `ids` (in traversal order, as [`param_ids`] lists them).
+/// `None` when the count differs (another architecture).
+pub fn with_param_ids<M: Module>(module: M, ids: &[u64]) -> Option<M> {
+    if param_ids(&module).len() != ids.len() {
+        return None;
+    }
+    struct SetIds<'a>(std::slice::Iter<'a, u64>);
+    impl ModuleMapper for SetIds<'_> {
+        fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+            let Some(&id) = self.0.next() else { return param };
+            let require_grad = param.val().is_require_grad();
+            Param::initialized(ParamId::from(id), param.val()).set_require_grad(require_grad)
+        }
+    }
+    Some(module.map(&mut SetIds(ids.iter())))
 }
 
 #[cfg(test)]

@@ -9,7 +9,7 @@ use burn::optim::ModuleOptimizer;
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 use uwdepth_core::SparsePoint;
-use uwdepth_core::io::atomic::write_bytes_atomic;
+use uwdepth_core::io::atomic::{write_atomic_via_path, write_bytes_atomic};
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_data::{Sample, sample_seed};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, prior_maps, select_priors};
@@ -20,7 +20,7 @@ use uwdepth_model::{Device, UdfNet};
 use crate::TrainError;
 use crate::batch::training_batch;
 use crate::loss::{bin_centers, objective};
-use crate::optim::{LEARNING_RATE, learning_rate, reference_adamw};
+use crate::optim::{LEARNING_RATE, learning_rate, param_ids, reference_adamw, with_param_ids};
 use crate::step::{StepLosses, StepOptions, train_step};
 
 /// The reference's batch size.
@@ -126,10 +126,18 @@ pub struct EpochRecord {
 pub struct RunState {
     /// Epochs fully done.
     pub epochs_done: usize,
-    /// Steps done.
+    /// Steps done in total.
     pub steps_done: usize,
+    /// Steps done in the unfinished epoch `epochs_done` (0 at an epoch boundary).
+    pub steps_into_epoch: usize,
+    /// Sum of the training objective over those steps (for the epoch's mean).
+    pub epoch_objective_sum: f64,
     /// The checkpoint holding the weights of this state, relative to the run folder.
     pub checkpoint: String,
+    /// The AdamW state (burnpack), relative to the run folder.
+    pub optimizer: String,
+    /// The ids of the model's parameters in traversal order, which key the AdamW state.
+    pub param_ids: Vec<u64>,
 }
 
 /// File names inside a run folder.
@@ -144,6 +152,16 @@ pub mod files {
     pub const EPOCHS: &str = "epochs.jsonl";
     /// Checkpoints folder.
     pub const CHECKPOINTS: &str = "checkpoints";
+}
+
+/// Keeps the first `keep` lines of a JSON-lines log (a resumed run drops what came after its checkpoint).
+fn truncate_log(path: &Path, keep: usize) -> Result<(), TrainError> {
+    if !path.exists() {
+        return Ok(());
+    }
+    let text = std::fs::read_to_string(path).map_err(|e| io_err(path, e))?;
+    let kept: String = text.lines().take(keep).map(|l| format!("{l}\n")).collect();
+    write_bytes_atomic(path, kept.as_bytes()).map_err(|e| io_err(path, e))
 }
 
 fn io_err(path: &Path, e: impl std::fmt::Display) -> TrainError {
@@ -209,22 +227,38 @@ pub fn train(
     let ckpt_dir = run_dir.join(files::CHECKPOINTS);
     std::fs::create_dir_all(&ckpt_dir).map_err(|e| io_err(&ckpt_dir, e))?;
     write_json(&run_dir.join(files::CONFIG), config)?;
-    let (first_epoch, mut step) = resume.map_or((0, 0), |s| (s.epochs_done, s.steps_done));
     let mut optim: ModuleOptimizer = reference_adamw();
+    let (first_epoch, mut step, mut skip, mut resumed_sum) = match resume {
+        None => (0, 0, 0, 0.0),
+        Some(state) => {
+            model = with_param_ids(model, &state.param_ids).ok_or_else(|| TrainError::Input {
+                what: "resume",
+                reason: format!("{}: the checkpoint does not match the run's parameters", state.checkpoint),
+            })?;
+            let path = run_dir.join(&state.optimizer);
+            optim = optim.load(&path).map_err(|e| io_err(&path, format!("{e:?}")))?;
+            truncate_log(&run_dir.join(files::STEPS), state.steps_done)?;
+            truncate_log(&run_dir.join(files::EPOCHS), state.epochs_done)?;
+            (state.epochs_done, state.steps_done, state.steps_into_epoch, state.epoch_objective_sum)
+        }
+    };
     for epoch in first_epoch..config.epochs {
         let lr = learning_rate(config.lr0, epoch);
-        if config.reset_optimizer_each_epoch {
+        if config.reset_optimizer_each_epoch && skip == 0 {
             optim = reference_adamw();
         }
         refresh_priors(train_set, config, epoch)?;
         let order = epoch_order(train_set.len(), config.seed, epoch);
         let options = StepOptions { lr, inf_guidance: config.inf_guidance, dropout_p: config.dropout_p };
-        let mut sum = 0.0;
-        let mut steps_in_epoch = 0usize;
-        for chunk in order.chunks(config.batch_size) {
+        let mut sum = std::mem::take(&mut resumed_sum);
+        let mut steps_in_epoch = std::mem::take(&mut skip);
+        for chunk in order.chunks(config.batch_size).skip(steps_in_epoch) {
             let samples: Vec<Sample> = chunk.iter().map(|&i| train_set[i].sample.clone()).collect();
             let batch = training_batch(&samples, device)?;
             let start = Instant::now();
+            // Dropout draws from the device's generator: seeding it per step makes a resumed run repeat the
+            // uninterrupted one.
+            device.seed(sample_seed(config.seed, step));
             let (next, losses): (UdfNet, StepLosses) = train_step(model, &mut optim, &batch, options)?;
             model = next;
             step += 1;
@@ -243,7 +277,8 @@ pub fn train(
             append_line(&run_dir.join(files::STEPS), &record)?;
             on_step(&record);
             if config.checkpoint_every_steps > 0 && step % config.checkpoint_every_steps == 0 {
-                checkpoint(&model, run_dir, &format!("step_{step:07}"), epoch, step)?;
+                let at = Progress { epochs_done: epoch, steps_done: step, steps_into_epoch: steps_in_epoch, sum };
+                checkpoint(&model, &optim, run_dir, &format!("step_{step:07}"), at)?;
             }
         }
         let val = validate(&model, val_set, config.batch_size, device)?;
@@ -256,24 +291,46 @@ pub fn train(
             val_mare: val.mare,
         };
         append_line(&run_dir.join(files::EPOCHS), &record)?;
-        checkpoint(&model, run_dir, &format!("epoch_{epoch:03}"), epoch + 1, step)?;
+        let at = Progress { epochs_done: epoch + 1, steps_done: step, steps_into_epoch: 0, sum: 0.0 };
+        checkpoint(&model, &optim, run_dir, &format!("epoch_{epoch:03}"), at)?;
     }
     Ok(model)
 }
 
-/// Writes `checkpoints/<name>.safetensors` (+ config JSON), then points `state.json` at it. Both writes are
-/// atomic, and the state is only updated once the checkpoint is complete, so a kill at any moment leaves the
-/// previous state and its checkpoint intact.
-fn checkpoint(
-    model: &UdfNet,
-    run_dir: &Path,
-    name: &str,
+/// Where a checkpoint is taken.
+struct Progress {
     epochs_done: usize,
     steps_done: usize,
+    steps_into_epoch: usize,
+    sum: f64,
+}
+
+/// Writes `checkpoints/<name>.safetensors` (+ config JSON) and `checkpoints/<name>.optim.bpk` (the AdamW state),
+/// then points `state.json` at them. Every write is atomic, and the state moves only once both files are
+/// complete, so a kill at any moment leaves the previous state and its files intact.
+fn checkpoint(
+    model: &UdfNet,
+    optim: &ModuleOptimizer,
+    run_dir: &Path,
+    name: &str,
+    at: Progress,
 ) -> Result<(), TrainError> {
-    let rel = format!("{}/{name}.safetensors", files::CHECKPOINTS);
-    model.save(&run_dir.join(&rel))?;
-    write_json(&run_dir.join(files::STATE), &RunState { epochs_done, steps_done, checkpoint: rel })
+    let checkpoint = format!("{}/{name}.safetensors", files::CHECKPOINTS);
+    model.save(&run_dir.join(&checkpoint))?;
+    let optimizer = format!("{}/{name}.optim.bpk", files::CHECKPOINTS);
+    let optim_path = run_dir.join(&optimizer);
+    write_atomic_via_path(&optim_path, |tmp| optim.save(tmp).map_err(|e| format!("{e:?}")))
+        .map_err(|e| io_err(&optim_path, e))?;
+    let state = RunState {
+        epochs_done: at.epochs_done,
+        steps_done: at.steps_done,
+        steps_into_epoch: at.steps_into_epoch,
+        epoch_objective_sum: at.sum,
+        checkpoint,
+        optimizer,
+        param_ids: param_ids(model),
+    };
+    write_json(&run_dir.join(files::STATE), &state)
 }
 
 /// The checkpoint path of a state.

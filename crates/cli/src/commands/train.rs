@@ -26,7 +26,7 @@ pub struct Args {
     /// Run folder: config.json, state.json, steps.jsonl, epochs.jsonl, checkpoints/.
     #[arg(long, default_value = "out/train")]
     out: PathBuf,
-    /// Continue the run in DIR from its last complete checkpoint (the weights; the AdamW moments restart).
+    /// Continue the run in DIR from its last complete checkpoint (weights, AdamW state, position).
     #[arg(long, value_name = "DIR", conflicts_with = "weights")]
     resume: Option<PathBuf>,
     /// Epochs in total.
@@ -56,6 +56,10 @@ pub struct Args {
     /// Seed of shuffling and prior subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
+    /// Network input size WIDTHxHEIGHT (default 640x480, the reference's; the target and prior grid are half of
+    /// it). Both must be multiples of 32.
+    #[arg(long, value_name = "WxH", value_parser = parse_size)]
+    input_size: Option<(usize, usize)>,
     /// Also checkpoint every N steps.
     #[arg(long, default_value_t = 0)]
     checkpoint_every: usize,
@@ -99,7 +103,12 @@ pub fn run(args: &Args) -> Result<()> {
     let (model, _) =
         UdfNet::load_for_training(&weights, &device).with_context(|| format!("loading {}", weights.display()))?;
 
-    let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let mut options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    if let Some((w, h)) = args.input_size {
+        options.input_size = (w, h);
+        options.prior.width = w / 2;
+        options.prior.height = h / 2;
+    }
     let index = args.data.load_unchecked()?;
     let mut train_set = Vec::new();
     let mut skipped = 0usize;
@@ -141,6 +150,17 @@ pub fn run(args: &Args) -> Result<()> {
     bar.finish_and_clear();
     println!("done: {} epoch(s); checkpoints in {}", args.epochs, run_dir.join(files::CHECKPOINTS).display());
     Ok(())
+}
+
+/// `WIDTHxHEIGHT`, both positive multiples of 32 (the encoder downsamples 32x).
+fn parse_size(s: &str) -> Result<(usize, usize), String> {
+    let (w, h) = s.split_once('x').ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 320x256"))?;
+    let parse = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("`{s}`: {e}"));
+    let (w, h) = (parse(w)?, parse(h)?);
+    if w == 0 || h == 0 || w % 32 != 0 || h % 32 != 0 {
+        return Err(format!("`{s}`: width and height must be positive multiples of 32"));
+    }
+    Ok((w, h))
 }
 
 fn load_validation(args: &Args, options: &LoadOptions) -> Result<Vec<Sample>> {

@@ -9,16 +9,31 @@ use crate::error::{CoreError, Result};
 /// Writes `path` atomically: `write` fills a temporary file beside it, which is flushed, fsynced and renamed over
 /// `path`. On any error the temporary file is removed and `path` is left as it was.
 pub fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> Result<()>) -> Result<()> {
-    let tmp = temporary_path(path);
-    let result = (|| {
-        let file = File::create(&tmp).map_err(|e| CoreError::io(&tmp, "create", e))?;
+    replace_via_temporary(path, |tmp| {
+        let file = File::create(tmp).map_err(|e| CoreError::io(tmp, "create", e))?;
         let mut writer = BufWriter::new(file);
         write(&mut writer)?;
-        writer.flush().map_err(|e| CoreError::io(&tmp, "write", e))?;
-        let file = writer.into_inner().map_err(|e| CoreError::io(&tmp, "write", e.into_error()))?;
-        file.sync_all().map_err(|e| CoreError::io(&tmp, "fsync", e))?;
-        std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, "rename", e))
-    })();
+        writer.flush().map_err(|e| CoreError::io(tmp, "write", e))?;
+        let file = writer.into_inner().map_err(|e| CoreError::io(tmp, "write", e.into_error()))?;
+        file.sync_all().map_err(|e| CoreError::io(tmp, "fsync", e))
+    })
+}
+
+/// Writes `path` atomically with a writer that only takes a path (a library's `save(path)`): `write` creates the
+/// temporary file, which is then fsynced and renamed over `path`. On any error the temporary file is removed.
+pub fn write_atomic_via_path(path: &Path, write: impl FnOnce(&Path) -> std::result::Result<(), String>) -> Result<()> {
+    replace_via_temporary(path, |tmp| {
+        write(tmp).map_err(|reason| CoreError::io(tmp, "write", std::io::Error::other(reason)))?;
+        let file = File::open(tmp).map_err(|e| CoreError::io(tmp, "open", e))?;
+        file.sync_all().map_err(|e| CoreError::io(tmp, "fsync", e))
+    })
+}
+
+/// Runs `fill` on the temporary path of `path` (it must leave a complete, fsynced file), renames the file over
+/// `path` and persists the rename. On any error the temporary file is removed and `path` is left as it was.
+fn replace_via_temporary(path: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
+    let tmp = temporary_path(path);
+    let result = fill(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, "rename", e)));
     if result.is_err() {
         // Best effort: the temporary file may not exist if creating it failed.
         let _ = std::fs::remove_file(&tmp);
