@@ -9,6 +9,7 @@
 //!   `ReplaceInvalid("max")`, priors → seeded subset of 200 → S1/S2 maps. A frame whose depth has no valid pixel
 //!   is an error for that sample ([`DataError`]); callers report and skip it.
 
+pub mod augment;
 pub mod flsea;
 pub mod index;
 pub mod sample;

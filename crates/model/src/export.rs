@@ -141,10 +141,29 @@ impl Exporter {
                 .map_err(|e| err(format!("{k}: {e}")))?;
             views.push((k.clone(), view));
         }
-        let info = metadata.into_iter().collect();
-        let bytes = safetensors::tensor::serialize(views, Some(info)).map_err(|e| err(e.to_string()))?;
+        let bytes =
+            safetensors::tensor::serialize(views, Some(sorted_hash_map(&metadata))).map_err(|e| err(e.to_string()))?;
         uwdepth_core::io::atomic::write_bytes_atomic(path, &bytes).map_err(|e| err(e.to_string()))
     }
+}
+
+/// Attempts at a metadata map that iterates in key order (see [`sorted_hash_map`]).
+const SORTED_MAP_ATTEMPTS: usize = 10_000;
+
+/// `safetensors::serialize` takes the metadata as a `HashMap`, whose iteration order (and so the file's header)
+/// changes from process to process. Every new map gets new random hash keys, so for the few metadata entries
+/// of a checkpoint a map that happens to iterate in sorted order is found within a few attempts: the same
+/// weights then give the same file, byte for byte. (A valid file is written even if no attempt succeeds.)
+fn sorted_hash_map(entries: &BTreeMap<String, String>) -> std::collections::HashMap<String, String> {
+    let build = || entries.iter().map(|(k, v)| (k.clone(), v.clone())).collect::<std::collections::HashMap<_, _>>();
+    let mut map = build();
+    for _ in 0..SORTED_MAP_ATTEMPTS {
+        if map.keys().zip(entries.keys()).all(|(a, b)| a == b) {
+            break;
+        }
+        map = build();
+    }
+    map
 }
 
 /// The config JSON path of a checkpoint: `<checkpoint>.json` with the extension replaced (`model.safetensors` →

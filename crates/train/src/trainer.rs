@@ -1,5 +1,5 @@
-//! The training loop (spec §5): epochs over shuffled batches with a fresh seeded prior subset per sample and
-//! epoch, `lr = lr0 · 0.9^epoch`, validation after every epoch, JSON-lines logs and atomic checkpoints.
+//! The training loop (spec §5): epochs over shuffled batches with a fresh seeded prior subset and augmentation per
+//! sample and epoch, `lr = lr0 · 0.9^epoch`, validation after every epoch, JSON-lines logs and atomic checkpoints.
 
 use std::io::Write as _;
 use std::path::{Path, PathBuf};
@@ -11,6 +11,7 @@ use serde::{Deserialize, Serialize};
 use uwdepth_core::SparsePoint;
 use uwdepth_core::io::atomic::{write_atomic_via_path, write_bytes_atomic};
 use uwdepth_core::rng::SplitMix64;
+use uwdepth_data::augment::Augmentation;
 use uwdepth_data::{Sample, sample_seed};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, prior_maps, select_priors};
 use uwdepth_metrics::pooled::PooledEvaluation;
@@ -18,7 +19,7 @@ use uwdepth_model::transformer::TRAIN_DROPOUT;
 use uwdepth_model::{Device, UdfNet};
 
 use crate::TrainError;
-use crate::batch::training_batch;
+use crate::batch::{TrainInput, batch_of, training_batch};
 use crate::loss::{bin_centers, objective};
 use crate::optim::{LEARNING_RATE, learning_rate, param_ids, reference_adamw, with_param_ids};
 use crate::step::{StepLosses, StepOptions, train_step};
@@ -47,6 +48,8 @@ pub struct TrainConfig {
     pub inf_guidance: bool,
     /// Transformer dropout.
     pub dropout_p: f64,
+    /// The reference's augmentations (ColorJitter, depth factor, horizontal flip; `uwdepth_data::augment`).
+    pub augment: bool,
     /// Priors per sample (a fresh seeded subset per epoch).
     pub max_priors: usize,
     /// Seed of shuffling and prior subsets.
@@ -66,6 +69,7 @@ impl Default for TrainConfig {
             null_priors: false,
             inf_guidance: true,
             dropout_p: TRAIN_DROPOUT,
+            augment: true,
             max_priors: DEFAULT_MAX_PRIORS,
             seed: 0,
             checkpoint_every_steps: 0,
@@ -253,8 +257,9 @@ pub fn train(
         let mut sum = std::mem::take(&mut resumed_sum);
         let mut steps_in_epoch = std::mem::take(&mut skip);
         for chunk in order.chunks(config.batch_size).skip(steps_in_epoch) {
-            let samples: Vec<Sample> = chunk.iter().map(|&i| train_set[i].sample.clone()).collect();
-            let batch = training_batch(&samples, device)?;
+            let inputs =
+                chunk.iter().map(|&i| training_input(&train_set[i], config, epoch)).collect::<Result<Vec<_>, _>>()?;
+            let batch = batch_of(&inputs, device)?;
             let start = Instant::now();
             // Dropout draws from the device's generator: seeding it per step makes a resumed run repeat the
             // uninterrupted one.
@@ -336,6 +341,20 @@ fn checkpoint(
 /// The checkpoint path of a state.
 pub fn checkpoint_path(run_dir: &Path, state: &RunState) -> PathBuf {
     run_dir.join(&state.checkpoint)
+}
+
+/// Salt of the augmentation streams, so they are independent of the shuffle and prior-subset streams.
+const AUGMENT_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
+
+/// A sample's network input in `epoch`: augmented (seeded by seed, epoch and sample) unless switched off.
+fn training_input(s: &TrainSample, config: &TrainConfig, epoch: usize) -> Result<TrainInput, TrainError> {
+    let mut input = TrainInput::of(&s.sample)?;
+    if config.augment {
+        let stream = config.seed ^ AUGMENT_STREAM.wrapping_mul(epoch as u64 + 1);
+        let mut rng = SplitMix64::new(sample_seed(stream, s.index));
+        Augmentation::draw(&mut rng).apply(&mut input.rgb, &mut input.target, &mut input.prior);
+    }
+    Ok(input)
 }
 
 /// Draws each sample's prior subset for `epoch` (or the null prior) and rebuilds its maps.

@@ -1,5 +1,6 @@
 //! Learning works: `train` overfits two example frames at reduced resolution (256x320 input, 128x160 target)
-//! from the fixture weights, and the objective falls by a stated margin in a bounded number of steps. The run
+//! from the fixture weights, augmentations on, and the objective falls by a stated margin in a bounded number of
+//! steps (measured: 6.57 -> 3.94 in 12 steps, 0.60x; 0.59x without augmentations). The run
 //! folder then holds the logs, the configuration and a checkpoint that loads for inference.
 #![allow(clippy::unwrap_used)]
 

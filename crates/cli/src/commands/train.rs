@@ -47,6 +47,9 @@ pub struct Args {
     /// Leave out the 0.02-weighted terms on invalid pixels (how the authors' e22 checkpoint was trained).
     #[arg(long)]
     no_inf_guidance: bool,
+    /// No augmentations (the reference trains with ColorJitter, a depth factor and horizontal flips).
+    #[arg(long)]
+    no_augment: bool,
     /// Transformer dropout.
     #[arg(long, default_value_t = uwdepth_model::transformer::TRAIN_DROPOUT)]
     dropout: f64,
@@ -80,6 +83,7 @@ pub fn run(args: &Args) -> Result<()> {
         null_priors: args.null_priors,
         inf_guidance: !args.no_inf_guidance,
         dropout_p: args.dropout,
+        augment: !args.no_augment,
         max_priors: args.max_priors,
         seed: args.seed,
         checkpoint_every_steps: args.checkpoint_every,
