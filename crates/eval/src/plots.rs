@@ -160,6 +160,28 @@ pub fn error_vs_priors(sweep: &[SweepPoint], path: &Path) -> Result<(), EvalErro
     canvas.write_png(path)
 }
 
+/// Training curves: the objective of every step (left) and, per epoch, the training mean and the validation
+/// objective (right). Points are `(x, value)`: step number, or epoch number.
+pub fn training_curves(
+    steps: &[(f64, f64)],
+    epoch_train: &[(f64, f64)],
+    epoch_val: &[(f64, f64)],
+    path: &Path,
+) -> Result<(), EvalError> {
+    let mut canvas = Canvas::new(2 * CHART.0, CHART.1);
+    let step_series = [Series { label: "training objective".into(), colour: PALETTE[0], points: steps.to_vec() }];
+    let epoch_series = [
+        Series { label: "training (mean over the epoch)".into(), colour: PALETTE[0], points: epoch_train.to_vec() },
+        Series { label: "validation".into(), colour: PALETTE[1], points: epoch_val.to_vec() },
+    ];
+    canvas.draw("training curves", |root| {
+        let halves = root.split_evenly((1, 2));
+        line_chart(&halves[0], "objective per step", ("step", "objective"), &step_series, None)?;
+        line_chart(&halves[1], "objective per epoch", ("epoch", "objective"), &epoch_series, None)
+    })?;
+    canvas.write_png(path)
+}
+
 /// Density of predicted against true depth (log-scaled counts, `inferno`), one chart per method, with the
 /// identity line.
 pub fn predicted_vs_true(hists: &[(&str, &DensityHistogram)], path: &Path) -> Result<(), EvalError> {

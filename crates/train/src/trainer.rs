@@ -156,6 +156,52 @@ pub mod files {
     pub const EPOCHS: &str = "epochs.jsonl";
     /// Checkpoints folder.
     pub const CHECKPOINTS: &str = "checkpoints";
+    /// Training and validation curves (PNG), redrawn after every epoch.
+    pub const CURVES: &str = "curves.png";
+}
+
+/// The points of the training curves, rebuilt from the logs on resume.
+#[derive(Default)]
+struct Curves {
+    steps: Vec<(f64, f64)>,
+    epoch_train: Vec<(f64, f64)>,
+    epoch_val: Vec<(f64, f64)>,
+}
+
+impl Curves {
+    /// The curves of the (already truncated) logs of a run folder.
+    fn from_logs(run_dir: &Path) -> Self {
+        let lines = |name: &str| -> Vec<serde_json::Value> {
+            std::fs::read_to_string(run_dir.join(name))
+                .unwrap_or_default()
+                .lines()
+                .filter_map(|l| serde_json::from_str(l).ok())
+                .collect()
+        };
+        let num = |v: &serde_json::Value, k: &str| v.get(k).and_then(serde_json::Value::as_f64);
+        let mut curves = Self::default();
+        for v in lines(files::STEPS) {
+            if let (Some(step), Some(total)) = (num(&v, "step"), num(&v, "total")) {
+                curves.steps.push((step, total));
+            }
+        }
+        for v in lines(files::EPOCHS) {
+            let Some(epoch) = num(&v, "epoch") else { continue };
+            if let Some(t) = num(&v, "train_objective") {
+                curves.epoch_train.push((epoch, t));
+            }
+            if let Some(val) = num(&v, "val_objective") {
+                curves.epoch_val.push((epoch, val));
+            }
+        }
+        curves
+    }
+
+    fn draw(&self, run_dir: &Path) -> Result<(), TrainError> {
+        let path = run_dir.join(files::CURVES);
+        uwdepth_eval::plots::training_curves(&self.steps, &self.epoch_train, &self.epoch_val, &path)
+            .map_err(|e| io_err(&path, e))
+    }
 }
 
 /// Keeps the first `keep` lines of a JSON-lines log (a resumed run drops what came after its checkpoint).
@@ -246,6 +292,7 @@ pub fn train(
             (state.epochs_done, state.steps_done, state.steps_into_epoch, state.epoch_objective_sum)
         }
     };
+    let mut curves = Curves::from_logs(run_dir);
     for epoch in first_epoch..config.epochs {
         let lr = learning_rate(config.lr0, epoch);
         if config.reset_optimizer_each_epoch && skip == 0 {
@@ -280,6 +327,7 @@ pub fn train(
                 seconds: start.elapsed().as_secs_f64(),
             };
             append_line(&run_dir.join(files::STEPS), &record)?;
+            curves.steps.push((step as f64, losses.total));
             on_step(&record);
             if config.checkpoint_every_steps > 0 && step % config.checkpoint_every_steps == 0 {
                 let at = Progress { epochs_done: epoch, steps_done: step, steps_into_epoch: steps_in_epoch, sum };
@@ -296,6 +344,11 @@ pub fn train(
             val_mare: val.mare,
         };
         append_line(&run_dir.join(files::EPOCHS), &record)?;
+        curves.epoch_train.push((epoch as f64, record.train_objective));
+        if let Some(v) = record.val_objective {
+            curves.epoch_val.push((epoch as f64, v));
+        }
+        curves.draw(run_dir)?;
         let at = Progress { epochs_done: epoch + 1, steps_done: step, steps_into_epoch: 0, sum: 0.0 };
         checkpoint(&model, &optim, run_dir, &format!("epoch_{epoch:03}"), at)?;
     }

@@ -50,6 +50,8 @@ fn two_frames_are_overfitted() {
     assert_eq!(steps.lines().count(), STEPS);
     let epochs = std::fs::read_to_string(dir.join(files::EPOCHS)).unwrap();
     assert!(epochs.lines().all(|l| l.contains("\"val_rmse_m\":")), "{epochs}");
+    let curves = uwdepth_core::io::rgb::read_rgb(&dir.join(files::CURVES)).unwrap();
+    assert!(curves.width() > 1000 && curves.height() > 400);
     let state = read_state(&dir).unwrap().unwrap();
     assert_eq!((state.epochs_done, state.steps_done), (STEPS, STEPS));
     let (reloaded, _) = UdfNet::load(&dir.join(&state.checkpoint), &default_device()).unwrap();
