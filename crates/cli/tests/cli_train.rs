@@ -143,3 +143,25 @@ fn a_run_killed_at_a_random_moment_resumes_to_the_same_weights() {
     assert_eq!(losses(&reference).len(), 4);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn training_from_scratch_runs_and_a_wrong_encoder_file_is_named() {
+    let dir = scratch("train-scratch");
+    let index = example_index(&dir, &["0004"]);
+    let run = dir.join("run");
+    let args = ["--dataset", s(&index), "--batch-size", "1", "--epochs", "1", "--input-size", "320x256"];
+    let mut scratch_args = vec!["train", "--from-scratch", "--seed", "3", "--out", s(&run)];
+    scratch_args.extend(args);
+    let out = uwdepth(&scratch_args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(run.join("checkpoints/epoch_000.safetensors").is_file());
+
+    let weights = reference_path("uw_1.pth");
+    let wrong_out = dir.join("wrong");
+    let mut wrong = vec!["train", "--encoder", s(&weights), "--out", s(&wrong_out)];
+    wrong.extend(args);
+    let out = uwdepth(&wrong);
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!out.status.success() && stderr.contains("uw_1.pth") && stderr.contains("mobilenet_v2"), "{stderr}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

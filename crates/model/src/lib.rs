@@ -16,6 +16,7 @@ pub mod decoder;
 pub mod encoder;
 pub mod error;
 pub mod export;
+pub mod init;
 pub mod io;
 pub mod layers;
 pub mod mvit;

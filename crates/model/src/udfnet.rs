@@ -132,6 +132,32 @@ impl UdfNet {
             .map_err(|e| ModelError::Write { path: json.clone(), reason: e.to_string() })
     }
 
+    /// A freshly initialised model for training: `encoder` is `None` (everything random, PyTorch's defaults,
+    /// [`crate::init`]) or a torchvision `mobilenet_v2` state dict (`.pth`, keys `features.*`, e.g. the ImageNet
+    /// weights) for the encoder, with the rest random. Seeded.
+    pub fn init_for_training(
+        encoder: Option<&std::path::Path>,
+        n_bins: usize,
+        seed: u64,
+        device: &Device,
+    ) -> Result<(Self, LoadReport)> {
+        let sd = match encoder {
+            Some(path) => {
+                let sd = StateDict::load(path)?;
+                if sd.shape("features.0.0.weight").is_none() {
+                    return Err(
+                        sd.architecture("not a torchvision mobilenet_v2 state_dict (no features.0.0.weight)".into())
+                    );
+                }
+                sd.with_prefix(crate::init::ENCODER_PREFIX)
+            }
+            None => StateDict::from_tensors("random initialisation", Default::default()),
+        };
+        let mut sd = sd.with_default_init(seed);
+        sd.ensure("conv_out.0.weight", &[n_bins, EMBEDDING_DIM, 1, 1]);
+        Self::from_state_dict_for_training(sd, device)
+    }
+
     /// Loads a checkpoint for training (BatchNorm kept unfolded).
     pub fn load_for_training(path: &std::path::Path, device: &Device) -> Result<(Self, LoadReport)> {
         Self::from_state_dict_for_training(StateDict::load(path)?, device)

@@ -23,6 +23,17 @@ pub struct Args {
     /// Initial weights: a UDFNet checkpoint (the authors' .pth or ours) to fine-tune.
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
+    /// Initialise the encoder from a torchvision `mobilenet_v2` state dict (e.g. the ImageNet weights saved with
+    /// `torch.save(mobilenet_v2(weights="IMAGENET1K_V1").state_dict(), "mobilenet_v2.pth")`), the rest with
+    /// PyTorch's default initialisation, as the authors trained UDFNet.
+    #[arg(long, value_name = "FILE", conflicts_with_all = ["weights", "resume", "from_scratch"])]
+    encoder: Option<PathBuf>,
+    /// Initialise everything with PyTorch's default initialisation (seeded by --seed).
+    #[arg(long, conflicts_with_all = ["weights", "resume"])]
+    from_scratch: bool,
+    /// Bins of a freshly initialised model (--encoder, --from-scratch).
+    #[arg(long, default_value_t = uwdepth_model::udfnet::CHECKPOINT_BINS)]
+    n_bins: usize,
     /// Run folder: config.json, state.json, steps.jsonl, epochs.jsonl, checkpoints/.
     #[arg(long, default_value = "out/train")]
     out: PathBuf,
@@ -95,17 +106,19 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => None,
     };
-    let weights = match (&state, &args.weights) {
-        (Some(s), _) => checkpoint_path(&run_dir, s),
-        (None, Some(w)) => w.clone(),
+    let device = default_device().autodiff();
+    let (model, _) = match (&state, &args.weights) {
+        (Some(s), _) => load(&checkpoint_path(&run_dir, s), &device)?,
+        (None, Some(w)) => load(w, &device)?,
+        (None, None) if args.encoder.is_some() || args.from_scratch => {
+            UdfNet::init_for_training(args.encoder.as_deref(), args.n_bins, args.seed, &device)
+                .context("initialising the model")?
+        }
         (None, None) => bail!(
-            "give --weights (a UDFNet checkpoint to fine-tune) or --resume DIR; training from random or ImageNet \
-             initialisation is not available yet"
+            "give --weights (a UDFNet checkpoint to fine-tune), --encoder (a torchvision mobilenet_v2 .pth), \
+             --from-scratch, or --resume DIR"
         ),
     };
-    let device = default_device().autodiff();
-    let (model, _) =
-        UdfNet::load_for_training(&weights, &device).with_context(|| format!("loading {}", weights.display()))?;
 
     let mut options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     if let Some((w, h)) = args.input_size {
@@ -165,6 +178,10 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
         return Err(format!("`{s}`: width and height must be positive multiples of 32"));
     }
     Ok((w, h))
+}
+
+fn load(path: &std::path::Path, device: &uwdepth_model::Device) -> Result<(UdfNet, uwdepth_model::LoadReport)> {
+    UdfNet::load_for_training(path, device).with_context(|| format!("loading {}", path.display()))
 }
 
 fn load_validation(args: &Args, options: &LoadOptions) -> Result<Vec<Sample>> {
