@@ -10,9 +10,10 @@
 //! * [`udfnet`]: the whole network and the bin-mixture head;
 //! * [`state_dict`]: reading the authors' `.pth` checkpoints directly (no Python) or safetensors.
 //!
-//! The CPU backend is burn's `flex` (SIMD kernels, rayon threads).
+//! The CPU backend is burn's `flex` (SIMD kernels, rayon threads); GPU backends are features ([`device`]).
 
 pub mod decoder;
+pub mod device;
 pub mod encoder;
 pub mod error;
 pub mod export;
@@ -31,7 +32,10 @@ pub use udfnet::{UdfNet, UdfNetConfig, UdfNetOutput, UdfNetTrace};
 /// The compute device type, re-exported so that callers need no direct burn dependency.
 pub use burn::tensor::Device;
 
-/// The default compute device (burn's flex CPU backend unless another backend feature is enabled).
+pub use device::{DEVICE_NAMES, device_from_name};
+
+/// The default compute device: the CPU (burn's flex backend), also when GPU backends are built in
+/// ([`device_from_name`] picks another).
 pub fn default_device() -> Device {
-    Device::default()
+    device::cpu_device()
 }

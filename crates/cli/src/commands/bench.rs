@@ -14,7 +14,7 @@ use uwdepth_dense_priors::nearest::nearest_sites_brute_force;
 use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_model::io::batch_inputs;
 use uwdepth_model::transformer::TRAIN_DROPOUT;
-use uwdepth_model::{UdfNet, default_device};
+use uwdepth_model::{Device, UdfNet, device_from_name};
 use uwdepth_train::batch::training_batch;
 use uwdepth_train::optim::{LEARNING_RATE, reference_adamw};
 use uwdepth_train::step::{StepOptions, train_step};
@@ -58,6 +58,9 @@ enum What {
         /// Keep BatchNorm as separate layers (the training form) instead of folding it into the convolutions.
         #[arg(long)]
         unfolded: bool,
+        /// Compute device (cpu, or a GPU backend built in with cargo features).
+        #[arg(long, default_value = "cpu")]
+        device: String,
     },
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
@@ -74,17 +77,22 @@ enum What {
         /// Frames per batch.
         #[arg(long, default_value_t = 2)]
         batch_size: usize,
+        /// Compute device (cpu, or a GPU backend built in with cargo features).
+        #[arg(long, default_value = "cpu")]
+        device: String,
     },
 }
 
 pub fn run(args: &Args) -> Result<()> {
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
-        What::Model { weights, threads, iters, batch_size, unfolded } => {
-            bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1), *unfolded)
+        What::Model { weights, threads, iters, batch_size, unfolded, device } => {
+            let device = device_from_name(device)?;
+            bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1), *unfolded, &device)
         }
-        What::TrainStep { weights, threads, iters, batch_size } => {
-            bench_train_step(weights, *threads, (*iters).max(1), (*batch_size).max(1))
+        What::TrainStep { weights, threads, iters, batch_size, device } => {
+            let device = device_from_name(device)?.autodiff();
+            bench_train_step(weights, *threads, (*iters).max(1), (*batch_size).max(1), &device)
         }
     }
 }
@@ -162,9 +170,16 @@ fn set_threads(threads: Option<usize>) -> Result<()> {
     Ok(())
 }
 
-fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize, unfolded: bool) -> Result<()> {
+fn bench_model(
+    weights: &Path,
+    threads: Option<usize>,
+    iters: usize,
+    batch_size: usize,
+    unfolded: bool,
+    device: &Device,
+) -> Result<()> {
     set_threads(threads)?;
-    let device = default_device();
+    let device = device.clone();
     let (model, _) =
         if unfolded { UdfNet::load_for_training(weights, &device)? } else { UdfNet::load(weights, &device)? };
     let index = read_index_csv(Path::new(EXAMPLE_INDEX)).context("the model bench runs from the workspace root")?;
@@ -193,9 +208,15 @@ fn bench_model(weights: &Path, threads: Option<usize>, iters: usize, batch_size:
     Ok(())
 }
 
-fn bench_train_step(weights: &Path, threads: Option<usize>, iters: usize, batch_size: usize) -> Result<()> {
+fn bench_train_step(
+    weights: &Path,
+    threads: Option<usize>,
+    iters: usize,
+    batch_size: usize,
+    device: &Device,
+) -> Result<()> {
     set_threads(threads)?;
-    let device = default_device().autodiff();
+    let device = device.clone();
     let (mut model, _) = UdfNet::load_for_training(weights, &device)?;
     let index =
         read_index_csv(Path::new(EXAMPLE_INDEX)).context("the train-step bench runs from the workspace root")?;

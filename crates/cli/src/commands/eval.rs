@@ -18,7 +18,7 @@ use uwdepth_eval::panel::{PanelFrame, render_panel};
 use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFrame, SweepPoint, WeightsId};
 use uwdepth_eval::{GroundTruth, MethodAccumulator, Pooling, plots};
 use uwdepth_model::io::{batch_inputs, depth_grids};
-use uwdepth_model::{Device, UdfNet, default_device};
+use uwdepth_model::{Device, UdfNet, device_from_name};
 
 use crate::input::DatasetArgs;
 use crate::progress;
@@ -95,6 +95,10 @@ pub struct Args {
     /// CPU threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
+    /// libtorch-cuda[:N]).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 /// A sweep point: the requested count (`None` = all).
@@ -178,7 +182,7 @@ pub fn run(args: &Args) -> Result<()> {
         args.prior_counts.iter().map(|c| Count::parse(c)).collect::<Result<_>>()?
     };
     let index = args.data.load_unchecked()?;
-    let device = default_device();
+    let device = device_from_name(&args.device)?;
     let main = load_model(&args.weights, &device)?;
     let null = args.null_weights.as_deref().map(|p| load_model(p, &device)).transpose()?;
     let models = Models { main, null, device };

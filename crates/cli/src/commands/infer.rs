@@ -12,7 +12,7 @@ use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_model::io::{batch_inputs, depth_grids};
-use uwdepth_model::{UdfNet, default_device};
+use uwdepth_model::{UdfNet, device_from_name};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
@@ -66,6 +66,10 @@ pub struct Args {
     /// CPU threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
+    /// libtorch-cuda[:N]).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 pub fn run(args: &Args) -> Result<()> {
@@ -76,7 +80,7 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("--batch-size must be at least 1");
     }
     let index = input_index(args)?;
-    let device = default_device();
+    let device = device_from_name(&args.device)?;
     let (model, report) = UdfNet::load(&args.weights, &device)?;
     if !report.unexpected.is_empty() {
         eprintln!(

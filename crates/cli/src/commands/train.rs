@@ -4,7 +4,7 @@ use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
 use uwdepth_data::{LoadOptions, Sample, load_priors, load_sample};
-use uwdepth_model::{UdfNet, default_device};
+use uwdepth_model::{UdfNet, device_from_name};
 use uwdepth_train::trainer::{
     BATCH_SIZE, EPOCHS, Run, TrainConfig, TrainSample, checkpoint_path, files, read_state, train,
 };
@@ -80,6 +80,10 @@ pub struct Args {
     /// CPU threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
+    /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
+    /// libtorch-cuda[:N]).
+    #[arg(long, default_value = "cpu")]
+    device: String,
 }
 
 pub fn run(args: &Args) -> Result<()> {
@@ -106,7 +110,7 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => None,
     };
-    let device = default_device().autodiff();
+    let device = device_from_name(&args.device)?.autodiff();
     let (model, _) = match (&state, &args.weights) {
         (Some(s), _) => load(&checkpoint_path(&run_dir, s), &device)?,
         (None, Some(w)) => load(w, &device)?,
