@@ -130,6 +130,12 @@ pub fn run(args: &Args) -> Result<()> {
         options.prior.width = w / 2;
         options.prior.height = h / 2;
     }
+    if args.data.flsea.is_some() && args.data.split == crate::input::SplitArg::All {
+        eprintln!(
+            "warning: training on every FLSea location, the test locations (u_canyon, sub_pier) included; \
+             --split train is the paper's split"
+        );
+    }
     let index = args.data.load_unchecked()?;
     let mut train_set = Vec::new();
     let mut skipped = 0usize;
