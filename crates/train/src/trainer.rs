@@ -56,7 +56,13 @@ pub struct TrainConfig {
     pub seed: u64,
     /// Also checkpoint every this many steps (0: only at the end of each epoch).
     pub checkpoint_every_steps: usize,
+    /// Step checkpoints kept (the newest; a step checkpoint with its AdamW state is about 190 MB). Epoch
+    /// checkpoints are all kept.
+    pub keep_step_checkpoints: usize,
 }
+
+/// Step checkpoints kept by default.
+pub const KEEP_STEP_CHECKPOINTS: usize = 2;
 
 impl Default for TrainConfig {
     /// The reference (spec §5): 25 epochs of batch 6, lr 1e-4 · 0.9^epoch, infguidance, dropout 0.1, 200 priors.
@@ -73,6 +79,7 @@ impl Default for TrainConfig {
             max_priors: DEFAULT_MAX_PRIORS,
             seed: 0,
             checkpoint_every_steps: 0,
+            keep_step_checkpoints: KEEP_STEP_CHECKPOINTS,
         }
     }
 }
@@ -332,6 +339,7 @@ pub fn train(
             if config.checkpoint_every_steps > 0 && step % config.checkpoint_every_steps == 0 {
                 let at = Progress { epochs_done: epoch, steps_done: step, steps_into_epoch: steps_in_epoch, sum };
                 checkpoint(&model, &optim, run_dir, &format!("step_{step:07}"), at)?;
+                prune_step_checkpoints(&ckpt_dir, config.keep_step_checkpoints.max(1))?;
             }
         }
         let val = validate(&model, val_set, config.batch_size, device)?;
@@ -389,6 +397,31 @@ fn checkpoint(
         param_ids: param_ids(model),
     };
     write_json(&run_dir.join(files::STATE), &state)
+}
+
+/// Deletes the files of all but the newest `keep` step checkpoints (`step_NNNNNNN.*`) in `dir`. Called after
+/// `state.json` points at the newest, so the state's files are never deleted.
+fn prune_step_checkpoints(dir: &Path, keep: usize) -> Result<(), TrainError> {
+    let entries = std::fs::read_dir(dir).map_err(|e| io_err(dir, e))?;
+    let mut files: Vec<(u64, PathBuf)> = entries
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter_map(|p| {
+            let name = p.file_name()?.to_str()?.to_string();
+            let step = name.strip_prefix("step_")?.split('.').next()?.parse::<u64>().ok()?;
+            Some((step, p))
+        })
+        .collect();
+    let mut steps: Vec<u64> = files.iter().map(|(s, _)| *s).collect();
+    steps.sort_unstable();
+    steps.dedup();
+    let Some(&oldest_kept) = steps.len().checked_sub(keep.max(1)).map_or(steps.first(), |i| steps.get(i)) else {
+        return Ok(());
+    };
+    files.retain(|(s, _)| *s < oldest_kept);
+    for (_, path) in files {
+        std::fs::remove_file(&path).map_err(|e| io_err(&path, e))?;
+    }
+    Ok(())
 }
 
 /// The checkpoint path of a state.
@@ -465,4 +498,28 @@ fn validate(model: &UdfNet, val_set: &[Sample], batch_size: usize, device: &Devi
     }
     let full = eval.results().next().map(|(_, r)| (r.rmse_lin().mean, r.mare().mean));
     Ok(Validation { objective: Some(sum / n as f64), rmse_m: full.map(|f| f.0), mare: full.map(|f| f.1) })
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn only_the_newest_step_checkpoints_are_kept() {
+        let dir = std::env::temp_dir().join(format!("uwdepth-prune-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        for step in [1, 2, 3, 10] {
+            for ext in ["safetensors", "json", "optim.bpk"] {
+                std::fs::write(dir.join(format!("step_{step:07}.{ext}")), b"x").unwrap();
+            }
+        }
+        std::fs::write(dir.join("epoch_000.safetensors"), b"x").unwrap();
+        prune_step_checkpoints(&dir, 2).unwrap();
+        let mut left: Vec<String> =
+            std::fs::read_dir(&dir).unwrap().map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+        left.sort();
+        assert_eq!(left.len(), 7, "{left:?}");
+        assert!(left.iter().all(|n| n.starts_with("epoch_") || n.contains("0000003") || n.contains("0000010")));
+        let _ = std::fs::remove_dir_all(&dir);
+    }
 }

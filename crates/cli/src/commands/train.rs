@@ -77,6 +77,9 @@ pub struct Args {
     /// Also checkpoint every N steps.
     #[arg(long, default_value_t = 0)]
     checkpoint_every: usize,
+    /// Step checkpoints kept (the newest); each is about 190 MB with its AdamW state.
+    #[arg(long, default_value_t = uwdepth_train::trainer::KEEP_STEP_CHECKPOINTS)]
+    keep_step_checkpoints: usize,
     /// CPU threads (default: all cores).
     #[arg(long)]
     threads: Option<usize>,
@@ -102,6 +105,7 @@ pub fn run(args: &Args) -> Result<()> {
         max_priors: args.max_priors,
         seed: args.seed,
         checkpoint_every_steps: args.checkpoint_every,
+        keep_step_checkpoints: args.keep_step_checkpoints,
     };
     let run_dir = args.resume.clone().unwrap_or_else(|| args.out.clone());
     let state = match &args.resume {
