@@ -2,6 +2,7 @@
 //! the work is done by the library crates.
 
 mod commands;
+mod compute;
 mod input;
 mod progress;
 

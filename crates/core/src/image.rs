@@ -57,6 +57,32 @@ impl RgbImage {
     }
 }
 
+/// 8-bit RGB to [0, 1] (`IntPILToTensor`, spec §2.2: no mean/std).
+pub const RGB_SCALE: f32 = 255.0;
+
+/// RGB as three planes of `f32` in [0, 1]: the network's input layout (CHW), and what augmentations work on.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RgbPlanes {
+    /// Width, px.
+    pub width: usize,
+    /// Height, px.
+    pub height: usize,
+    /// `3 · height · width` values: R plane, G plane, B plane, each row-major.
+    pub data: Vec<f32>,
+}
+
+impl RgbPlanes {
+    /// `v / 255` per channel, as the reference builds the network input.
+    pub fn from_u8(image: &RgbImage) -> Self {
+        let raw = image.as_raw();
+        let mut data = Vec::with_capacity(raw.len());
+        for c in 0..RGB_CHANNELS {
+            data.extend(raw.iter().skip(c).step_by(RGB_CHANNELS).map(|&v| f32::from(v) / RGB_SCALE));
+        }
+        Self { width: image.width(), height: image.height(), data }
+    }
+}
+
 /// A single-channel row-major grid of values.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Grid<T> {

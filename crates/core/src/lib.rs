@@ -21,5 +21,5 @@ pub mod rng;
 pub mod validity;
 
 pub use error::{CoreError, Result};
-pub use image::{DepthMap, Grid, Mask, RgbImage};
+pub use image::{DepthMap, Grid, Mask, RgbImage, RgbPlanes};
 pub use io::prior_csv::{SparsePoint, SparsePriors};

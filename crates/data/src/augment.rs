@@ -6,8 +6,7 @@
 //! 2. a depth factor `f ~ U[0.8, 1.2)` on the target (its replaced invalid pixels too) and on S1, not on S2;
 //! 3. a horizontal flip with probability 0.5 of RGB, target, mask and both prior channels together.
 
-use uwdepth_core::RgbImage;
-use uwdepth_core::image::RGB_CHANNELS;
+pub use uwdepth_core::RgbPlanes;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_core::validity::Target;
 use uwdepth_dense_priors::PriorMaps;
@@ -20,35 +19,6 @@ pub const HUE: f32 = 0.05;
 pub const DEPTH_FACTOR_RANGE: (f32, f32) = (0.8, 1.2);
 /// `MutualRandomHorizontalFlip(p = 0.5)`.
 pub const FLIP_PROBABILITY: f64 = 0.5;
-/// 8-bit RGB to [0, 1] (`IntPILToTensor`, spec §2.2).
-const RGB_SCALE: f32 = 255.0;
-
-/// RGB as three planes of `f32` in [0, 1] (the network's input layout, CHW).
-#[derive(Clone, Debug, PartialEq)]
-pub struct RgbPlanes {
-    /// Width, px.
-    pub width: usize,
-    /// Height, px.
-    pub height: usize,
-    /// `3 · height · width` values: R plane, G plane, B plane, each row-major.
-    pub data: Vec<f32>,
-}
-
-impl RgbPlanes {
-    /// `v / 255` per channel, as the network input is built.
-    pub fn from_u8(image: &RgbImage) -> Self {
-        let raw = image.as_raw();
-        let mut data = Vec::with_capacity(raw.len());
-        for c in 0..RGB_CHANNELS {
-            data.extend(raw.iter().skip(c).step_by(RGB_CHANNELS).map(|&v| f32::from(v) / RGB_SCALE));
-        }
-        Self { width: image.width(), height: image.height(), data }
-    }
-
-    fn pixels(&self) -> usize {
-        self.width * self.height
-    }
-}
 
 /// torchvision `adjust_brightness` on a float image: `clamp(factor · x, 0, 1)`.
 pub fn adjust_brightness(rgb: &mut RgbPlanes, factor: f32) {
@@ -96,7 +66,7 @@ fn hsv_to_rgb(h: f32, s: f32, v: f32) -> (f32, f32, f32) {
 
 /// torchvision `adjust_hue` on a float image: HSV, `H ← (H + shift) mod 1` (Python's modulo: non-negative), RGB.
 pub fn adjust_hue(rgb: &mut RgbPlanes, shift: f32) {
-    let n = rgb.pixels();
+    let n = rgb.width * rgb.height;
     let (r_plane, rest) = rgb.data.split_at_mut(n);
     let (g_plane, b_plane) = rest.split_at_mut(n);
     for ((r, g), b) in r_plane.iter_mut().zip(g_plane.iter_mut()).zip(b_plane.iter_mut()) {

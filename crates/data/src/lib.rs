@@ -17,7 +17,10 @@ pub mod sample;
 use std::path::PathBuf;
 
 pub use index::{DatasetIndex, SampleFiles};
-pub use sample::{LoadOptions, Sample, SelectedPriors, Skipped, load_all, load_priors, load_sample, sample_seed};
+pub use sample::{
+    FullSample, LoadOptions, Sample, SelectedPriors, Skipped, load_all, load_priors, load_sample, load_sample_full,
+    sample_seed,
+};
 
 /// An error of the data crate.
 #[derive(Debug, thiserror::Error)]

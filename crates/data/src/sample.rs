@@ -6,7 +6,7 @@ use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_core::resize::pillow;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_core::validity::{Target, replace_invalid_with_max};
-use uwdepth_core::{RgbImage, SparsePoint};
+use uwdepth_core::{DepthMap, RgbImage, SparsePoint};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors};
 
 use crate::DataError;
@@ -83,31 +83,61 @@ pub struct SelectedPriors {
 /// Reads the prior CSV of sample `index` (none: no priors) and takes its seeded subset of at most
 /// `options.max_priors` points. Every command that builds prior maps goes through this, so they agree on the subset.
 pub fn load_priors(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<SelectedPriors, DataError> {
-    let Some(path) = &files.features else {
-        return Ok(SelectedPriors { points: Vec::new(), available: 0, dropped: 0 });
-    };
-    let read = read_sparse_priors(path)?;
-    let points = select_priors(&read.points, options.max_priors, sample_seed(options.seed, index));
-    Ok(SelectedPriors { points, available: read.points.len(), dropped: read.dropped })
+    let (all, dropped) = read_all_priors(files)?;
+    Ok(SelectedPriors { points: subset(&all, index, options), available: all.len(), dropped })
+}
+
+/// Every usable prior of the sample's CSV in file order, and the number of rows dropped (none without a file).
+fn read_all_priors(files: &SampleFiles) -> Result<(Vec<SparsePoint>, usize), DataError> {
+    match &files.features {
+        Some(path) => {
+            let read = read_sparse_priors(path)?;
+            Ok((read.points, read.dropped))
+        }
+        None => Ok((Vec::new(), 0)),
+    }
+}
+
+/// The seeded subset of sample `index`.
+fn subset(all: &[SparsePoint], index: usize, options: &LoadOptions) -> Vec<SparsePoint> {
+    select_priors(all, options.max_priors, sample_seed(options.seed, index))
 }
 
 /// Loads sample `index` of a dataset. Fails (for this sample only) when a file is missing or corrupt, or when the
 /// ground truth has no valid pixel.
 pub fn load_sample(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<Sample, DataError> {
+    Ok(load_sample_full(files, index, options)?.sample)
+}
+
+/// A sample with what [`load_sample`] reads and then drops: the ground truth at its own resolution and every
+/// usable prior of the CSV (evaluation at full resolution, training with fresh prior subsets per epoch).
+#[derive(Clone, Debug)]
+pub struct FullSample {
+    /// The sample as [`load_sample`] returns it.
+    pub sample: Sample,
+    /// The depth file's map at its own resolution (0 = invalid), if a depth file was given.
+    pub depth_m: Option<DepthMap>,
+    /// Every usable prior of the CSV, in file order (empty without a prior file).
+    pub all_priors: Vec<SparsePoint>,
+}
+
+/// [`load_sample`], keeping the full-resolution depth and all priors; each file is read once.
+pub fn load_sample_full(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<FullSample, DataError> {
     let original = read_rgb(&files.rgb)?;
     let (w, h) = options.input_size;
     let rgb = pillow::resize_bicubic_rgb(&original, w, h)?;
-    let target = match &files.depth {
+    let (target, depth_m) = match &files.depth {
         Some(path) => {
             let depth = read_depth(path)?;
             let small = pillow::resize_nearest(&depth, options.prior.width, options.prior.height)?;
-            Some(replace_invalid_with_max(&small, &path.display().to_string())?)
+            (Some(replace_invalid_with_max(&small, &path.display().to_string())?), Some(depth))
         }
-        None => None,
+        None => (None, None),
     };
-    let SelectedPriors { points: priors, dropped: dropped_priors, .. } = load_priors(files, index, options)?;
+    let (all_priors, dropped_priors) = read_all_priors(files)?;
+    let priors = subset(&all_priors, index, options);
     let prior_maps = prior_maps(&priors, &options.prior)?;
-    Ok(Sample {
+    let sample = Sample {
         stem: files.stem(),
         rgb,
         original_size: (original.width(), original.height()),
@@ -115,7 +145,8 @@ pub fn load_sample(files: &SampleFiles, index: usize, options: &LoadOptions) -> 
         priors,
         dropped_priors,
         prior_maps,
-    })
+    };
+    Ok(FullSample { sample, depth_m, all_priors })
 }
 
 /// A sample that could not be loaded.

@@ -3,8 +3,7 @@
 
 use uwdepth_core::Grid;
 use uwdepth_core::resize::resize_bilinear_f32;
-use uwdepth_core::validity::is_valid_depth;
-use uwdepth_metrics::per_image::{DepthWindow, PerImageEvaluation, image_metrics};
+use uwdepth_metrics::per_image::{DepthWindow, PerImageEvaluation};
 use uwdepth_metrics::pooled::{PooledEvaluation, REFERENCE_RANGES_M, pooled_metrics};
 use uwdepth_metrics::{nan_mean, nan_median};
 
@@ -121,10 +120,9 @@ impl MethodAccumulator {
             upsampled = resize_bilinear_f32(pred_m, full.width(), full.height())?;
             &upsampled
         };
-        let full_mask: Vec<bool> = full.as_slice().iter().map(|&d| is_valid_depth(d)).collect();
+        let full_mask = truth.full_mask.as_slice();
         for eval in &mut self.per_image {
-            let metrics = image_metrics(pred_full.as_slice(), full.as_slice(), &full_mask, eval.window())?;
-            eval.add_image(pred_full.as_slice(), full.as_slice(), &full_mask)?;
+            let metrics = eval.add_image(pred_full.as_slice(), full.as_slice(), full_mask)?;
             frame.per_image.push(WindowValue { max_depth_m: eval.window().max_depth_m, metrics });
         }
         if self.keep_frames {

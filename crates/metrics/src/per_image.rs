@@ -113,13 +113,20 @@ impl PerImageEvaluation {
         Self { window, images: Vec::new(), skipped: 0 }
     }
 
-    /// Adds one image; an image without pixels in the window is counted in [`skipped`](Self::skipped).
-    pub fn add_image(&mut self, pred: &[f32], target: &[f32], mask: &[bool]) -> Result<(), MetricsError> {
-        match image_metrics(pred, target, mask, self.window)? {
+    /// Adds one image and returns its metrics; an image without pixels in the window is counted in
+    /// [`skipped`](Self::skipped) and gives `None`.
+    pub fn add_image(
+        &mut self,
+        pred: &[f32],
+        target: &[f32],
+        mask: &[bool],
+    ) -> Result<Option<ImageMetrics>, MetricsError> {
+        let metrics = image_metrics(pred, target, mask, self.window)?;
+        match metrics {
             Some(m) => self.images.push(m),
             None => self.skipped += 1,
         }
-        Ok(())
+        Ok(metrics)
     }
 
     /// The window.

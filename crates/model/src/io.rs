@@ -2,13 +2,10 @@
 
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_core::image::RGB_CHANNELS;
-use uwdepth_core::{Grid, RgbImage};
+use uwdepth_core::{Grid, RgbImage, RgbPlanes};
 use uwdepth_dense_priors::PriorMaps;
 
 use crate::error::{ModelError, Result};
-
-/// `IntPILToTensor` (spec §2.2): 8-bit HWC → float CHW in [0, 1], no mean/std.
-const RGB_SCALE: f32 = 255.0;
 
 /// Stacks samples into the network's inputs: RGB `[N, 3, H, W]` and prior `[N, 2, h, w]`. All samples must have
 /// the same sizes.
@@ -24,10 +21,7 @@ pub fn batch_inputs(samples: &[(&RgbImage, &PriorMaps)], device: &Device) -> Res
         if (img.width(), img.height()) != (w, h) || (maps.s1_depth_m.width(), maps.s1_depth_m.height()) != (pw, ph) {
             return Err(ModelError::Input("samples of one batch must have the same sizes".into()));
         }
-        let raw = img.as_raw();
-        for c in 0..RGB_CHANNELS {
-            rgb.extend(raw.iter().skip(c).step_by(RGB_CHANNELS).map(|&v| f32::from(v) / RGB_SCALE));
-        }
+        rgb.extend(RgbPlanes::from_u8(img).data);
         prior.extend(maps.to_chw());
     }
     let n = samples.len();

@@ -1,9 +1,10 @@
 //! Batches of loaded samples as training tensors.
 
 use burn::tensor::{Tensor, TensorData};
+use uwdepth_core::RgbPlanes;
+use uwdepth_core::image::RGB_CHANNELS;
 use uwdepth_core::validity::Target;
 use uwdepth_data::Sample;
-use uwdepth_data::augment::RgbPlanes;
 use uwdepth_dense_priors::PriorMaps;
 use uwdepth_model::Device;
 
@@ -70,7 +71,7 @@ pub fn batch_of(inputs: &[TrainInput], device: &Device) -> Result<Batch, TrainEr
         return Err(TrainError::Input { what: "training batch", reason: "prior maps differ in size".into() });
     }
     Ok(Batch {
-        rgb: Tensor::from_data(TensorData::new(rgb, [n, 3, h, w]), device),
+        rgb: Tensor::from_data(TensorData::new(rgb, [n, RGB_CHANNELS, h, w]), device),
         prior: Tensor::from_data(TensorData::new(prior, [n, 2, ph, pw]), device),
         target_m: Tensor::from_data(TensorData::new(depth, shape), device),
         mask: PixelMask::from_bools(&mask, shape, device)?,

@@ -12,12 +12,14 @@ use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{LoadOptions, load_sample};
 use uwdepth_dense_priors::nearest::nearest_sites_brute_force;
 use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
+use uwdepth_model::Device;
 use uwdepth_model::io::batch_inputs;
 use uwdepth_model::transformer::TRAIN_DROPOUT;
-use uwdepth_model::{Device, UdfNet, device_from_name};
 use uwdepth_train::batch::training_batch;
 use uwdepth_train::optim::{LEARNING_RATE, reference_adamw};
 use uwdepth_train::step::{StepOptions, train_step};
+
+use crate::compute::{ComputeArgs, load_model};
 
 /// Arguments of `uwdepth bench`.
 #[derive(clap::Args, Debug)]
@@ -46,9 +48,8 @@ enum What {
         /// UDFNet weights (.pth or .safetensors).
         #[arg(long, value_name = "FILE")]
         weights: PathBuf,
-        /// CPU threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
+        #[command(flatten)]
+        compute: ComputeArgs,
         /// Timed forward passes (after 2 warm-up passes).
         #[arg(long, default_value_t = 10)]
         iters: usize,
@@ -58,9 +59,6 @@ enum What {
         /// Keep BatchNorm as separate layers (the training form) instead of folding it into the convolutions.
         #[arg(long)]
         unfolded: bool,
-        /// Compute device (cpu, or a GPU backend built in with cargo features).
-        #[arg(long, default_value = "cpu")]
-        device: String,
     },
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
@@ -68,31 +66,25 @@ enum What {
         /// UDFNet weights (.pth or .safetensors).
         #[arg(long, value_name = "FILE")]
         weights: PathBuf,
-        /// CPU threads (default: all cores).
-        #[arg(long)]
-        threads: Option<usize>,
+        #[command(flatten)]
+        compute: ComputeArgs,
         /// Timed steps (after 1 warm-up step).
         #[arg(long, default_value_t = 5)]
         iters: usize,
         /// Frames per batch.
         #[arg(long, default_value_t = 2)]
         batch_size: usize,
-        /// Compute device (cpu, or a GPU backend built in with cargo features).
-        #[arg(long, default_value = "cpu")]
-        device: String,
     },
 }
 
 pub fn run(args: &Args) -> Result<()> {
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
-        What::Model { weights, threads, iters, batch_size, unfolded, device } => {
-            let device = device_from_name(device)?;
-            bench_model(weights, *threads, (*iters).max(1), (*batch_size).max(1), *unfolded, &device)
+        What::Model { weights, compute, iters, batch_size, unfolded } => {
+            bench_model(weights, &compute.device()?, (*iters).max(1), (*batch_size).max(1), *unfolded)
         }
-        What::TrainStep { weights, threads, iters, batch_size, device } => {
-            let device = device_from_name(device)?.autodiff();
-            bench_train_step(weights, *threads, (*iters).max(1), (*batch_size).max(1), &device)
+        What::TrainStep { weights, compute, iters, batch_size } => {
+            bench_train_step(weights, &compute.device()?.autodiff(), (*iters).max(1), (*batch_size).max(1))
         }
     }
 }
@@ -163,29 +155,12 @@ const MODEL_WARMUP: usize = 2;
 /// The bundled example index, relative to the workspace root (the bench runs from there).
 const EXAMPLE_INDEX: &str = "examples/flsea/dataset.csv";
 
-fn set_threads(threads: Option<usize>) -> Result<()> {
-    if let Some(n) = threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-    }
-    Ok(())
-}
-
-fn bench_model(
-    weights: &Path,
-    threads: Option<usize>,
-    iters: usize,
-    batch_size: usize,
-    unfolded: bool,
-    device: &Device,
-) -> Result<()> {
-    set_threads(threads)?;
-    let device = device.clone();
-    let (model, _) =
-        if unfolded { UdfNet::load_for_training(weights, &device)? } else { UdfNet::load(weights, &device)? };
+fn bench_model(weights: &Path, device: &Device, iters: usize, batch_size: usize, unfolded: bool) -> Result<()> {
+    let model = load_model(weights, device, unfolded)?;
     let index = read_index_csv(Path::new(EXAMPLE_INDEX)).context("the model bench runs from the workspace root")?;
     let sample = load_sample(&index.samples[0], 0, &LoadOptions::default())?;
     let batch: Vec<_> = (0..batch_size).map(|_| (&sample.rgb, &sample.prior_maps)).collect();
-    let (rgb, prior) = batch_inputs(&batch, &device)?;
+    let (rgb, prior) = batch_inputs(&batch, device)?;
     let mut result = Ok(());
     let (median, min) = time_ms(MODEL_WARMUP, iters, || {
         result = model.forward(rgb.clone(), prior.clone()).map(|out| {
@@ -208,22 +183,14 @@ fn bench_model(
     Ok(())
 }
 
-fn bench_train_step(
-    weights: &Path,
-    threads: Option<usize>,
-    iters: usize,
-    batch_size: usize,
-    device: &Device,
-) -> Result<()> {
-    set_threads(threads)?;
-    let device = device.clone();
-    let (mut model, _) = UdfNet::load_for_training(weights, &device)?;
+fn bench_train_step(weights: &Path, device: &Device, iters: usize, batch_size: usize) -> Result<()> {
+    let mut model = load_model(weights, device, true)?;
     let index =
         read_index_csv(Path::new(EXAMPLE_INDEX)).context("the train-step bench runs from the workspace root")?;
     let samples = (0..batch_size)
         .map(|i| load_sample(&index.samples[i % index.samples.len()], i, &LoadOptions::default()))
         .collect::<Result<Vec<_>, _>>()?;
-    let batch = training_batch(&samples, &device)?;
+    let batch = training_batch(&samples, device)?;
     let mut optim = reference_adamw();
     let options = StepOptions { lr: LEARNING_RATE, inf_guidance: true, dropout_p: TRAIN_DROPOUT };
     let mut times = Vec::new();

@@ -8,18 +8,18 @@ use std::path::{Path, PathBuf};
 use anyhow::{Context, Result, bail};
 use sha2::{Digest, Sha256};
 use uwdepth_core::io::atomic::write_bytes_atomic;
-use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::rgb::write_rgb_png;
 use uwdepth_core::{Grid, RgbImage, SparsePoint};
-use uwdepth_data::{LoadOptions, Sample, SampleFiles, load_priors, load_sample, sample_seed};
+use uwdepth_data::{FullSample, LoadOptions, Sample, SampleFiles, load_sample_full, sample_seed};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMaps, prior_maps, select_priors};
 use uwdepth_eval::method::TEST_PY_BATCH;
 use uwdepth_eval::panel::{PanelFrame, render_panel};
 use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFrame, SweepPoint, WeightsId};
 use uwdepth_eval::{GroundTruth, MethodAccumulator, Pooling, plots};
 use uwdepth_model::io::{batch_inputs, depth_grids};
-use uwdepth_model::{Device, UdfNet, device_from_name};
+use uwdepth_model::{Device, UdfNet};
 
+use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
 use crate::progress;
 
@@ -92,13 +92,8 @@ pub struct Args {
     /// Images per forward pass.
     #[arg(long, default_value_t = 1)]
     batch_size: usize,
-    /// CPU threads (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
-    /// libtorch-cuda[:N]).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    compute: ComputeArgs,
 }
 
 /// A sweep point: the requested count (`None` = all).
@@ -128,7 +123,7 @@ struct Loaded {
     index: usize,
     sample: Sample,
     truth: GroundTruth,
-    /// Every usable prior of the CSV, in file order (for the sweep).
+    /// Every usable prior of the CSV, in file order (for the sweep; empty without a prior file).
     all_priors: Vec<SparsePoint>,
 }
 
@@ -167,9 +162,6 @@ impl Models {
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-    }
     if args.batch_size == 0 || args.panel_columns == 0 {
         bail!("--batch-size and --panel-columns must be at least 1");
     }
@@ -182,9 +174,9 @@ pub fn run(args: &Args) -> Result<()> {
         args.prior_counts.iter().map(|c| Count::parse(c)).collect::<Result<_>>()?
     };
     let index = args.data.load_unchecked()?;
-    let device = device_from_name(&args.device)?;
-    let main = load_model(&args.weights, &device)?;
-    let null = args.null_weights.as_deref().map(|p| load_model(p, &device)).transpose()?;
+    let device = args.compute.device()?;
+    let main = load_model(&args.weights, &device, false)?;
+    let null = args.null_weights.as_deref().map(|p| load_model(p, &device, false)).transpose()?;
     let models = Models { main, null, device };
     let config = RunConfig {
         weights: weights_id(&args.weights)?,
@@ -335,19 +327,6 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
-fn load_model(path: &Path, device: &Device) -> Result<UdfNet> {
-    let (model, report) = UdfNet::load(path, device)?;
-    if !report.unexpected.is_empty() {
-        eprintln!(
-            "warning: {} unexpected key(s) in {} ignored: {}",
-            report.unexpected.len(),
-            path.display(),
-            report.unexpected.join(", ")
-        );
-    }
-    Ok(model)
-}
-
 /// The path and SHA-256 of a weights file.
 fn weights_id(path: &Path) -> Result<WeightsId> {
     let mut file = std::fs::File::open(path).with_context(|| format!("opening {}", path.display()))?;
@@ -367,19 +346,15 @@ fn weights_id(path: &Path) -> Result<WeightsId> {
 /// Loads a frame with its ground truth at both resolutions; an error says why the frame cannot be evaluated.
 fn load_frame(files: &SampleFiles, index: usize, options: &LoadOptions, needs_priors: bool) -> Result<Loaded> {
     let Some(depth_path) = &files.depth else { bail!("no ground-truth depth file") };
-    let sample = load_sample(files, index, options)?;
-    let target = sample.target.clone().context("no ground truth")?;
-    let full = read_depth(depth_path)?;
+    let FullSample { sample, depth_m, all_priors } = load_sample_full(files, index, options)?;
+    let (Some(target), Some(full)) = (sample.target.clone(), depth_m) else { bail!("no ground truth") };
     let truth = GroundTruth::new(target, full, &depth_path.display().to_string())?;
-    let all_priors = if needs_priors {
+    if needs_priors {
         let Some(csv) = &files.features else { bail!("no prior file") };
         if sample.prior_maps.is_null() {
             bail!("{}: no usable prior (every row has depth <= 0 or the file is empty)", csv.display());
         }
-        load_priors(files, index, &LoadOptions { max_priors: usize::MAX, ..*options })?.points
-    } else {
-        Vec::new()
-    };
+    }
     Ok(Loaded { index, sample, truth, all_priors })
 }
 

@@ -12,10 +12,10 @@ use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_model::io::{batch_inputs, depth_grids};
-use uwdepth_model::{UdfNet, device_from_name};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
+use crate::compute::{ComputeArgs, load_model};
 use crate::progress;
 
 /// Arguments of `uwdepth infer`.
@@ -63,33 +63,17 @@ pub struct Args {
     /// Images per forward pass.
     #[arg(long, default_value_t = 1)]
     batch_size: usize,
-    /// CPU threads (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
-    /// libtorch-cuda[:N]).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    compute: ComputeArgs,
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-    }
+    let device = args.compute.device()?;
     if args.batch_size == 0 {
         bail!("--batch-size must be at least 1");
     }
     let index = input_index(args)?;
-    let device = device_from_name(&args.device)?;
-    let (model, report) = UdfNet::load(&args.weights, &device)?;
-    if !report.unexpected.is_empty() {
-        eprintln!(
-            "warning: {} unexpected key(s) in {} ignored: {}",
-            report.unexpected.len(),
-            args.weights.display(),
-            report.unexpected.join(", ")
-        );
-    }
+    let model = load_model(&args.weights, &device, false)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let bar = progress::bar(index.samples.len(), "infer");

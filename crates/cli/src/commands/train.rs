@@ -3,12 +3,13 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use uwdepth_data::{LoadOptions, Sample, load_priors, load_sample};
-use uwdepth_model::{UdfNet, device_from_name};
+use uwdepth_data::{LoadOptions, Sample, load_sample, load_sample_full};
+use uwdepth_model::UdfNet;
 use uwdepth_train::trainer::{
     BATCH_SIZE, EPOCHS, Run, TrainConfig, TrainSample, checkpoint_path, files, read_state, train,
 };
 
+use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
 use crate::progress;
 
@@ -80,19 +81,11 @@ pub struct Args {
     /// Step checkpoints kept (the newest); each is about 190 MB with its AdamW state.
     #[arg(long, default_value_t = uwdepth_train::trainer::KEEP_STEP_CHECKPOINTS)]
     keep_step_checkpoints: usize,
-    /// CPU threads (default: all cores).
-    #[arg(long)]
-    threads: Option<usize>,
-    /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
-    /// libtorch-cuda[:N]).
-    #[arg(long, default_value = "cpu")]
-    device: String,
+    #[command(flatten)]
+    compute: ComputeArgs,
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-    }
     let config = TrainConfig {
         epochs: args.epochs,
         batch_size: args.batch_size,
@@ -114,13 +107,14 @@ pub fn run(args: &Args) -> Result<()> {
         }
         None => None,
     };
-    let device = device_from_name(&args.device)?.autodiff();
-    let (model, _) = match (&state, &args.weights) {
-        (Some(s), _) => load(&checkpoint_path(&run_dir, s), &device)?,
-        (None, Some(w)) => load(w, &device)?,
+    let device = args.compute.device()?.autodiff();
+    let model = match (&state, &args.weights) {
+        (Some(s), _) => load_model(&checkpoint_path(&run_dir, s), &device, true)?,
+        (None, Some(w)) => load_model(w, &device, true)?,
         (None, None) if args.encoder.is_some() || args.from_scratch => {
             UdfNet::init_for_training(args.encoder.as_deref(), args.n_bins, args.seed, &device)
                 .context("initialising the model")?
+                .0
         }
         (None, None) => bail!(
             "give --weights (a UDFNet checkpoint to fine-tune), --encoder (a torchvision mobilenet_v2 .pth), \
@@ -145,12 +139,11 @@ pub fn run(args: &Args) -> Result<()> {
     let mut skipped = 0usize;
     let bar = progress::bar(index.samples.len(), "load");
     for (i, files) in index.samples.iter().enumerate() {
-        let loaded = load_sample(files, i, &options).map_err(anyhow::Error::from).and_then(|sample| {
-            if sample.target.is_none() {
+        let loaded = load_sample_full(files, i, &options).map_err(anyhow::Error::from).and_then(|full| {
+            if full.sample.target.is_none() {
                 bail!("no ground truth");
             }
-            let all = load_priors(files, i, &LoadOptions { max_priors: usize::MAX, ..options })?.points;
-            Ok(TrainSample { sample, all_priors: all, index: i })
+            Ok(TrainSample { sample: full.sample, all_priors: full.all_priors, index: i })
         });
         match loaded {
             Ok(s) => train_set.push(s),
@@ -192,10 +185,6 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
         return Err(format!("`{s}`: width and height must be positive multiples of 32"));
     }
     Ok((w, h))
-}
-
-fn load(path: &std::path::Path, device: &uwdepth_model::Device) -> Result<(UdfNet, uwdepth_model::LoadReport)> {
-    UdfNet::load_for_training(path, device).with_context(|| format!("loading {}", path.display()))
 }
 
 fn load_validation(args: &Args, options: &LoadOptions) -> Result<Vec<Sample>> {
