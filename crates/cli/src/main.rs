@@ -27,6 +27,8 @@ enum Command {
     Train(commands::train::Args),
     /// Build the dense prior maps (S1 nearest-prior depth, S2 proximity) of every frame, with heatmaps.
     PriorMaps(commands::prior_maps::Args),
+    /// Render a synthetic underwater sequence (FLSea layout) with exact depth, poses and intrinsics.
+    Synth(commands::synth::Args),
     /// Convert a UDFNet checkpoint (.pth or .safetensors) to safetensors with the authors' key names.
     Convert(commands::convert::Args),
     /// Measure the speed of a component.
@@ -42,6 +44,7 @@ fn main() -> std::process::ExitCode {
         Command::PriorMaps(args) => commands::prior_maps::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::Convert(args) => commands::convert::run(&args),
+        Command::Synth(args) => commands::synth::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

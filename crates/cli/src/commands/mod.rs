@@ -5,4 +5,5 @@ pub mod convert;
 pub mod eval;
 pub mod infer;
 pub mod prior_maps;
+pub mod synth;
 pub mod train;

@@ -9,6 +9,7 @@ use std::path::Path;
 
 use crate::error::{CoreError, Result};
 use crate::image::DepthMap;
+use crate::io::TiffCompression;
 use crate::io::atomic::write_atomic;
 use crate::io::npy::{read_npy_2d, write_npy_f32};
 use crate::io::rgb::{dims_u32, write_png};
@@ -130,16 +131,7 @@ pub fn write_depth(path: &Path, depth: &DepthMap, format: DepthFormat) -> Result
     let clean: Vec<f32> = depth.as_slice().iter().map(|&d| if is_valid_depth(d) { d } else { 0.0 }).collect();
     let (width, height) = (depth.width(), depth.height());
     match format {
-        DepthFormat::Tiff => {
-            let (w, h) = dims_u32(width, height)?;
-            write_atomic(path, |out| {
-                let enc_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", format!("encoding failed: {e}"));
-                let mut encoder = tiff::encoder::TiffEncoder::new(out)
-                    .map_err(enc_err)?
-                    .with_compression(tiff::encoder::Compression::Lzw);
-                encoder.write_image::<tiff::encoder::colortype::Gray32Float>(w, h, &clean).map_err(enc_err)
-            })
-        }
+        DepthFormat::Tiff => write_float_tiff(path, width, height, &clean, TiffCompression::Lzw),
         DepthFormat::Png16 => {
             let bytes: Vec<u8> = clean
                 .iter()
@@ -153,6 +145,28 @@ pub fn write_depth(path: &Path, depth: &DepthMap, format: DepthFormat) -> Result
         }
         DepthFormat::Npy => write_npy_f32(path, height, width, &clean),
     }
+}
+
+/// Writes a depth map in metres atomically as a float32 TIFF with the chosen compression (FLSea's is LZW;
+/// [`write_depth`] with [`DepthFormat::Tiff`] writes that). Invalid pixels become 0.
+pub fn write_depth_tiff(path: &Path, depth: &DepthMap, compression: TiffCompression) -> Result<()> {
+    let clean: Vec<f32> = depth.as_slice().iter().map(|&d| if is_valid_depth(d) { d } else { 0.0 }).collect();
+    write_float_tiff(path, depth.width(), depth.height(), &clean, compression)
+}
+
+fn write_float_tiff(
+    path: &Path,
+    width: usize,
+    height: usize,
+    data: &[f32],
+    compression: TiffCompression,
+) -> Result<()> {
+    let (w, h) = dims_u32(width, height)?;
+    write_atomic(path, |out| {
+        let enc_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", format!("encoding failed: {e}"));
+        let mut encoder = tiff::encoder::TiffEncoder::new(out).map_err(enc_err)?.with_compression(compression.into());
+        encoder.write_image::<tiff::encoder::colortype::Gray32Float>(w, h, data).map_err(enc_err)
+    })
 }
 
 #[cfg(test)]
@@ -176,6 +190,19 @@ mod tests {
             write_depth(&path, &sample(), DepthFormat::from_path(&path).unwrap()).unwrap();
             let back = read_depth(&path).unwrap();
             assert_eq!(back.as_slice(), &[0.0, 1.25, 2.5, 0.0, 70.0, 0.0002], "{name}");
+        }
+    }
+
+    #[test]
+    fn every_tiff_compression_round_trips() {
+        for (name, compression) in [
+            ("lzw.tif", TiffCompression::Lzw),
+            ("deflate.tif", TiffCompression::Deflate),
+            ("raw.tif", TiffCompression::None),
+        ] {
+            let path = temp(name);
+            write_depth_tiff(&path, &sample(), compression).unwrap();
+            assert_eq!(read_depth(&path).unwrap().as_slice(), &[0.0, 1.25, 2.5, 0.0, 70.0, 0.0002], "{name}");
         }
     }
 

@@ -12,6 +12,28 @@ pub mod rgb;
 
 use std::path::Path;
 
+/// Compression of written TIFF files.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum TiffCompression {
+    /// LZW, as FLSea's files (RGB with the horizontal predictor).
+    #[default]
+    Lzw,
+    /// Deflate at its fastest level: several times faster to write than LZW, and smaller.
+    Deflate,
+    /// No compression.
+    None,
+}
+
+impl From<TiffCompression> for tiff::encoder::Compression {
+    fn from(c: TiffCompression) -> Self {
+        match c {
+            TiffCompression::Lzw => Self::Lzw,
+            TiffCompression::Deflate => Self::Deflate(tiff::encoder::DeflateLevel::Fast),
+            TiffCompression::None => Self::Uncompressed,
+        }
+    }
+}
+
 use crate::error::{CoreError, Result};
 
 /// Reads a whole file; an empty file is [`CoreError::Empty`].

@@ -6,7 +6,7 @@ use std::path::Path;
 use crate::error::{CoreError, Result};
 use crate::image::{RGB_CHANNELS, RgbImage};
 use crate::io::atomic::write_atomic;
-use crate::io::read_nonempty;
+use crate::io::{TiffCompression, read_nonempty};
 
 /// Image container formats recognised by their magic bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -139,6 +139,25 @@ pub fn write_rgb_png(path: &Path, image: &RgbImage) -> Result<()> {
     write_png(path, image.width(), image.height(), png::ColorType::Rgb, png::BitDepth::Eight, image.as_raw())
 }
 
+/// Writes an 8-bit RGB TIFF atomically: contiguous planes, with the horizontal predictor when compressed.
+/// [`TiffCompression::Lzw`] is FLSea's format (spec §2.2).
+pub fn write_rgb_tiff(path: &Path, image: &RgbImage, compression: TiffCompression) -> Result<()> {
+    let (w, h) = dims_u32(image.width(), image.height())?;
+    let predictor = if compression == TiffCompression::None {
+        tiff::tags::Predictor::None
+    } else {
+        tiff::tags::Predictor::Horizontal
+    };
+    write_atomic(path, |out| {
+        let enc_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", format!("encoding failed: {e}"));
+        let mut encoder = tiff::encoder::TiffEncoder::new(out)
+            .map_err(enc_err)?
+            .with_compression(compression.into())
+            .with_predictor(predictor);
+        encoder.write_image::<tiff::encoder::colortype::RGB8>(w, h, image.as_raw()).map_err(enc_err)
+    })
+}
+
 /// Writes a PNG of raw big-endian samples atomically.
 pub(crate) fn write_png(
     path: &Path,
@@ -176,6 +195,22 @@ mod tests {
         let dir = std::env::temp_dir().join(format!("uwdepth-rgb-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
         dir.join(name)
+    }
+
+    #[test]
+    fn rgb_tiff_round_trips_with_lzw_and_predictor() {
+        let path = temp("rgb_written.tiff");
+        let data: Vec<u8> = (0..5 * 4 * 3).map(|i| (i * 37 % 256) as u8).collect();
+        let img = RgbImage::new(5, 4, data).unwrap();
+        write_rgb_tiff(&path, &img, TiffCompression::Lzw).unwrap();
+        let deflated = temp("rgb_deflate.tiff");
+        write_rgb_tiff(&deflated, &img, TiffCompression::Deflate).unwrap();
+        assert_eq!(read_rgb(&deflated).unwrap(), img);
+        assert_eq!(read_rgb(&path).unwrap(), img);
+        let mut decoder = tiff::decoder::Decoder::new(std::io::Cursor::new(std::fs::read(&path).unwrap())).unwrap();
+        let predictor = decoder.get_tag_u32(tiff::tags::Tag::Predictor).unwrap();
+        let compression = decoder.get_tag_u32(tiff::tags::Tag::Compression).unwrap();
+        assert_eq!((predictor, compression), (2, 5), "horizontal predictor, LZW");
     }
 
     #[test]
