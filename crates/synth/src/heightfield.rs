@@ -154,8 +154,8 @@ impl Heightfield {
         let Some(lv) = self.levels.get(level) else {
             let cells = GridWalk::new(g, ta, tb, 1.0, self.nx - 1, self.ny - 1);
             for (i, j, ca, cb) in cells {
-                let cell_max = self.h(i, j).max(self.h(i + 1, j)).max(self.h(i, j + 1)).max(self.h(i + 1, j + 1));
-                if (ray.origin.z + ray.dir.z * ca).min(ray.origin.z + ray.dir.z * cb) > cell_max + CELL_SLACK_M {
+                let cell_max = fmax(fmax(self.h(i, j), self.h(i + 1, j)), fmax(self.h(i, j + 1), self.h(i + 1, j + 1)));
+                if fmin(ray.origin.z + ray.dir.z * ca, ray.origin.z + ray.dir.z * cb) > cell_max + CELL_SLACK_M {
                     continue;
                 }
                 if let Some(hit) = self.intersect_cell(ray, g, i, j) {
@@ -166,7 +166,7 @@ impl Heightfield {
         };
         let blocks = GridWalk::new(g, ta, tb, lv.cells as f64, lv.nx, lv.ny);
         for (bi, bj, ba, bb) in blocks {
-            let z_low = (ray.origin.z + ray.dir.z * ba).min(ray.origin.z + ray.dir.z * bb);
+            let z_low = fmin(ray.origin.z + ray.dir.z * ba, ray.origin.z + ray.dir.z * bb);
             if z_low > lv.max[bj * lv.nx + bi] + CELL_SLACK_M {
                 continue;
             }
@@ -213,6 +213,16 @@ impl Heightfield {
         });
         Some(FieldHit { t, normal, rockiness, albedo })
     }
+}
+
+/// Minimum without `f64::min`'s NaN handling (the hot loops never see NaN: heights and ray parameters are finite).
+fn fmin(a: f64, b: f64) -> f64 {
+    if a < b { a } else { b }
+}
+
+/// Maximum, see [`fmin`].
+fn fmax(a: f64, b: f64) -> f64 {
+    if a > b { a } else { b }
 }
 
 /// A ray in grid coordinates and its parameter range.
@@ -322,7 +332,7 @@ impl Iterator for GridWalk {
         if self.t > self.t_end || self.cx < 0 || self.cy < 0 || self.cx >= self.cells_x || self.cy >= self.cells_y {
             return None;
         }
-        let exit = self.t_next_x.min(self.t_next_y).min(self.t_end);
+        let exit = fmin(fmin(self.t_next_x, self.t_next_y), self.t_end);
         let item = (self.cx as usize, self.cy as usize, self.t, exit);
         if exit >= self.t_end {
             self.t = f64::INFINITY;

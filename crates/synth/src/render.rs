@@ -323,20 +323,39 @@ pub fn encode_u8(linear: f64, gamma: f64) -> u8 {
     (linear.clamp(0.0, 1.0).powf(1.0 / gamma) * 255.0).round() as u8
 }
 
-/// [`encode_u8`] by binary search over the 255 linear values where the code changes (no `powf` per pixel).
+/// [`encode_u8`] without a `powf` per value: a table of the code at the bottom of each of 65536 equal steps of the
+/// linear range, corrected upwards against the exact code thresholds (one or two comparisons except near 0).
 pub struct GammaEncoder {
     thresholds: [f64; 255],
+    start: Vec<u8>,
 }
+
+/// Steps of [`GammaEncoder`]'s table.
+const GAMMA_TABLE_STEPS: usize = 1 << 16;
 
 impl GammaEncoder {
     /// The encoder for `gamma`.
     pub fn new(gamma: f64) -> Self {
-        Self { thresholds: std::array::from_fn(|k| ((k as f64 + 0.5) / 255.0).powf(gamma)) }
+        let thresholds: [f64; 255] = std::array::from_fn(|k| ((k as f64 + 0.5) / 255.0).powf(gamma));
+        let start = (0..GAMMA_TABLE_STEPS)
+            .map(|i| thresholds.partition_point(|&t| t <= i as f64 / GAMMA_TABLE_STEPS as f64) as u8)
+            .collect();
+        Self { thresholds, start }
     }
 
     /// The 8-bit code of a linear value.
     pub fn encode(&self, linear: f64) -> u8 {
-        self.thresholds.partition_point(|&t| t <= linear) as u8
+        if linear.is_nan() || linear <= 0.0 {
+            return 0;
+        }
+        if linear >= 1.0 {
+            return 255;
+        }
+        let mut code = self.start[(linear * GAMMA_TABLE_STEPS as f64) as usize];
+        while code < 255 && self.thresholds[usize::from(code)] <= linear {
+            code += 1;
+        }
+        code
     }
 }
 
@@ -468,5 +487,59 @@ mod tests {
         let mean = samples.iter().sum::<f64>() / samples.len() as f64;
         let var = samples.iter().map(|v| (v - mean).powi(2)).sum::<f64>() / samples.len() as f64;
         assert!(mean.abs() < 0.03 && (var - 1.0).abs() < 0.05, "{mean} {var}");
+    }
+
+    fn head_on(distance_m: f64, config: &RenderConfig) -> [f64; 3] {
+        let k = Intrinsics::from_hfov(8, 8, 60.0).unwrap();
+        let pose = Pose::looking(Vec3::ZERO, Vec3::new(0.0, 1.0, 0.0));
+        let shot = Shot { intrinsics: &k, pose: &pose, time_s: 0.0, noise_seed: 0, exposure: 1.0 };
+        let noise = NoiseBank::new(1, 2);
+        // A wall facing the camera, at the camera's depth 0 (full downwelling).
+        surface_radiance([0.5; 3], Vec3::new(0.0, distance_m, 0.0), Vec3::new(0.0, -1.0, 0.0), &shot, config, &noise)
+    }
+
+    #[test]
+    fn vehicle_lights_fall_off_with_the_inverse_square_and_the_water() {
+        let mut config = RenderConfig::new(Water::preset("coastal-1c").unwrap()).ideal();
+        config.surface_irradiance = [0.0; 3];
+        let lights = Lights::default();
+        config.lights = Some(lights);
+        for r in [1.0, 2.0, 4.0] {
+            let got = head_on(r, &config);
+            // Two lamps at ±offset beside the camera, both aimed along +y: distance d, angle off axis and
+            // Lambert factor against the wall's normal.
+            let d = (r * r + lights.offset_m * lights.offset_m).sqrt();
+            let cos = r / d;
+            let angle = cos.acos().to_degrees();
+            assert!(angle < lights.cone_half_angle_deg, "on the beam's flat part");
+            for (value, beta) in got.iter().zip(config.water.direct_attenuation_per_m) {
+                let expected = 0.5 * 2.0 * lights.intensity * cos / (d * d) * (-beta * d).exp();
+                assert!((value - expected).abs() < 1e-12, "r {r}: {value} vs {expected}");
+            }
+        }
+        // Outside the cone the lamps add nothing.
+        let mut narrow = config;
+        narrow.lights = Some(Lights { cone_half_angle_deg: 1.0, cone_edge_deg: 0.5, offset_m: 1.0, ..lights });
+        assert_eq!(head_on(1.0, &narrow), [0.0; 3]);
+    }
+
+    #[test]
+    fn caustics_modulate_upward_faces_in_space_and_time() {
+        let mut config = RenderConfig::new(Water::preset("jerlov-i").unwrap()).ideal();
+        config.caustics = Some(Caustics::default());
+        let k = Intrinsics::from_hfov(8, 8, 60.0).unwrap();
+        let pose = Pose::looking_down(Vec3::new(0.0, 0.0, -3.0), 0.0);
+        let noise = NoiseBank::new(0xca75_71c5, 2);
+        let radiance = |config: &RenderConfig, x: f64, t: f64| {
+            let shot = Shot { intrinsics: &k, pose: &pose, time_s: t, noise_seed: 0, exposure: 1.0 };
+            surface_radiance([0.5; 3], Vec3::new(x, 0.0, -5.0), Vec3::UP, &shot, config, &noise)[1]
+        };
+        let at = |x: f64, t: f64| radiance(&config, x, t);
+        let samples: Vec<f64> = (0..200).map(|i| at(i as f64 * 0.05, 0.0)).collect();
+        let (lo, hi) = samples.iter().fold((f64::INFINITY, 0.0f64), |(a, b), &v| (a.min(v), b.max(v)));
+        assert!(hi > 1.3 * lo, "bright and dark bands: {lo}..{hi}");
+        assert_ne!(at(0.3, 0.0), at(0.3, 1.0), "they move");
+        let plain = RenderConfig { caustics: None, ..config };
+        assert_eq!(radiance(&plain, 0.3, 0.0), radiance(&plain, 2.3, 1.0), "without caustics a flat floor is uniform");
     }
 }

@@ -16,7 +16,7 @@
 //! comments. This is the TUM RGB-D trajectory format most SLAM tools read.
 //!
 //! The folder is one FLSea location: placed at `<root>/red_sea/<name>/<name>` (or `canyons`) it is read by
-//! `--flsea <root>`; `dataset.csv` is read by `--index`.
+//! `--flsea <root>`; `dataset.csv` is read by `--dataset`.
 
 use std::fmt::Write as _;
 use std::path::{Path, PathBuf};
@@ -196,12 +196,15 @@ fn write_frame(
     let stem = frame_stem(frame);
     let rgb_rel = format!("imgs/{stem}.tiff");
     let depth_rel = format!("depth/{stem}{DEPTH_SUFFIX}");
-    let (rgb, depth_written) = rayon::join(
-        || expose(radiance, shot, &config.render),
+    let (rgb_written, depth_written) = rayon::join(
+        || -> Result<(), SynthError> {
+            let rgb = expose(radiance, shot, &config.render)?;
+            Ok(write_rgb_tiff(&out.join(&rgb_rel), &rgb, config.compression.into())?)
+        },
         || write_depth_tiff(&out.join(&depth_rel), depth_m, config.compression.into()),
     );
+    rgb_written?;
     depth_written?;
-    write_rgb_tiff(&out.join(&rgb_rel), &rgb?, config.compression.into())?;
     let mut features_rel = String::new();
     if config.priors_per_frame > 0 {
         features_rel = format!("features/{stem}{FEATURES_SUFFIX}");

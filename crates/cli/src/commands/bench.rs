@@ -60,6 +60,22 @@ enum What {
         #[arg(long)]
         unfolded: bool,
     },
+    /// Synthetic rendering at 968x608: scene build once, then per frame the ray casting and shading, the camera
+    /// model, and encoding and writing the two TIFFs (deflate), each the median over frames of a forward transect.
+    Synth {
+        /// Scene preset.
+        #[arg(long, default_value = "structures")]
+        scene: String,
+        /// Frames of the sequence the scene is built for (its size grows with the route).
+        #[arg(long, default_value_t = 100)]
+        frames: usize,
+        /// Timed frames (after 1 warm-up frame), spread over the sequence.
+        #[arg(long, default_value_t = 10)]
+        iters: usize,
+        /// CPU threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
     TrainStep {
@@ -82,6 +98,12 @@ pub fn run(args: &Args) -> Result<()> {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
         What::Model { weights, compute, iters, batch_size, unfolded } => {
             bench_model(weights, &compute.device()?, (*iters).max(1), (*batch_size).max(1), *unfolded)
+        }
+        What::Synth { scene, frames, iters, threads } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new().num_threads((*n).max(1)).build_global().context("setting --threads")?;
+            }
+            bench_synth(scene, (*frames).max(2), (*iters).max(1))
         }
         What::TrainStep { weights, compute, iters, batch_size } => {
             bench_train_step(weights, &compute.device()?.autodiff(), (*iters).max(1), (*batch_size).max(1))
@@ -213,6 +235,94 @@ fn bench_train_step(weights: &Path, device: &Device, iters: usize, batch_size: u
         times[times.len() / 2],
         times[0],
         last.unwrap_or(f64::NAN)
+    );
+    Ok(())
+}
+
+fn bench_synth(scene: &str, frames: usize, iters: usize) -> Result<()> {
+    use uwdepth_core::io::TiffCompression;
+    use uwdepth_core::io::depth::write_depth_tiff;
+    use uwdepth_core::io::rgb::write_rgb_tiff;
+    use uwdepth_synth::render::{Shot, auto_exposure, expose, render_radiance};
+    use uwdepth_synth::scene::{DEFAULT_GRID_SPACING_M, DEFAULT_WATER_DEPTH_M};
+    use uwdepth_synth::sequence::{Compression, SequenceConfig, prepare};
+    use uwdepth_synth::trajectory::{DEFAULT_RATE_HZ, DEFAULT_SPEED_MPS};
+    use uwdepth_synth::{Intrinsics, Motion, RenderConfig, SceneConfig, SceneKind, Water};
+
+    let render = RenderConfig::new(Water::preset("jerlov-iii")?);
+    let config = SequenceConfig {
+        scene: SceneConfig {
+            kind: SceneKind::from_name(scene)?,
+            seed: 0,
+            water_depth_m: DEFAULT_WATER_DEPTH_M,
+            grid_spacing_m: DEFAULT_GRID_SPACING_M,
+            max_range_m: render.max_range_m,
+        },
+        motion: Motion::Forward,
+        frames,
+        speed_mps: DEFAULT_SPEED_MPS,
+        rate_hz: DEFAULT_RATE_HZ,
+        intrinsics: Intrinsics::flsea_like(),
+        render,
+        priors_per_frame: 0,
+        prior_noise: 0.0,
+        exposure: None,
+        seed: 0,
+        compression: Compression::Deflate,
+    };
+    let start = Instant::now();
+    let (scene_built, poses) = prepare(&config)?;
+    let build_ms = start.elapsed().as_secs_f64() * 1e3;
+    let dir = std::env::temp_dir().join(format!("uwdepth-bench-synth-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).with_context(|| format!("creating {}", dir.display()))?;
+    let shot = |f: usize| Shot {
+        intrinsics: &config.intrinsics,
+        pose: &poses[f],
+        time_s: f as f64 / config.rate_hz,
+        noise_seed: f as u64,
+        exposure: 1.0,
+    };
+    let (_, first) = render_radiance(&scene_built, &shot(0), &config.render)?;
+    let gain = auto_exposure(&first);
+    let (mut cast, mut camera, mut write) = (Vec::new(), Vec::new(), Vec::new());
+    for k in 0..=iters {
+        let frame = k * (frames - 1) / iters;
+        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+        let t = Instant::now();
+        let (depth, radiance) = render_radiance(&scene_built, &shot(frame), &config.render)?;
+        let cast_ms = ms(t);
+        let t = Instant::now();
+        let rgb = expose(&radiance, &Shot { exposure: gain, ..shot(frame) }, &config.render)?;
+        let camera_ms = ms(t);
+        let t = Instant::now();
+        write_depth_tiff(&dir.join("depth.tif"), &depth, TiffCompression::Deflate)?;
+        write_rgb_tiff(&dir.join("rgb.tiff"), &rgb, TiffCompression::Deflate)?;
+        let write_ms = ms(t);
+        if k > 0 {
+            cast.push(cast_ms);
+            camera.push(camera_ms);
+            write.push(write_ms);
+        }
+    }
+    let _ = std::fs::remove_dir_all(&dir);
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let (cast, camera, write) = (median(cast), median(camera), median(write));
+    println!(
+        "synth {scene}, {}x{}, {} threads: scene build {build_ms:.0} ms for {frames} frames",
+        config.intrinsics.width,
+        config.intrinsics.height,
+        rayon::current_num_threads()
+    );
+    println!(
+        "per frame (median of {iters}): ray casting + shading {cast:.1} ms, camera {camera:.1} ms, encode + write {write:.1} ms"
+    );
+    println!(
+        "serial sum {:.1} ms = {:.2} frames/s (uwdepth synth overlaps writing with the next frame)",
+        cast + camera + write,
+        1e3 / (cast + camera + write)
     );
     Ok(())
 }

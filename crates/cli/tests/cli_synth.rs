@@ -1,0 +1,86 @@
+//! `uwdepth synth`: a rendered sequence is read by the dataset loaders (index CSV and FLSea layout), previews
+//! are written, and bad arguments get clear errors.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use common::{s, scratch, uwdepth};
+use uwdepth_data::flsea::{Split, read_flsea};
+use uwdepth_data::index::read_index_csv;
+use uwdepth_data::{LoadOptions, load_sample_full};
+
+#[test]
+fn a_synthetic_sequence_is_read_by_the_index_and_flsea_loaders() {
+    let root = scratch("synth-flsea");
+    let location = root.join("red_sea/synth_pier/synth_pier");
+    let out = uwdepth(&[
+        "synth",
+        "--scene",
+        "pier",
+        "--frames",
+        "3",
+        "--size",
+        "320x200",
+        "--seed",
+        "5",
+        "--priors",
+        "250",
+        "--prior-noise",
+        "0.01",
+        "--preview-every",
+        "2",
+        "--out",
+        s(&location),
+    ]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(stdout.contains("3 frames of 320x200 (pier scene"), "{stdout}");
+
+    let index = read_index_csv(&location.join("dataset.csv")).unwrap();
+    assert_eq!(index.samples.len(), 3);
+    index.check_files_exist().unwrap();
+    for (i, files) in index.samples.iter().enumerate() {
+        let full = load_sample_full(files, i, &LoadOptions::default()).unwrap();
+        assert_eq!(full.sample.original_size, (320, 200));
+        assert_eq!(full.all_priors.len(), 250, "every prior has a depth > 0");
+        assert_eq!(full.sample.priors.len(), 200, "the loader's default subset");
+        let depth = full.depth_m.unwrap();
+        assert!(depth.as_slice().iter().any(|&d| d > 0.5), "the seafloor is in view");
+    }
+    let flsea = read_flsea(&root, Split::All).unwrap();
+    assert_eq!(flsea.samples.len(), 3, "the folder is one FLSea location");
+    assert!(flsea.samples.iter().all(|f| f.features.is_some()));
+    for name in ["poses.txt", "intrinsics.json", "synth.json", "preview/frame_000000.png", "preview/frame_000002.png"] {
+        assert!(location.join(name).is_file(), "{name}");
+    }
+    assert!(!location.join("preview/frame_000001.png").exists());
+    let poses = std::fs::read_to_string(location.join("poses.txt")).unwrap();
+    assert_eq!(poses.lines().filter(|l| !l.starts_with('#')).count(), 3);
+
+    // Writing into the same folder again needs --overwrite.
+    let again = uwdepth(&["synth", "--frames", "1", "--size", "64x48", "--out", s(&location)]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--overwrite"));
+}
+
+#[test]
+fn bad_arguments_are_clear_errors() {
+    let dir = scratch("synth-bad");
+    let cases: [(&[&str], &str); 5] = [
+        (&["--frames", "0"], "frame count"),
+        (&["--water", "muddy"], "jerlov-i, jerlov-iii"),
+        (&["--size", "1x1"], "2..16384"),
+        (&["--max-range", "0.01"], "max range"),
+        (&["--speed=-1"], "speed"),
+    ];
+    for (k, (extra, message)) in cases.iter().enumerate() {
+        let out_dir = dir.join(format!("case{k}"));
+        let mut args = vec!["synth", "--out", s(&out_dir)];
+        args.extend_from_slice(extra);
+        let out = uwdepth(&args);
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{extra:?} should fail");
+        assert!(stderr.contains(message), "{extra:?}: {stderr}");
+        assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
