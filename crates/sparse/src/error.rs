@@ -1,0 +1,39 @@
+//! Errors of the sparse-prior crate.
+
+/// What can go wrong while extracting sparse priors.
+#[derive(Debug, thiserror::Error)]
+pub enum SparseError {
+    /// Reading or decoding a file failed (the inner error names the file).
+    #[error(transparent)]
+    Core(#[from] uwdepth_core::CoreError),
+    /// The SIFT detector refused its input.
+    #[error("SIFT on a {width}x{height} patch failed: {reason}")]
+    Sift {
+        /// Patch width.
+        width: usize,
+        /// Patch height.
+        height: usize,
+        /// The detector's message.
+        reason: String,
+    },
+    /// Two inputs that must agree do not.
+    #[error("{what}: {found}, expected {expected}")]
+    Mismatch {
+        /// What disagrees.
+        what: &'static str,
+        /// What was found.
+        found: String,
+        /// What was expected.
+        expected: String,
+    },
+    /// A parameter is outside its range.
+    #[error("invalid {name} {value}: expected {expected}")]
+    InvalidParameter {
+        /// Which parameter.
+        name: &'static str,
+        /// The value given.
+        value: String,
+        /// What is accepted.
+        expected: String,
+    },
+}
