@@ -27,6 +27,9 @@ enum Command {
     Train(commands::train::Args),
     /// Build the dense prior maps (S1 nearest-prior depth, S2 proximity) of every frame, with heatmaps.
     PriorMaps(commands::prior_maps::Args),
+    /// Make sparse depth priors from consecutive frames as the reference extractor does (SIFT patch grid,
+    /// mutual matching, epipolar inliers, depth from the ground truth).
+    Priors(commands::priors::Args),
     /// Render a synthetic underwater sequence (FLSea layout) with exact depth, poses and intrinsics.
     Synth(commands::synth::Args),
     /// Convert a UDFNet checkpoint (.pth or .safetensors) to safetensors with the authors' key names.
@@ -45,6 +48,7 @@ fn main() -> std::process::ExitCode {
         Command::Bench(args) => commands::bench::run(&args),
         Command::Convert(args) => commands::convert::run(&args),
         Command::Synth(args) => commands::synth::run(&args),
+        Command::Priors(args) => commands::priors::run(&args),
     };
     match result {
         Ok(()) => std::process::ExitCode::SUCCESS,

@@ -5,5 +5,6 @@ pub mod convert;
 pub mod eval;
 pub mod infer;
 pub mod prior_maps;
+pub mod priors;
 pub mod synth;
 pub mod train;

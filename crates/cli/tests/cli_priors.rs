@@ -1,0 +1,94 @@
+//! `uwdepth priors` on the example frames against the reference extractor re-run with OpenCV 5.1 on the same
+//! list (`testdata/priors`, made by `tools/golden_opencv_priors.py`), and its handling of bad input.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::path::Path;
+
+use common::{s, scratch, uwdepth};
+use uwdepth_core::RgbImage;
+use uwdepth_core::io::prior_csv::read_sparse_priors;
+use uwdepth_core::io::rgb::write_rgb_png;
+use uwdepth_testkit::{examples_dir, project_root};
+
+/// Per-frame row counts may differ by this share (SIFT keypoints agree to 99.7 %, LMedS samples differently).
+const COUNT_TOL: f64 = 0.02;
+/// Share of OpenCV's rows we must reproduce exactly (same keypoint, same depth).
+const MIN_SAME_ROWS: f64 = 0.97;
+
+#[test]
+fn example_frames_give_the_reference_extractors_priors() {
+    let out = scratch("priors-examples");
+    let run = uwdepth(&["priors", "--dataset", s(&examples_dir().join("dataset.csv")), "--out", s(&out)]);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("12 prior file(s) written, 0 frame(s) skipped, 1 fallback(s)"), "{stdout}");
+    let golden_dir = project_root().join("testdata/priors");
+    let summary = std::fs::read_to_string(golden_dir.join("summary.csv")).unwrap();
+    let (mut total, mut same) = (0usize, 0usize);
+    for line in summary.lines().skip(1) {
+        let fields: Vec<&str> = line.split(',').collect();
+        let stem = fields[0];
+        let header = std::fs::read_to_string(out.join(format!("{stem}_features.csv"))).unwrap();
+        assert!(header.starts_with("row,column,depth\n"), "the reference's CSV header");
+        let ours = read_sparse_priors(&out.join(format!("{stem}_features.csv"))).unwrap().points;
+        let cv = read_sparse_priors(&golden_dir.join(format!("{stem}_features.csv"))).unwrap().points;
+        let expected_source = if fields[1] == "matched" { "inliers" } else { "standalone" };
+        let line_out = stdout.lines().find(|l| l.starts_with(&format!("{stem}:"))).unwrap();
+        assert!(line_out.contains(expected_source), "{stem}: OpenCV {}, ours {line_out}", fields[1]);
+        let diff = (ours.len() as f64 - cv.len() as f64).abs() / cv.len() as f64;
+        assert!(diff <= COUNT_TOL, "{stem}: {} rows, OpenCV {}", ours.len(), cv.len());
+        for p in &cv {
+            total += 1;
+            let hit = ours
+                .iter()
+                .any(|q| (q.row - p.row).abs() < 0.005 && (q.col - p.col).abs() < 0.005 && q.depth_m == p.depth_m);
+            same += usize::from(hit);
+        }
+    }
+    let share = same as f64 / total as f64;
+    eprintln!("{same} of {total} OpenCV rows reproduced ({:.2} %)", 100.0 * share);
+    assert!(share >= MIN_SAME_ROWS, "{:.2} %", 100.0 * share);
+}
+
+fn write_frame(dir: &Path, name: &str, rgb: &RgbImage, depth: &Path) -> String {
+    let path = dir.join(format!("imgs/{name}.png"));
+    std::fs::create_dir_all(path.parent().unwrap()).unwrap();
+    write_rgb_png(&path, rgb).unwrap();
+    format!("imgs/{name}.png,{},\n", depth.display())
+}
+
+#[test]
+fn bad_frames_get_warnings_and_the_fallback_never_a_panic() {
+    let dir = scratch("priors-bad");
+    let depth = examples_dir().join("depth/0000_depth.tif");
+    let real = uwdepth_core::io::rgb::read_rgb(&examples_dir().join("rgb/0000.tiff")).unwrap();
+    let blank = RgbImage::new(968, 608, vec![90; 968 * 608 * 3]).unwrap();
+    let tiny = RgbImage::new(6, 4, (0..72).map(|i| (i * 37 % 256) as u8).collect()).unwrap();
+    let mut index = String::new();
+    index += &write_frame(&dir, "a_real", &real, &depth);
+    index += &write_frame(&dir, "b_blank", &blank, &depth);
+    index += &write_frame(&dir, "c_tiny", &tiny, &depth);
+    index += "imgs/d_missing.png,,\n";
+    std::fs::write(dir.join("index.csv"), index).unwrap();
+    let out = dir.join("priors");
+    let run = uwdepth(&["priors", "--dataset", s(&dir.join("index.csv")), "--out", s(&out)]);
+    let (stdout, stderr) = (String::from_utf8_lossy(&run.stdout), String::from_utf8_lossy(&run.stderr));
+    assert!(run.status.success(), "{stderr}");
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert!(stdout.contains("b_blank: 0 priors (standalone keypoints"), "{stdout}");
+    assert!(stderr.contains("b_blank: no keypoint has a valid depth"), "{stderr}");
+    assert!(
+        stdout.contains("c_tiny: ")
+            && stdout.contains("standalone keypoints: the previous frame is 968x608, this one 6x4"),
+        "{stdout}"
+    );
+    assert!(stderr.contains("d_missing: skipped"), "{stderr}");
+    assert!(stdout.contains("3 prior file(s) written, 1 frame(s) skipped"), "{stdout}");
+    assert_eq!(read_sparse_priors(&out.join("b_blank_features.csv")).unwrap().points.len(), 0);
+    // Existing files are not replaced without --overwrite.
+    let again = uwdepth(&["priors", "--dataset", s(&dir.join("index.csv")), "--out", s(&out)]);
+    assert!(!again.status.success());
+    assert!(String::from_utf8_lossy(&again.stderr).contains("--overwrite"));
+}
