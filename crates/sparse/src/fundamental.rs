@@ -4,6 +4,8 @@
 
 use uwdepth_core::rng::SplitMix64;
 
+use crate::linalg::jacobi_eigen;
+
 /// Points of the minimal solver.
 const SAMPLE: usize = 7;
 /// Confidence of both estimators (OpenCV's default).
@@ -110,8 +112,60 @@ pub fn estimate(p1: &[(f64, f64)], p2: &[(f64, f64)], method: Method, seed: u64)
         }
         Method::Ransac { threshold_px } => threshold_px * threshold_px,
     };
-    let inliers = (0..n).map(|i| epipolar_error2(&f, p1[i], p2[i]) <= threshold2).collect();
+    let mut inliers: Vec<bool> = (0..n).map(|i| epipolar_error2(&f, p1[i], p2[i]) <= threshold2).collect();
+    let mut f = f;
+    if let Method::Ransac { .. } = method {
+        // Local optimisation: refit on the inliers by the 8-point method while that gains inliers.
+        for _ in 0..REFIT_ROUNDS {
+            let chosen: Vec<usize> = (0..n).filter(|&i| inliers[i]).collect();
+            let Some(refit) = eight_point(
+                &chosen.iter().map(|&i| q1[i]).collect::<Vec<_>>(),
+                &chosen.iter().map(|&i| q2[i]).collect::<Vec<_>>(),
+            ) else {
+                break;
+            };
+            let refit = denormalise(&refit, &t1, &t2);
+            let again: Vec<bool> = (0..n).map(|i| epipolar_error2(&refit, p1[i], p2[i]) <= threshold2).collect();
+            if again.iter().filter(|&&b| b).count() <= chosen.len() {
+                break;
+            }
+            f = refit;
+            inliers = again;
+        }
+    }
     Some(Estimate { f, inliers })
+}
+
+/// Rounds of RANSAC's final 8-point refit.
+const REFIT_ROUNDS: usize = 5;
+
+/// The normalised 8-point least-squares fit with rank 2 enforced, from at least 8 normalised matches.
+fn eight_point(q1: &[(f64, f64)], q2: &[(f64, f64)]) -> Option<[f64; 9]> {
+    if q1.len() < 8 {
+        return None;
+    }
+    let mut ata = [[0.0; 9]; 9];
+    for (&(x1, y1), &(x2, y2)) in q1.iter().zip(q2) {
+        let r = [x2 * x1, x2 * y1, x2, y2 * x1, y2 * y1, y2, x1, y1, 1.0];
+        for i in 0..9 {
+            for j in 0..9 {
+                ata[i][j] += r[i] * r[j];
+            }
+        }
+    }
+    let (values, vectors) = jacobi_eigen(ata);
+    let k = (0..9).min_by(|&a, &b| values[a].total_cmp(&values[b]))?;
+    let f: [f64; 9] = std::array::from_fn(|i| vectors[i][k]);
+    // Rank 2: F (I - v vᵀ) with v the right singular vector of the smallest singular value.
+    let ft = transpose(&f);
+    let ftf = mat_mul(&ft, &f);
+    let m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| ftf[i * 3 + j]));
+    let (sv, vv) = jacobi_eigen(m);
+    let s = (0..3).min_by(|&a, &b| sv[a].total_cmp(&sv[b]))?;
+    let v = [vv[0][s], vv[1][s], vv[2][s]];
+    let projector: [f64; 9] =
+        std::array::from_fn(|idx| f64::from(u8::from(idx / 3 == idx % 3)) - v[idx / 3] * v[idx % 3]);
+    Some(mat_mul(&f, &projector))
 }
 
 /// Samples needed to draw one all-inlier 7-point sample with [`CONFIDENCE`] at this inlier share.
@@ -238,52 +292,6 @@ fn cubic_roots(a: f64, b: f64, c: f64, d: f64) -> Vec<f64> {
         let t = if s != 0.0 { q / s } else { 0.0 };
         vec![s + t - b / 3.0]
     }
-}
-
-/// Eigen-decomposition of a symmetric matrix by cyclic Jacobi rotations: eigenvalues and eigenvectors as the
-/// columns of the second result.
-fn jacobi_eigen<const N: usize>(mut a: [[f64; N]; N]) -> ([f64; N], [[f64; N]; N]) {
-    let mut v = [[0.0; N]; N];
-    for (i, row) in v.iter_mut().enumerate() {
-        row[i] = 1.0;
-    }
-    for _sweep in 0..60 {
-        let off: f64 = (0..N)
-            .flat_map(|i| (0..N).filter(move |&j| j != i).map(move |j| (i, j)))
-            .map(|(i, j)| a[i][j] * a[i][j])
-            .sum();
-        if off < 1e-30 {
-            break;
-        }
-        for p in 0..N {
-            for q in p + 1..N {
-                if a[p][q].abs() < 1e-300 {
-                    continue;
-                }
-                let theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q]);
-                let t = theta.signum() / (theta.abs() + (theta * theta + 1.0).sqrt());
-                let t = if theta == 0.0 { 1.0 } else { t };
-                let c = 1.0 / (t * t + 1.0).sqrt();
-                let s = t * c;
-                for row in a.iter_mut() {
-                    let (akp, akq) = (row[p], row[q]);
-                    row[p] = c * akp - s * akq;
-                    row[q] = s * akp + c * akq;
-                }
-                let (row_p, row_q) = (a[p], a[q]);
-                for (k, (apk, aqk)) in row_p.iter().zip(row_q.iter()).enumerate() {
-                    a[p][k] = c * apk - s * aqk;
-                    a[q][k] = s * apk + c * aqk;
-                }
-                for row in v.iter_mut() {
-                    let (vkp, vkq) = (row[p], row[q]);
-                    row[p] = c * vkp - s * vkq;
-                    row[q] = s * vkp + c * vkq;
-                }
-            }
-        }
-    }
-    (std::array::from_fn(|i| a[i][i]), v)
 }
 
 #[cfg(test)]

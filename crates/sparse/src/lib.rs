@@ -7,6 +7,8 @@
 //! * [`matching`]: brute-force L2 mutual nearest neighbours, and [`fundamental`]: the epipolar filter
 //!   (7-point solver in LMedS, as the reference, or RANSAC with a pixel threshold).
 //! * [`lookup`]: the depth of keypoints in the ground truth, as the reference reads it.
+//! * [`triangulate`]: priors without ground truth, from a rectified stereo pair's disparity or from two
+//!   views with a known relative pose (cheirality, reprojection and parallax filters, per-point uncertainty).
 //! * [`extract`]: the whole reference extractor for one frame and its predecessor, with its fallback to
 //!   standalone keypoints.
 
@@ -14,9 +16,11 @@ pub mod error;
 pub mod extract;
 pub mod fundamental;
 pub mod gray;
+pub mod linalg;
 pub mod lookup;
 pub mod matching;
 pub mod sift;
+pub mod triangulate;
 
 pub use error::SparseError;
 pub use extract::{FrameFeatures, FramePoints, PointSource, SelectOptions, select_points};

@@ -30,7 +30,62 @@ fn bad(path: &Path, reason: impl ToString) -> CoreError {
 /// Reads a 2-D `f32` or `f64` array; a 3-D array with a singleton leading or trailing axis (`1xHxW`, `HxWx1`)
 /// is accepted as `HxW`.
 pub fn read_npy_2d(path: &Path) -> Result<NpyArray> {
+    parse_npy_2d(path, &read_nonempty(path)?)
+}
+
+/// ZIP local file header signature.
+const ZIP_LOCAL_HEADER: u32 = 0x0403_4b50;
+/// Fixed part of a ZIP local file header.
+const ZIP_HEADER_LEN: usize = 30;
+/// ZIP compression methods NumPy writes: `np.savez` stores, `np.savez_compressed` deflates.
+const ZIP_STORED: u16 = 0;
+const ZIP_DEFLATED: u16 = 8;
+
+/// Reads a 2-D array from a NumPy `.npz` archive (`np.savez` or `np.savez_compressed`): the member `name`
+/// (e.g. `arr_0`), or the first member when `name` is `None`.
+pub fn read_npz_2d(path: &Path, name: Option<&str>) -> Result<NpyArray> {
     let bytes = read_nonempty(path)?;
+    let le16 = |at: usize| bytes.get(at..at + 2).map(|b| u16::from_le_bytes([b[0], b[1]]));
+    let le32 = |at: usize| bytes.get(at..at + 4).map(|b| u32::from_le_bytes([b[0], b[1], b[2], b[3]]));
+    let bad_zip = |reason: String| CoreError::decode(path, "NPZ", reason);
+    let mut at = 0;
+    let mut members = Vec::new();
+    while le32(at) == Some(ZIP_LOCAL_HEADER) {
+        let field = |off: usize| le16(at + off).ok_or_else(|| bad_zip("truncated member header".into()));
+        let (flags, method) = (field(6)?, field(8)?);
+        let size = le32(at + 18).ok_or_else(|| bad_zip("truncated member header".into()))? as usize;
+        let (name_len, extra_len) = (usize::from(field(26)?), usize::from(field(28)?));
+        let name_start = at + ZIP_HEADER_LEN;
+        let member = bytes
+            .get(name_start..name_start + name_len)
+            .map(|n| String::from_utf8_lossy(n).into_owned())
+            .ok_or_else(|| bad_zip("truncated member name".into()))?;
+        let data_start = name_start + name_len + extra_len;
+        if flags & 0x8 != 0 || size == u32::MAX as usize {
+            return Err(bad_zip(format!("member {member} uses a data descriptor or ZIP64, which is not supported")));
+        }
+        let data =
+            bytes.get(data_start..data_start + size).ok_or_else(|| bad_zip(format!("member {member} is truncated")))?;
+        let wanted = name.is_none_or(|n| member == format!("{n}.npy") || member == n);
+        if wanted {
+            let raw = match method {
+                ZIP_STORED => data.to_vec(),
+                ZIP_DEFLATED => miniz_oxide::inflate::decompress_to_vec(data)
+                    .map_err(|e| bad_zip(format!("member {member}: corrupt deflate data ({e:?})")))?,
+                other => return Err(bad_zip(format!("member {member}: compression method {other} is not supported"))),
+            };
+            return parse_npy_2d(path, &raw);
+        }
+        members.push(member);
+        at = data_start + size;
+    }
+    Err(bad_zip(match name {
+        Some(n) => format!("no member {n}.npy (members: {})", members.join(", ")),
+        None => "no array in the archive".into(),
+    }))
+}
+
+fn parse_npy_2d(path: &Path, bytes: &[u8]) -> Result<NpyArray> {
     if !bytes.starts_with(MAGIC) || bytes.len() < 10 {
         return Err(bad(path, "missing the \\x93NUMPY magic"));
     }
@@ -123,6 +178,19 @@ pub fn write_npy_f32(path: &Path, rows: usize, cols: usize, data: &[f32]) -> Res
 
 #[cfg(test)]
 mod tests {
+
+    #[test]
+    fn npz_members_are_read_stored_or_deflated() {
+        // The shipped Middlebury disparity: np.savez_compressed, one member arr_0, float32 500x741, inf = unknown.
+        let path = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle/motorcycle_disp.npz");
+        let a = read_npz_2d(&path, Some("arr_0")).unwrap();
+        assert_eq!((a.rows, a.cols), (500, 741));
+        let finite: Vec<f64> = a.data.iter().copied().filter(|v| v.is_finite()).collect();
+        assert!(finite.len() > 300_000 && finite.iter().all(|&d| (7.0..60.0).contains(&d)), "{}", finite.len());
+        assert_eq!(read_npz_2d(&path, None).unwrap(), a);
+        let err = read_npz_2d(&path, Some("disparity")).unwrap_err().to_string();
+        assert!(err.contains("no member disparity.npy (members: arr_0.npy)"), "{err}");
+    }
     use super::*;
 
     #[test]

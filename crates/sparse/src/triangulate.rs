@@ -1,0 +1,188 @@
+//! Sparse depth without ground truth: two-view linear triangulation with cheirality, reprojection and parallax
+//! filters, and metric depth from the disparity of a rectified stereo pair.
+//!
+//! Camera conventions (OpenCV's): x right, y down, z forward; pixel centres at integer coordinates. A point
+//! `X1` in the first camera's frame is `X2 = R · X1 + t` in the second's.
+
+use crate::linalg::jacobi_eigen;
+
+/// Pinhole intrinsics in pixels.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pinhole {
+    /// Focal length along x.
+    pub fx: f64,
+    /// Focal length along y.
+    pub fy: f64,
+    /// Principal point column.
+    pub cx: f64,
+    /// Principal point row.
+    pub cy: f64,
+}
+
+impl Pinhole {
+    fn project(&self, p: [f64; 3]) -> (f64, f64) {
+        (self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy)
+    }
+}
+
+/// The second camera's pose relative to the first: `X2 = R · X1 + t` (metres).
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct RelativePose {
+    /// Rotation, row-major.
+    pub rotation: [f64; 9],
+    /// Translation (metres).
+    pub translation: [f64; 3],
+}
+
+/// Which triangulated points to keep.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct TriangulationFilter {
+    /// Largest reprojection error in either image (pixels).
+    pub max_reprojection_px: f64,
+    /// Smallest angle between the two viewing rays (degrees): below it depth is ill-conditioned.
+    pub min_parallax_deg: f64,
+}
+
+impl Default for TriangulationFilter {
+    fn default() -> Self {
+        Self { max_reprojection_px: 1.0, min_parallax_deg: 0.5 }
+    }
+}
+
+/// Matching error assumed for the depth uncertainty (pixels).
+pub const MATCH_SIGMA_PX: f64 = 0.5;
+
+/// A triangulated point.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Triangulated {
+    /// The point in the first camera's frame (metres).
+    pub point: [f64; 3],
+    /// Its depth (z) in the first camera (metres).
+    pub depth_m: f64,
+    /// Larger reprojection error of the two views (pixels).
+    pub reprojection_px: f64,
+    /// Angle between the viewing rays (degrees).
+    pub parallax_deg: f64,
+    /// One-sigma depth error for a [`MATCH_SIGMA_PX`] matching error: `z · σ / (f · parallax)` (metres).
+    pub uncertainty_m: f64,
+}
+
+fn apply(r: &[f64; 9], p: [f64; 3]) -> [f64; 3] {
+    [
+        r[0] * p[0] + r[1] * p[1] + r[2] * p[2],
+        r[3] * p[0] + r[4] * p[1] + r[5] * p[2],
+        r[6] * p[0] + r[7] * p[1] + r[8] * p[2],
+    ]
+}
+
+fn norm(p: [f64; 3]) -> f64 {
+    (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
+}
+
+/// Triangulates the match `p1` (first image) ↔ `p2` (second) by the linear (DLT) method; `None` when the point
+/// is behind either camera or fails `filter`.
+pub fn triangulate(
+    k1: &Pinhole,
+    k2: &Pinhole,
+    pose: &RelativePose,
+    p1: (f64, f64),
+    p2: (f64, f64),
+    filter: &TriangulationFilter,
+) -> Option<Triangulated> {
+    // Rows of P1 = K1 [I | 0] and P2 = K2 [R | t].
+    let p1m = [[k1.fx, 0.0, k1.cx, 0.0], [0.0, k1.fy, k1.cy, 0.0], [0.0, 0.0, 1.0, 0.0]];
+    let (r, t) = (&pose.rotation, &pose.translation);
+    let rt = [[r[0], r[1], r[2], t[0]], [r[3], r[4], r[5], t[1]], [r[6], r[7], r[8], t[2]]];
+    let k2m = [[k2.fx, 0.0, k2.cx], [0.0, k2.fy, k2.cy], [0.0, 0.0, 1.0]];
+    let p2m: [[f64; 4]; 3] =
+        std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| k2m[i][k] * rt[k][j]).sum()));
+    let row = |p: &[[f64; 4]; 3], a: f64, i: usize| -> [f64; 4] { std::array::from_fn(|j| a * p[2][j] - p[i][j]) };
+    let rows = [row(&p1m, p1.0, 0), row(&p1m, p1.1, 1), row(&p2m, p2.0, 0), row(&p2m, p2.1, 1)];
+    let mut ata = [[0.0; 4]; 4];
+    for r in &rows {
+        for i in 0..4 {
+            for j in 0..4 {
+                ata[i][j] += r[i] * r[j];
+            }
+        }
+    }
+    let (values, vectors) = jacobi_eigen(ata);
+    let k = (0..4).min_by(|&a, &b| values[a].total_cmp(&values[b]))?;
+    let w = vectors[3][k];
+    if w.abs() < 1e-12 {
+        return None;
+    }
+    let x1 = [vectors[0][k] / w, vectors[1][k] / w, vectors[2][k] / w];
+    let x2 = apply(r, x1);
+    let x2 = [x2[0] + t[0], x2[1] + t[1], x2[2] + t[2]];
+    if x1[2] <= 0.0 || x2[2] <= 0.0 {
+        return None;
+    }
+    let (u1, v1) = k1.project(x1);
+    let (u2, v2) = k2.project(x2);
+    let reprojection_px = ((u1 - p1.0).hypot(v1 - p1.1)).max((u2 - p2.0).hypot(v2 - p2.1));
+    // The rays from both centres to the point, in the first camera's frame.
+    let centre2 = {
+        // C2 = -Rᵀ t
+        let rt_t = [
+            r[0] * t[0] + r[3] * t[1] + r[6] * t[2],
+            r[1] * t[0] + r[4] * t[1] + r[7] * t[2],
+            r[2] * t[0] + r[5] * t[1] + r[8] * t[2],
+        ];
+        [-rt_t[0], -rt_t[1], -rt_t[2]]
+    };
+    let ray2 = [x1[0] - centre2[0], x1[1] - centre2[1], x1[2] - centre2[2]];
+    let cos = (x1[0] * ray2[0] + x1[1] * ray2[1] + x1[2] * ray2[2]) / (norm(x1) * norm(ray2));
+    let parallax = cos.clamp(-1.0, 1.0).acos();
+    let parallax_deg = parallax.to_degrees();
+    if reprojection_px > filter.max_reprojection_px || parallax_deg < filter.min_parallax_deg {
+        return None;
+    }
+    let uncertainty_m = x1[2] * MATCH_SIGMA_PX / (k1.fx * parallax.max(1e-9));
+    Some(Triangulated { point: x1, depth_m: x1[2], reprojection_px, parallax_deg, uncertainty_m })
+}
+
+/// Metric depth of a rectified stereo match: `Z = f · B / (d + doffs)` with disparity `d = x_left − x_right`
+/// (pixels) and `doffs` the principal points' column difference (`cx_right − cx_left`); `None` for a
+/// non-positive denominator. Also returns the one-sigma depth error for a [`MATCH_SIGMA_PX`] disparity error,
+/// `Z² · σ / (f · B)`.
+pub fn stereo_depth(focal_px: f64, baseline_m: f64, doffs_px: f64, x_left: f64, x_right: f64) -> Option<(f64, f64)> {
+    let denominator = x_left - x_right + doffs_px;
+    if !(denominator > 0.0) || !(focal_px > 0.0) || !(baseline_m > 0.0) {
+        return None;
+    }
+    let z = focal_px * baseline_m / denominator;
+    Some((z, z * z * MATCH_SIGMA_PX / (focal_px * baseline_m)))
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_projected_point_triangulates_back() {
+        let k = Pinhole { fx: 700.0, fy: 700.0, cx: 320.0, cy: 240.0 };
+        let yaw = 0.1f64;
+        let pose = RelativePose {
+            rotation: [yaw.cos(), 0.0, yaw.sin(), 0.0, 1.0, 0.0, -yaw.sin(), 0.0, yaw.cos()],
+            translation: [-0.3, 0.02, 0.05],
+        };
+        let x = [0.4, -0.2, 4.0];
+        let x2 = apply(&pose.rotation, x);
+        let x2 = [x2[0] + pose.translation[0], x2[1] + pose.translation[1], x2[2] + pose.translation[2]];
+        let hit = triangulate(&k, &k, &pose, k.project(x), k.project(x2), &TriangulationFilter::default()).unwrap();
+        assert!((hit.depth_m - 4.0).abs() < 1e-9 && hit.reprojection_px < 1e-6, "{hit:?}");
+        // Behind the cameras: the same rays backwards.
+        let behind = [-0.4, 0.2, -4.0];
+        let b2 = apply(&pose.rotation, behind);
+        let b2 = [b2[0] + pose.translation[0], b2[1] + pose.translation[1], b2[2] + pose.translation[2]];
+        if b2[2] != 0.0 {
+            let (u1, u2) = (k.project(behind), k.project(b2));
+            assert!(
+                triangulate(&k, &k, &pose, u1, u2, &TriangulationFilter::default()).is_none_or(|t| t.depth_m > 0.0)
+            );
+        }
+        assert_eq!(stereo_depth(1000.0, 0.2, 0.0, 150.0, 50.0).unwrap().0, 2.0);
+        assert!(stereo_depth(1000.0, 0.2, 0.0, 50.0, 150.0).is_none());
+    }
+}
