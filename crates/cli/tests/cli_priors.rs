@@ -92,3 +92,107 @@ fn bad_frames_get_warnings_and_the_fallback_never_a_panic() {
     assert!(!again.status.success());
     assert!(String::from_utf8_lossy(&again.stderr).contains("--overwrite"));
 }
+
+/// Median |relative error| of prior CSV rows against a full-resolution depth map (nearest pixel).
+fn median_rel_error(csv: &Path, depth_at: impl Fn(f64, f64) -> Option<f64>) -> (usize, f64) {
+    let text = std::fs::read_to_string(csv).unwrap();
+    assert!(text.starts_with("row,column,depth,uncertainty\n"), "the uncertainty column is written");
+    let mut errors: Vec<f64> = text
+        .lines()
+        .skip(1)
+        .filter_map(|l| {
+            let v: Vec<f64> = l.split(',').map(|x| x.parse().unwrap()).collect();
+            assert!(v[3] > 0.0 && v[3].is_finite(), "uncertainty {}", v[3]);
+            depth_at(v[0], v[1]).map(|gt| (v[2] - gt).abs() / gt)
+        })
+        .collect();
+    errors.sort_by(f64::total_cmp);
+    (errors.len(), errors[errors.len() / 2])
+}
+
+#[test]
+fn stereo_priors_on_middlebury_are_metric() {
+    let dir = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle");
+    let out = scratch("priors-stereo");
+    let run = uwdepth(&[
+        "priors",
+        "--stereo",
+        s(&dir.join("motorcycle_left.png")),
+        s(&dir.join("motorcycle_right.png")),
+        "--focal-px",
+        "994.978",
+        "--baseline-m",
+        "0.193001",
+        "--doffs-px",
+        "31.086",
+        "--out",
+        s(&out),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let disp = uwdepth_core::io::npy::read_npz_2d(&dir.join("motorcycle_disp.npz"), None).unwrap();
+    let (n, median) = median_rel_error(&out.join("motorcycle_left_features.csv"), |row, col| {
+        // Prior grid (240x320) back to the 741x500 image.
+        let (y, x) = ((row + 0.5) * 500.0 / 240.0 - 0.5, (col + 0.5) * 741.0 / 320.0 - 0.5);
+        let d = disp.data[(y.round() as usize).min(499) * 741 + (x.round() as usize).min(740)];
+        d.is_finite().then(|| 994.978 * 0.193001 / (d + 31.086))
+    });
+    eprintln!("stereo priors: {n} with GT, median |relative error| {:.2} %", 100.0 * median);
+    assert!(n > 250 && median < 0.02);
+}
+
+#[test]
+fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
+    let dir = scratch("priors-triangulate");
+    let seq = dir.join("seq");
+    let synth = uwdepth(&["synth", "--frames", "12", "--priors", "0", "--seed", "2", "--out", s(&seq)]);
+    assert!(synth.status.success(), "{}", String::from_utf8_lossy(&synth.stderr));
+    let out = dir.join("tri");
+    let run = uwdepth(&[
+        "priors",
+        "--images",
+        s(&seq.join("imgs")),
+        "--poses",
+        s(&seq.join("poses.txt")),
+        "--intrinsics",
+        s(&seq.join("intrinsics.json")),
+        "--gap",
+        "10",
+        "--epipolar",
+        "ransac",
+        "--out",
+        s(&out),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("2 prior file(s)"));
+    for frame in [10, 11] {
+        let depth =
+            uwdepth_core::io::depth::read_depth(&seq.join(format!("depth/frame_{frame:06}_SeaErra_abs_depth.tif")))
+                .unwrap();
+        let (n, median) = median_rel_error(&out.join(format!("frame_{frame:06}_features.csv")), |row, col| {
+            let (y, x) = ((row + 0.5) * 608.0 / 240.0 - 0.5, (col + 0.5) * 968.0 / 320.0 - 0.5);
+            let d = f64::from(depth.as_slice()[(y.round() as usize).min(607) * 968 + (x.round() as usize).min(967)]);
+            (d > 0.0).then_some(d)
+        });
+        eprintln!("frame {frame}: {n} triangulated priors with GT, median |relative error| {:.2} %", 100.0 * median);
+        assert!(n > 40 && median < 0.02, "frame {frame}: {n} points, median {median}");
+    }
+    // A pose file that does not fit the images is a clear error.
+    std::fs::write(dir.join("short.txt"), "0 0 0 0 0 0 0 1\n").unwrap();
+    let bad = uwdepth(&[
+        "priors",
+        "--images",
+        s(&seq.join("imgs")),
+        "--poses",
+        s(&dir.join("short.txt")),
+        "--intrinsics",
+        s(&seq.join("intrinsics.json")),
+        "--out",
+        s(&dir.join("bad")),
+    ]);
+    assert!(!bad.status.success());
+    assert!(
+        String::from_utf8_lossy(&bad.stderr).contains("has 1 poses but"),
+        "{}",
+        String::from_utf8_lossy(&bad.stderr)
+    );
+}

@@ -35,11 +35,9 @@ impl FrameFeatures {
     pub fn detect(rgb: &RgbImage) -> Result<Self, SparseError> {
         let small = resize_linear_rgb(rgb, DETECTION_WIDTH, DETECTION_HEIGHT)?;
         let gray = GrayImage::from_rgb(&small);
-        Ok(Self {
-            original_size: (rgb.width(), rgb.height()),
-            matching: detect_grid(&gray, per_patch(MATCH_KEYPOINTS))?,
-            standalone: detect_grid(&gray, per_patch(STANDALONE_KEYPOINTS))?,
-        })
+        let matching = detect_grid(&gray, per_patch(MATCH_KEYPOINTS))?;
+        let standalone = matching.retain_best_per_patch(per_patch(STANDALONE_KEYPOINTS));
+        Ok(Self { original_size: (rgb.width(), rgb.height()), matching, standalone })
     }
 }
 

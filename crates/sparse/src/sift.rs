@@ -55,6 +55,34 @@ pub struct Features {
 }
 
 impl Features {
+    /// The best `n` keypoints of every patch by response, with all those tied with the n-th kept, in the same
+    /// order: what the detector returns with a budget of `n` (OpenCV's `retainBest`), when `self` came from a
+    /// budget of at least `n`. Saves detecting twice.
+    pub fn retain_best_per_patch(&self, n: usize) -> Self {
+        let mut keep = vec![false; self.keypoints.len()];
+        for patch in 0..GRID * GRID {
+            let members: Vec<usize> = (0..self.keypoints.len()).filter(|&i| self.keypoints[i].patch == patch).collect();
+            if members.len() <= n || n == 0 {
+                for &i in &members {
+                    keep[i] = true;
+                }
+                continue;
+            }
+            let mut responses: Vec<f32> = members.iter().map(|&i| self.keypoints[i].response).collect();
+            responses.sort_by(|a, b| b.total_cmp(a));
+            let cutoff = responses[n - 1];
+            for &i in &members {
+                keep[i] = self.keypoints[i].response >= cutoff;
+            }
+        }
+        let mut out = Self::default();
+        for (i, k) in self.keypoints.iter().enumerate().filter(|(i, _)| keep[*i]) {
+            out.keypoints.push(*k);
+            out.descriptors.extend_from_slice(self.descriptor(i));
+        }
+        out
+    }
+
     /// Descriptor `i`.
     pub fn descriptor(&self, i: usize) -> &[f32] {
         &self.descriptors[i * DESCRIPTOR_LEN..(i + 1) * DESCRIPTOR_LEN]

@@ -4,7 +4,10 @@
 //! Camera conventions (OpenCV's): x right, y down, z forward; pixel centres at integer coordinates. A point
 //! `X1` in the first camera's frame is `X2 = R · X1 + t` in the second's.
 
+use crate::fundamental::{Method, estimate};
 use crate::linalg::jacobi_eigen;
+use crate::matching::mutual_matches;
+use crate::sift::Features;
 
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -148,11 +151,82 @@ pub fn triangulate(
 /// `Z² · σ / (f · B)`.
 pub fn stereo_depth(focal_px: f64, baseline_m: f64, doffs_px: f64, x_left: f64, x_right: f64) -> Option<(f64, f64)> {
     let denominator = x_left - x_right + doffs_px;
-    if !(denominator > 0.0) || !(focal_px > 0.0) || !(baseline_m > 0.0) {
+    let positive = |v: f64| v.is_finite() && v > 0.0;
+    if !positive(denominator) || !positive(focal_px) || !positive(baseline_m) {
         return None;
     }
     let z = focal_px * baseline_m / denominator;
     Some((z, z * z * MATCH_SIGMA_PX / (focal_px * baseline_m)))
+}
+
+/// A measured point of an image: position (column `x`, row `y`, pixels of that image) and metric depth.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct DepthPoint {
+    /// Column.
+    pub x: f64,
+    /// Row.
+    pub y: f64,
+    /// Depth (z) in metres.
+    pub depth_m: f64,
+    /// One-sigma depth error (metres), see [`MATCH_SIGMA_PX`].
+    pub uncertainty_m: f64,
+}
+
+/// Depth of the left keypoints of a rectified stereo pair: mutual matches on (nearly) the same row
+/// (`max_row_diff_px`), by disparity.
+pub fn stereo_points(
+    left: &Features,
+    right: &Features,
+    focal_px: f64,
+    baseline_m: f64,
+    doffs_px: f64,
+    max_row_diff_px: f64,
+) -> Vec<DepthPoint> {
+    mutual_matches(&left.descriptors, &right.descriptors)
+        .into_iter()
+        .filter_map(|(i, j, _)| {
+            let (l, r) = (&left.keypoints[i], &right.keypoints[j]);
+            if f64::from((l.y - r.y).abs()) > max_row_diff_px {
+                return None;
+            }
+            let (z, sigma) = stereo_depth(focal_px, baseline_m, doffs_px, f64::from(l.x), f64::from(r.x))?;
+            Some(DepthPoint { x: f64::from(l.x), y: f64::from(l.y), depth_m: z, uncertainty_m: sigma })
+        })
+        .collect()
+}
+
+/// Depth of the keypoints of `current` triangulated with `previous`, whose pose relative to it is `pose`
+/// (`X_previous = R · X_current + t`): mutual matches, the epipolar filter `method` against gross mismatches,
+/// then [`triangulate`] with `filter`. Both frames have intrinsics `k`.
+pub fn triangulated_points(
+    current: &Features,
+    previous: &Features,
+    k: &Pinhole,
+    pose: &RelativePose,
+    method: Method,
+    filter: &TriangulationFilter,
+    seed: u64,
+) -> Vec<DepthPoint> {
+    let matches = mutual_matches(&current.descriptors, &previous.descriptors);
+    let point = |f: &Features, i: usize| (f64::from(f.keypoints[i].x), f64::from(f.keypoints[i].y));
+    let p_cur: Vec<(f64, f64)> = matches.iter().map(|m| point(current, m.0)).collect();
+    let p_prev: Vec<(f64, f64)> = matches.iter().map(|m| point(previous, m.1)).collect();
+    let inliers = estimate(&p_cur, &p_prev, method, seed).map(|e| e.inliers);
+    (0..matches.len())
+        .filter(|&i| inliers.as_ref().is_none_or(|flags| flags[i]))
+        .filter_map(|i| {
+            let t = triangulate(k, k, pose, p_cur[i], p_prev[i], filter)?;
+            Some(DepthPoint { x: p_cur[i].0, y: p_cur[i].1, depth_m: t.depth_m, uncertainty_m: t.uncertainty_m })
+        })
+        .collect()
+}
+
+/// The position of image pixel `(x, y)` of a `width` x `height` image in the 240x320 prior grid (pixel centres
+/// aligned: `(y + 0.5) · 240 / height − 0.5`, likewise for x).
+pub fn prior_grid_position(x: f64, y: f64, width: usize, height: usize) -> (f64, f64) {
+    let row = (y + 0.5) * crate::lookup::PRIOR_ROWS as f64 / height as f64 - 0.5;
+    let col = (x + 0.5) * crate::lookup::PRIOR_COLS as f64 / width as f64 - 0.5;
+    (row, col)
 }
 
 #[cfg(test)]

@@ -41,6 +41,18 @@ fn ours(stem: &str, per_patch: usize) -> Vec<Keypoint> {
 }
 
 #[test]
+fn the_standalone_set_is_the_matching_set_cut_to_its_budget() {
+    for frame in [0, 5] {
+        let rgb = read_rgb(&examples_dir().join("rgb").join(format!("{frame:04}.tiff"))).unwrap();
+        let gray = GrayImage::from_rgb(&resize_linear_rgb(&rgb, 640, 480).unwrap());
+        let direct = detect_grid(&gray, 25).unwrap();
+        let derived = detect_grid(&gray, 62).unwrap().retain_best_per_patch(25);
+        assert_eq!(direct.keypoints, derived.keypoints);
+        assert_eq!(direct.descriptors, derived.descriptors);
+    }
+}
+
+#[test]
 fn keypoints_agree_with_opencv_on_every_example_frame() {
     for per_patch in [62, 25] {
         let (mut total, mut matched) = (0usize, 0usize);

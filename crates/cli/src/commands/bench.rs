@@ -76,6 +76,16 @@ enum What {
         #[arg(long)]
         threads: Option<usize>,
     },
+    /// Sparse-prior extraction per frame on the example frames: detection (640x480 resize, grey, SIFT on the
+    /// 4x4 grid, 1000 keypoints) and mutual matching with the previous frame, medians over frames.
+    Priors {
+        /// Passes over the 12 example frames (after one warm-up pass).
+        #[arg(long, default_value_t = 3)]
+        iters: usize,
+        /// CPU threads (default: all cores).
+        #[arg(long)]
+        threads: Option<usize>,
+    },
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
     TrainStep {
@@ -104,6 +114,12 @@ pub fn run(args: &Args) -> Result<()> {
                 rayon::ThreadPoolBuilder::new().num_threads((*n).max(1)).build_global().context("setting --threads")?;
             }
             bench_synth(scene, (*frames).max(2), (*iters).max(1))
+        }
+        What::Priors { iters, threads } => {
+            if let Some(n) = threads {
+                rayon::ThreadPoolBuilder::new().num_threads((*n).max(1)).build_global().context("setting --threads")?;
+            }
+            bench_priors((*iters).max(1))
         }
         What::TrainStep { weights, compute, iters, batch_size } => {
             bench_train_step(weights, &compute.device()?.autodiff(), (*iters).max(1), (*batch_size).max(1))
@@ -323,6 +339,50 @@ fn bench_synth(scene: &str, frames: usize, iters: usize) -> Result<()> {
         "serial sum {:.1} ms = {:.2} frames/s (uwdepth synth overlaps writing with the next frame)",
         cast + camera + write,
         1e3 / (cast + camera + write)
+    );
+    Ok(())
+}
+
+fn bench_priors(iters: usize) -> Result<()> {
+    use uwdepth_sparse::FrameFeatures;
+    use uwdepth_sparse::matching::mutual_matches;
+
+    let index = read_index_csv(Path::new("examples/flsea/dataset.csv")).context("run from the repository root")?;
+    let images: Vec<uwdepth_core::RgbImage> =
+        index.samples.iter().map(|s| uwdepth_core::io::rgb::read_rgb(&s.rgb)).collect::<std::result::Result<_, _>>()?;
+    let (mut detect, mut matching, mut keypoints) = (Vec::new(), Vec::new(), 0usize);
+    for pass in 0..=iters {
+        let mut previous: Option<FrameFeatures> = None;
+        for rgb in &images {
+            let t = Instant::now();
+            let features = FrameFeatures::detect(rgb)?;
+            let detect_ms = t.elapsed().as_secs_f64() * 1e3;
+            if let Some(prev) = &previous {
+                let t = Instant::now();
+                let m = mutual_matches(&features.matching.descriptors, &prev.matching.descriptors);
+                std::hint::black_box(m);
+                if pass > 0 {
+                    matching.push(t.elapsed().as_secs_f64() * 1e3);
+                }
+            }
+            if pass > 0 {
+                detect.push(detect_ms);
+                keypoints += features.matching.keypoints.len();
+            }
+            previous = Some(features);
+        }
+    }
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let frames = detect.len();
+    println!(
+        "priors, {} threads: detect {:.1} ms per frame ({:.0} keypoints), mutual matching {:.1} ms per pair (medians over {frames} frames)",
+        rayon::current_num_threads(),
+        median(detect),
+        keypoints as f64 / frames as f64,
+        median(matching)
     );
     Ok(())
 }

@@ -7,13 +7,19 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
+use uwdepth_core::SparsePoint;
 use uwdepth_core::io::depth::read_depth;
-use uwdepth_core::io::prior_csv::write_sparse_priors;
+use uwdepth_core::io::prior_csv::{write_sparse_priors, write_sparse_priors_with_uncertainty};
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_sparse::extract::MIN_INLIERS;
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::lookup::GroundTruthGrid;
-use uwdepth_sparse::{FrameFeatures, PointSource, SelectOptions, select_points};
+use uwdepth_sparse::sift::{MATCH_KEYPOINTS, per_patch};
+use uwdepth_sparse::triangulate::{
+    DepthPoint, Pinhole, RelativePose, TriangulationFilter, prior_grid_position, stereo_points, triangulated_points,
+};
+use uwdepth_sparse::{Features, FrameFeatures, GrayImage, PointSource, SelectOptions, detect_grid, select_points};
+use uwdepth_synth::{Intrinsics, read_tum_poses};
 
 use crate::input::DatasetArgs;
 use crate::progress;
@@ -26,6 +32,8 @@ const FEATURES_SUFFIX: &str = "_features.csv";
 pub struct Args {
     #[command(flatten)]
     dataset: DatasetArgs,
+    #[command(flatten)]
+    no_gt: NoGroundTruthArgs,
     /// Folder for `<stem>_features.csv` (default: `features/` beside each image folder, as FLSea's loader reads).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -88,6 +96,14 @@ pub fn run(args: &Args) -> Result<()> {
         min_inliers: args.min_inliers,
         seed: args.seed,
     };
+    if let Some(pair) = &args.no_gt.stereo {
+        let out = args.out.as_deref().context("--stereo needs --out DIR")?;
+        return run_stereo(&args.no_gt, pair, out, args.overwrite);
+    }
+    if let Some(dir) = &args.no_gt.images {
+        let out = args.out.as_deref().context("--images needs --out DIR")?;
+        return run_poses(&args.no_gt, dir, out, args.overwrite, &options);
+    }
     let index = args.dataset.load_unchecked()?;
     if index.samples.is_empty() {
         bail!("{} lists no frames", args.dataset.describe());
@@ -159,5 +175,217 @@ pub fn run(args: &Args) -> Result<()> {
         if written > 0 { points_total as f64 / written as f64 } else { 0.0 },
         start.elapsed().as_secs_f64()
     );
+    Ok(())
+}
+
+/// Priors without ground truth: `--stereo` or `--images` with `--poses`.
+#[derive(clap::Args, Debug)]
+pub struct NoGroundTruthArgs {
+    /// A rectified stereo pair LEFT RIGHT (two images, or two folders of images with the same names): metric
+    /// depth of the left keypoints by disparity. Needs --focal-px and --baseline-m.
+    #[arg(long, num_args = 2, value_names = ["LEFT", "RIGHT"], conflicts_with_all = ["dataset", "flsea", "images"])]
+    pub stereo: Option<Vec<PathBuf>>,
+    /// Focal length of the rectified pair (pixels).
+    #[arg(long, requires = "stereo")]
+    pub focal_px: Option<f64>,
+    /// Baseline of the rectified pair (metres).
+    #[arg(long, requires = "stereo")]
+    pub baseline_m: Option<f64>,
+    /// Column difference of the principal points, right minus left (pixels; Middlebury's `doffs`).
+    #[arg(long, default_value_t = 0.0, requires = "stereo")]
+    pub doffs_px: f64,
+    /// Largest row difference of a stereo match (pixels).
+    #[arg(long, default_value_t = 1.0, requires = "stereo")]
+    pub max_row_diff: f64,
+    /// A folder of consecutive frames of one camera (sorted by name): depth by triangulation with the previous
+    /// frame. Needs --poses and --intrinsics.
+    #[arg(long, conflicts_with_all = ["dataset", "flsea"], requires_all = ["poses", "intrinsics"])]
+    pub images: Option<PathBuf>,
+    /// Camera-to-world poses, one line per frame in the images' order: TUM format `timestamp tx ty tz qx qy qz qw`
+    /// (metres; camera x right, y down, z forward), as `uwdepth synth` writes them.
+    #[arg(long, requires = "images")]
+    pub poses: Option<PathBuf>,
+    /// Intrinsics JSON `{"width", "height", "fx", "fy", "cx", "cy"}` in pixels of the images.
+    #[arg(long, requires = "images")]
+    pub intrinsics: Option<PathBuf>,
+    /// Triangulate each frame with the frame this many before it (a longer baseline: at 0.3 m/s and 10 Hz
+    /// consecutive frames are 3 cm apart, too little parallax for points beyond a few metres).
+    #[arg(long, default_value_t = 1, requires = "images")]
+    pub gap: usize,
+    /// Largest reprojection error of a triangulated point (pixels).
+    #[arg(long, default_value_t = TriangulationFilter::default().max_reprojection_px)]
+    pub max_reprojection_px: f64,
+    /// Smallest angle between the two viewing rays (degrees).
+    #[arg(long, default_value_t = TriangulationFilter::default().min_parallax_deg)]
+    pub min_parallax_deg: f64,
+}
+
+/// Image files of a folder, sorted by name.
+fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("reading {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+            matches!(ext.as_str(), "tif" | "tiff" | "png" | "jpg" | "jpeg")
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// Detects the 4x4-grid SIFT keypoints (1000 per frame) of an image at its own resolution.
+fn detect_native(path: &Path) -> Result<(Features, (usize, usize))> {
+    let rgb = read_rgb(path)?;
+    let features = detect_grid(&GrayImage::from_rgb(&rgb), per_patch(MATCH_KEYPOINTS))?;
+    Ok((features, (rgb.width(), rgb.height())))
+}
+
+/// Writes depth points of a `size` image as priors in the 240x320 grid, with their uncertainty.
+fn write_points(path: &Path, points: &[DepthPoint], size: (usize, usize)) -> Result<()> {
+    let rows: Vec<(SparsePoint, f64)> = points
+        .iter()
+        .map(|p| {
+            let (row, col) = prior_grid_position(p.x, p.y, size.0, size.1);
+            (SparsePoint { row, col, depth_m: p.depth_m }, p.uncertainty_m)
+        })
+        .collect();
+    if let Some(dir) = path.parent() {
+        std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+    }
+    Ok(write_sparse_priors_with_uncertainty(path, &rows)?)
+}
+
+/// `--stereo LEFT RIGHT`.
+pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwrite: bool) -> Result<()> {
+    let (Some(f), Some(b)) = (args.focal_px, args.baseline_m) else {
+        bail!("--stereo needs --focal-px and --baseline-m");
+    };
+    if !(f.is_finite() && f > 0.0 && b.is_finite() && b > 0.0) {
+        bail!("--focal-px {f} and --baseline-m {b} must be positive");
+    }
+    let pairs: Vec<(PathBuf, PathBuf)> = if pair[0].is_dir() {
+        image_files(&pair[0])?
+            .into_iter()
+            .map(|l| {
+                let r = pair[1].join(l.file_name().unwrap_or_default());
+                (l, r)
+            })
+            .collect()
+    } else {
+        vec![(pair[0].clone(), pair[1].clone())]
+    };
+    let bar = progress::bar(pairs.len(), "stereo priors");
+    let mut total = 0;
+    for (left, right) in &pairs {
+        bar.inc(1);
+        let target = output_path(left, Some(out));
+        if target.exists() && !overwrite {
+            bail!("{} exists: pass --overwrite to replace it", target.display());
+        }
+        let (fl, size_l) = detect_native(left).with_context(|| format!("left image {}", left.display()))?;
+        let (fr, size_r) = detect_native(right).with_context(|| format!("right image {}", right.display()))?;
+        if size_l != size_r {
+            progress::warn(
+                &bar,
+                &format!(
+                    "{}: the right image is {}x{}, the left {}x{}: not a rectified pair, skipped",
+                    left.display(),
+                    size_r.0,
+                    size_r.1,
+                    size_l.0,
+                    size_l.1
+                ),
+            );
+            continue;
+        }
+        let points = stereo_points(&fl, &fr, f, b, args.doffs_px, args.max_row_diff);
+        write_points(&target, &points, size_l)?;
+        total += points.len();
+        progress::info(&bar, &format!("{}: {} priors by disparity", left.display(), points.len()));
+    }
+    bar.finish_and_clear();
+    println!("{} pair(s), {total} priors in {}", pairs.len(), out.display());
+    Ok(())
+}
+
+/// `--images DIR --poses FILE --intrinsics FILE`.
+pub fn run_poses(
+    args: &NoGroundTruthArgs,
+    dir: &Path,
+    out: &Path,
+    overwrite: bool,
+    options: &SelectOptions,
+) -> Result<()> {
+    let (Some(poses_path), Some(k_path)) = (&args.poses, &args.intrinsics) else {
+        bail!("--images needs --poses and --intrinsics");
+    };
+    let images = image_files(dir)?;
+    let poses = read_tum_poses(poses_path)?;
+    if poses.len() != images.len() {
+        bail!(
+            "{} has {} poses but {} holds {} images: one pose per image, in name order",
+            poses_path.display(),
+            poses.len(),
+            dir.display(),
+            images.len()
+        );
+    }
+    let k: Intrinsics =
+        serde_json::from_slice(&std::fs::read(k_path).with_context(|| format!("reading {}", k_path.display()))?)
+            .with_context(|| {
+                format!("{}: expected {{\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\"}}", k_path.display())
+            })?;
+    let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+    let filter =
+        TriangulationFilter { max_reprojection_px: args.max_reprojection_px, min_parallax_deg: args.min_parallax_deg };
+    let gap = args.gap.max(1);
+    let bar = progress::bar(images.len(), "triangulated priors");
+    let mut history: Vec<Features> = Vec::new();
+    let (mut total, mut written) = (0, 0);
+    for (i, path) in images.iter().enumerate() {
+        bar.inc(1);
+        let target = output_path(path, Some(out));
+        if target.exists() && !overwrite {
+            bail!("{} exists: pass --overwrite to replace it", target.display());
+        }
+        let (features, size) = detect_native(path).with_context(|| format!("image {}", path.display()))?;
+        if size != (k.width, k.height) {
+            bail!(
+                "{} is {}x{}, the intrinsics {} are for {}x{}",
+                path.display(),
+                size.0,
+                size.1,
+                k_path.display(),
+                k.width,
+                k.height
+            );
+        }
+        if i >= gap {
+            let prev = &history[i - gap];
+            let (cur_pose, prev_pose) = (&poses[i].1, &poses[i - gap].1);
+            // X_prev = R_pᵀ (R_c X_cur + c_c − c_p).
+            let rp_t = prev_pose.rotation.transpose();
+            let r = rp_t.rows.map(|row| [0, 1, 2].map(|j| row.dot(cur_pose.rotation.column(j))));
+            let t = rp_t.apply(cur_pose.position - prev_pose.position);
+            let pose = RelativePose {
+                rotation: [r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]],
+                translation: [t.x, t.y, t.z],
+            };
+            let points = triangulated_points(&features, prev, &pinhole, &pose, options.method, &filter, options.seed);
+            write_points(&target, &points, size)?;
+            total += points.len();
+            written += 1;
+            progress::info(&bar, &format!("{}: {} priors triangulated", path.display(), points.len()));
+        } else {
+            progress::warn(
+                &bar,
+                &format!("{}: no frame {gap} before it to triangulate with: no prior file", path.display()),
+            );
+        }
+        history.push(features);
+    }
+    bar.finish_and_clear();
+    println!("{written} prior file(s) in {}, {total} priors", out.display());
     Ok(())
 }

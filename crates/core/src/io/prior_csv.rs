@@ -93,6 +93,22 @@ pub fn write_sparse_priors(path: &Path, points: &[SparsePoint]) -> Result<()> {
     })
 }
 
+/// The header with a per-point uncertainty column.
+pub const PRIOR_CSV_HEADER_WITH_UNCERTAINTY: &str = "row,column,depth,uncertainty";
+
+/// Writes points with a one-sigma depth uncertainty (metres) as a fourth column `uncertainty`, atomically. Readers
+/// that know only `row,column,depth` (ours, pandas by name) ignore it.
+pub fn write_sparse_priors_with_uncertainty(path: &Path, points: &[(SparsePoint, f64)]) -> Result<()> {
+    write_atomic(path, |w| {
+        let io = |e| CoreError::io(path, "write", e);
+        writeln!(w, "{PRIOR_CSV_HEADER_WITH_UNCERTAINTY}").map_err(io)?;
+        for (p, sigma) in points {
+            writeln!(w, "{},{},{},{}", p.row, p.col, p.depth_m, sigma).map_err(io)?;
+        }
+        Ok(())
+    })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
