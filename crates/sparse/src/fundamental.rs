@@ -336,6 +336,23 @@ mod tests {
     }
 
     #[test]
+    fn degenerate_geometry_is_handled_without_a_panic() {
+        // No motion (every match maps a point to itself), and all points on one line.
+        let still: Vec<(f64, f64)> = (0..50).map(|i| (10.0 + 7.0 * i as f64, 20.0 + 3.0 * (i % 7) as f64)).collect();
+        let line: Vec<(f64, f64)> = (0..50).map(|i| (5.0 * i as f64, 2.0 * i as f64)).collect();
+        let shifted: Vec<(f64, f64)> = line.iter().map(|p| (p.0 + 3.0, p.1)).collect();
+        let same = vec![(100.0, 100.0); 30];
+        for (a, b) in [(&still, &still), (&line, &shifted), (&same, &same)] {
+            for method in [Method::LMedS, Method::Ransac { threshold_px: 3.0 }] {
+                if let Some(est) = estimate(a, b, method, 1) {
+                    assert_eq!(est.inliers.len(), a.len());
+                    assert!(est.f.iter().all(|v| v.is_finite()), "{method:?}: a finite F or none");
+                }
+            }
+        }
+    }
+
+    #[test]
     fn cubic_roots_are_roots() {
         for (a, b, c, d) in [(1.0, -6.0, 11.0, -6.0), (2.0, 0.0, 0.0, -16.0), (0.0, 1.0, -3.0, 2.0)] {
             let roots = cubic_roots(a, b, c, d);
