@@ -48,12 +48,16 @@ fn expected(x: f64, y: f64, depth: &uwdepth_core::DepthMap) -> Option<(f64, f64)
 fn precision_and_recall_on_rendered_second_views_match_opencv() {
     let golden = std::fs::read_to_string(project_root().join("testdata/warped/opencv.csv")).unwrap();
     for stem in ["0000", "0002"] {
-        let source = FrameFeatures::detect(&read_rgb(&examples_dir().join(format!("rgb/{stem}.tiff"))).unwrap()).unwrap();
-        let second =
-            FrameFeatures::detect(&read_rgb(&project_root().join(format!("testdata/warped/{stem}_second.png"))).unwrap()).unwrap();
+        let source =
+            FrameFeatures::detect(&read_rgb(&examples_dir().join(format!("rgb/{stem}.tiff"))).unwrap()).unwrap();
+        let second = FrameFeatures::detect(
+            &read_rgb(&project_root().join(format!("testdata/warped/{stem}_second.png"))).unwrap(),
+        )
+        .unwrap();
         let depth = read_depth(&examples_dir().join(format!("depth/{stem}_depth.tif"))).unwrap();
         let matches = mutual_matches(&source.matching.descriptors, &second.matching.descriptors);
-        let kp = |f: &FrameFeatures, i: usize| (f64::from(f.matching.keypoints[i].x), f64::from(f.matching.keypoints[i].y));
+        let kp =
+            |f: &FrameFeatures, i: usize| (f64::from(f.matching.keypoints[i].x), f64::from(f.matching.keypoints[i].y));
         let a: Vec<(f64, f64)> = matches.iter().map(|m| kp(&source, m.0)).collect();
         let b: Vec<(f64, f64)> = matches.iter().map(|m| kp(&second, m.1)).collect();
         let gt: Vec<Option<(f64, f64)>> = a.iter().map(|&(x, y)| expected(x, y, &depth)).collect();
