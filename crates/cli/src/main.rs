@@ -38,7 +38,29 @@ enum Command {
     Bench(commands::bench::Args),
 }
 
+/// Exit status of a process whose output pipe was closed (128 + SIGPIPE, the shell's convention).
+const BROKEN_PIPE_EXIT: i32 = 141;
+
+/// `println!` panics when stdout is a pipe its reader has closed (`uwdepth ... | head -1`); exit quietly then,
+/// as command-line tools do, instead of printing a panic.
+fn exit_quietly_on_broken_pipe() {
+    let default = std::panic::take_hook();
+    std::panic::set_hook(Box::new(move |info| {
+        let payload = info.payload();
+        let message = payload
+            .downcast_ref::<String>()
+            .map(String::as_str)
+            .or_else(|| payload.downcast_ref::<&str>().copied())
+            .unwrap_or("");
+        if message.contains("Broken pipe") {
+            std::process::exit(BROKEN_PIPE_EXIT);
+        }
+        default(info);
+    }));
+}
+
 fn main() -> std::process::ExitCode {
+    exit_quietly_on_broken_pipe();
     let cli = Cli::parse();
     let result = match cli.command {
         Command::Infer(args) => commands::infer::run(&args),

@@ -84,3 +84,20 @@ fn bad_arguments_are_clear_errors() {
         assert!(!stderr.contains("panicked"), "{stderr}");
     }
 }
+
+#[test]
+fn a_closed_output_pipe_ends_the_command_quietly() {
+    let dir = scratch("synth-pipe");
+    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_uwdepth"))
+        .args(["synth", "--frames", "2", "--size", "64x48", "--out", s(&dir.join("seq"))])
+        .stdout(std::process::Stdio::piped())
+        .stderr(std::process::Stdio::piped())
+        .spawn()
+        .unwrap();
+    // Close the read end before the command prints its summary (`uwdepth synth ... | true`).
+    drop(child.stdout.take());
+    let out = child.wait_with_output().unwrap();
+    let stderr = String::from_utf8_lossy(&out.stderr);
+    assert!(!stderr.contains("panicked"), "{stderr}");
+    assert_eq!(out.status.code(), Some(141), "128 + SIGPIPE, as shells report it");
+}
