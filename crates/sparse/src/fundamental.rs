@@ -4,7 +4,7 @@
 
 use uwdepth_core::rng::SplitMix64;
 
-use crate::linalg::jacobi_eigen;
+use crate::linalg::{eigenvectors_ascending, gram};
 
 /// Points of the minimal solver.
 const SAMPLE: usize = 7;
@@ -90,7 +90,7 @@ pub fn estimate(p1: &[(f64, f64)], p2: &[(f64, f64)], method: Method, seed: u64)
                 *e = epipolar_error2(&f, p1[i], p2[i]);
             }
             let score = match method {
-                Method::LMedS => median(&mut errors.clone()),
+                Method::LMedS => median(&mut errors),
                 Method::Ransac { threshold_px } => {
                     -(errors.iter().filter(|&&e| e <= threshold_px * threshold_px).count() as f64)
                 }
@@ -144,25 +144,13 @@ fn eight_point(q1: &[(f64, f64)], q2: &[(f64, f64)]) -> Option<[f64; 9]> {
     if q1.len() < 8 {
         return None;
     }
-    let mut ata = [[0.0; 9]; 9];
-    for (&(x1, y1), &(x2, y2)) in q1.iter().zip(q2) {
-        let r = [x2 * x1, x2 * y1, x2, y2 * x1, y2 * y1, y2, x1, y1, 1.0];
-        for i in 0..9 {
-            for j in 0..9 {
-                ata[i][j] += r[i] * r[j];
-            }
-        }
-    }
-    let (values, vectors) = jacobi_eigen(ata);
-    let k = (0..9).min_by(|&a, &b| values[a].total_cmp(&values[b]))?;
-    let f: [f64; 9] = std::array::from_fn(|i| vectors[i][k]);
+    let ata = gram(q1.iter().zip(q2).map(|(&a, &b)| epipolar_row(a, b)));
+    let f = *eigenvectors_ascending(ata).first()?;
     // Rank 2: F (I - v vᵀ) with v the right singular vector of the smallest singular value.
     let ft = transpose(&f);
     let ftf = mat_mul(&ft, &f);
     let m: [[f64; 3]; 3] = std::array::from_fn(|i| std::array::from_fn(|j| ftf[i * 3 + j]));
-    let (sv, vv) = jacobi_eigen(m);
-    let s = (0..3).min_by(|&a, &b| sv[a].total_cmp(&sv[b]))?;
-    let v = [vv[0][s], vv[1][s], vv[2][s]];
+    let v = *eigenvectors_ascending(m).first()?;
     let projector: [f64; 9] =
         std::array::from_fn(|idx| f64::from(u8::from(idx / 3 == idx % 3)) - v[idx / 3] * v[idx % 3]);
     Some(mat_mul(&f, &projector))
@@ -216,6 +204,11 @@ fn denormalise(fn_: &[f64; 9], t1: &[f64; 9], t2: &[f64; 9]) -> [f64; 9] {
     if norm > 0.0 { f.map(|v| v / norm) } else { f }
 }
 
+/// The row of the epipolar system `x2ᵀ F x1 = 0` for one match, over F's entries in row-major order.
+fn epipolar_row((x1, y1): (f64, f64), (x2, y2): (f64, f64)) -> [f64; 9] {
+    [x2 * x1, x2 * y1, x2, y2 * x1, y2 * y1, y2, x1, y1, 1.0]
+}
+
 fn det3(m: &[f64; 9]) -> f64 {
     m[0] * (m[4] * m[8] - m[5] * m[7]) - m[1] * (m[3] * m[8] - m[5] * m[6]) + m[2] * (m[3] * m[7] - m[4] * m[6])
 }
@@ -223,25 +216,8 @@ fn det3(m: &[f64; 9]) -> f64 {
 /// The 7-point algorithm: the two-dimensional null space of the 7x9 epipolar system and the real roots of
 /// `det(α F1 + (1 − α) F2) = 0` (one to three solutions).
 fn seven_point(p1: &[(f64, f64); SAMPLE], p2: &[(f64, f64); SAMPLE]) -> Vec<[f64; 9]> {
-    let rows: Vec<[f64; 9]> = (0..SAMPLE)
-        .map(|i| {
-            let ((x1, y1), (x2, y2)) = (p1[i], p2[i]);
-            [x2 * x1, x2 * y1, x2, y2 * x1, y2 * y1, y2, x1, y1, 1.0]
-        })
-        .collect();
-    let mut ata = [[0.0; 9]; 9];
-    for r in &rows {
-        for i in 0..9 {
-            for j in 0..9 {
-                ata[i][j] += r[i] * r[j];
-            }
-        }
-    }
-    let (values, vectors) = jacobi_eigen(ata);
-    let mut order: Vec<usize> = (0..9).collect();
-    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
-    let column = |k: usize| -> [f64; 9] { std::array::from_fn(|i| vectors[i][order[k]]) };
-    let (f1, f2) = (column(0), column(1));
+    let null_space = eigenvectors_ascending(gram((0..SAMPLE).map(|i| epipolar_row(p1[i], p2[i]))));
+    let (f1, f2) = (null_space[0], null_space[1]);
     let at = |a: f64| -> f64 { det3(&std::array::from_fn(|i| a * f1[i] + (1.0 - a) * f2[i])) };
     // det is a cubic in α: fit it exactly from four values.
     let (d0, d1, dm1, d2) = (at(0.0), at(1.0), at(-1.0), at(2.0));

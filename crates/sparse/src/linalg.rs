@@ -45,3 +45,25 @@ pub fn jacobi_eigen<const N: usize>(mut a: [[f64; N]; N]) -> ([f64; N], [[f64; N
     }
     (std::array::from_fn(|i| a[i][i]), v)
 }
+
+/// `AᵀA` of the matrix whose rows are `rows`, accumulated row by row.
+pub fn gram<const N: usize>(rows: impl IntoIterator<Item = [f64; N]>) -> [[f64; N]; N] {
+    let mut ata = [[0.0; N]; N];
+    for r in rows {
+        for i in 0..N {
+            for j in 0..N {
+                ata[i][j] += r[i] * r[j];
+            }
+        }
+    }
+    ata
+}
+
+/// The eigenvectors of a symmetric matrix in ascending order of their eigenvalues (the first spans the least
+/// squares null space of `A` when the matrix is `AᵀA`).
+pub fn eigenvectors_ascending<const N: usize>(m: [[f64; N]; N]) -> Vec<[f64; N]> {
+    let (values, vectors) = jacobi_eigen(m);
+    let mut order: Vec<usize> = (0..N).collect();
+    order.sort_by(|&a, &b| values[a].total_cmp(&values[b]));
+    order.into_iter().map(|k| std::array::from_fn(|i| vectors[i][k])).collect()
+}

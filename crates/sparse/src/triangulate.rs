@@ -5,7 +5,7 @@
 //! `X1` in the first camera's frame is `X2 = R · X1 + t` in the second's.
 
 use crate::fundamental::{Method, estimate};
-use crate::linalg::jacobi_eigen;
+use crate::linalg::{eigenvectors_ascending, gram};
 use crate::matching::mutual_matches;
 use crate::sift::Features;
 
@@ -101,21 +101,12 @@ pub fn triangulate(
         std::array::from_fn(|i| std::array::from_fn(|j| (0..3).map(|k| k2m[i][k] * rt[k][j]).sum()));
     let row = |p: &[[f64; 4]; 3], a: f64, i: usize| -> [f64; 4] { std::array::from_fn(|j| a * p[2][j] - p[i][j]) };
     let rows = [row(&p1m, p1.0, 0), row(&p1m, p1.1, 1), row(&p2m, p2.0, 0), row(&p2m, p2.1, 1)];
-    let mut ata = [[0.0; 4]; 4];
-    for r in &rows {
-        for i in 0..4 {
-            for j in 0..4 {
-                ata[i][j] += r[i] * r[j];
-            }
-        }
-    }
-    let (values, vectors) = jacobi_eigen(ata);
-    let k = (0..4).min_by(|&a, &b| values[a].total_cmp(&values[b]))?;
-    let w = vectors[3][k];
+    let h = *eigenvectors_ascending(gram(rows)).first()?;
+    let w = h[3];
     if w.abs() < 1e-12 {
         return None;
     }
-    let x1 = [vectors[0][k] / w, vectors[1][k] / w, vectors[2][k] / w];
+    let x1 = [h[0] / w, h[1] / w, h[2] / w];
     let x2 = apply(r, x1);
     let x2 = [x2[0] + t[0], x2[1] + t[1], x2[2] + t[2]];
     if x1[2] <= 0.0 || x2[2] <= 0.0 {
