@@ -1,17 +1,13 @@
 //! Corrupt, truncated, empty and mistyped inputs give errors that name the file, never a panic.
 #![allow(clippy::unwrap_used)]
 
-use std::path::PathBuf;
-
 use uwdepth_core::CoreError;
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::rgb::{read_rgb, write_rgb_png};
 use uwdepth_testkit::{examples_dir, project_root};
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("uwdepth-bad-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
-    dir.join(name)
+fn scratch(name: &str) -> uwdepth_testkit::ScratchFile {
+    uwdepth_testkit::ScratchFile::new(name)
 }
 
 fn assert_names_file(err: &CoreError, path: &std::path::Path) {

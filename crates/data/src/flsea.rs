@@ -123,9 +123,8 @@ mod tests {
         std::fs::write(p, b"x").unwrap();
     }
 
-    fn layout(name: &str) -> PathBuf {
-        let root = std::env::temp_dir().join(format!("uwdepth-flsea-{name}-{}", std::process::id()));
-        let _ = std::fs::remove_dir_all(&root);
+    fn layout(name: &str) -> uwdepth_testkit::ScratchDir {
+        let root = uwdepth_testkit::ScratchDir::new(&format!("flsea-{name}"));
         for (group, loc, id) in
             [("canyons", "u_canyon", "16233"), ("red_sea", "pier_path", "1"), ("red_sea", "pier_path", "2")]
         {
@@ -157,8 +156,7 @@ mod tests {
         std::fs::remove_file(root.join("red_sea/pier_path/pier_path/depth/2_SeaErra_abs_depth.tif")).unwrap();
         let err = read_flsea(&root, Split::All).unwrap_err();
         assert!(matches!(&err, DataError::MissingFiles { missing, .. } if missing.len() == 2), "{err}");
-        let empty = std::env::temp_dir().join("uwdepth-flsea-empty-root");
-        std::fs::create_dir_all(&empty).unwrap();
+        let empty = uwdepth_testkit::ScratchDir::new("flsea-empty-root");
         assert!(read_flsea(&empty, Split::All).unwrap_err().to_string().contains("no samples"));
     }
 }

@@ -86,10 +86,8 @@ pub fn read_index_csv(path: &Path) -> Result<DatasetIndex, DataError> {
 mod tests {
     use super::*;
 
-    fn write(name: &str, text: &str) -> PathBuf {
-        let dir = std::env::temp_dir().join(format!("uwdepth-index-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let p = dir.join(name);
+    fn write(name: &str, text: &str) -> uwdepth_testkit::ScratchFile {
+        let p = uwdepth_testkit::ScratchFile::new(name);
         std::fs::write(&p, text).unwrap();
         p
     }

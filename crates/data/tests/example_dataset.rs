@@ -35,8 +35,7 @@ fn frame0_target_matches_reference() {
 
 #[test]
 fn all_invalid_ground_truth_is_a_per_sample_error() {
-    let dir = std::env::temp_dir().join(format!("uwdepth-allinvalid-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = uwdepth_testkit::ScratchDir::new("allinvalid");
     let depth = dir.join("zero_depth.tif");
     write_depth(&depth, &DepthMap::filled(968, 608, 0.0).unwrap(), DepthFormat::Tiff).unwrap();
     let files = SampleFiles { rgb: examples_dir().join("rgb/0000.tiff"), depth: Some(depth), features: None };

@@ -252,8 +252,7 @@ mod tests {
     fn density_plot_is_written() {
         let mut h = DensityHistogram::default();
         h.add(&[1.0, 2.0, 3.0], &[1.1, 2.1, 2.9], &[true; 3]);
-        let dir = std::env::temp_dir().join(format!("uwdepth-eval-plot-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = uwdepth_testkit::ScratchDir::new("eval-plot");
         let path = dir.join("density.png");
         predicted_vs_true(&[("m", &h)], &path).unwrap();
         let img = uwdepth_core::io::rgb::read_rgb(&path).unwrap();

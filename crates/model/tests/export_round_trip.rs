@@ -15,8 +15,7 @@ use uwdepth_testkit::{Fixture, reference_path};
 fn export_has_the_reference_layout_and_reloads_identically() {
     let device = default_device();
     let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
-    let dir = std::env::temp_dir().join(format!("uwdepth-export-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = uwdepth_testkit::ScratchDir::new("export");
     let path = dir.join("udfnet.safetensors");
     model.save(&path).unwrap();
 

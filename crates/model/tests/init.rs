@@ -37,8 +37,7 @@ fn random_and_pretrained_encoder_initialisation() {
         .iter()
         .filter_map(|(k, v)| k.strip_prefix(ENCODER_PREFIX).map(|k| (k.to_string(), v.clone())))
         .collect();
-    let dir = std::env::temp_dir().join(format!("uwdepth-init-{}", std::process::id()));
-    std::fs::create_dir_all(&dir).unwrap();
+    let dir = uwdepth_testkit::ScratchDir::new("init");
     let path = dir.join("mobilenet_v2.safetensors");
     let mut ex = uwdepth_model::export::Exporter::default();
     for (k, v) in torchvision {
@@ -50,5 +49,4 @@ fn random_and_pretrained_encoder_initialisation() {
     let enc = format!("{ENCODER_PREFIX}features.17.conv.1.0.weight");
     assert!(floats[&enc].data == reference_floats[&enc].data, "the encoder is the given one");
     assert!(floats[key].data == w(&a), "the rest is the seeded random init, whatever else was given");
-    let _ = std::fs::remove_dir_all(&dir);
 }

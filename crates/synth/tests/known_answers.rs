@@ -2,7 +2,7 @@
 //! patch, and consecutive frames of a preset sequence re-projecting into each other through the files on disk.
 #![allow(clippy::unwrap_used)]
 
-use std::path::PathBuf;
+use std::path::Path;
 
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::rgb::read_rgb;
@@ -16,11 +16,8 @@ use uwdepth_synth::shapes::Shape;
 use uwdepth_synth::trajectory::{DEFAULT_RATE_HZ, DEFAULT_SPEED_MPS};
 use uwdepth_synth::*;
 
-fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("uwdepth-synth-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+fn scratch(name: &str) -> uwdepth_testkit::ScratchDir {
+    uwdepth_testkit::ScratchDir::new(&format!("synth-{name}"))
 }
 
 fn ideal(water: &str) -> RenderConfig {
@@ -257,7 +254,7 @@ fn consecutive_frames_reproject_into_each_other_through_the_written_files() {
 
 #[test]
 fn a_seed_gives_identical_files_and_another_seed_different_ones() {
-    let files = |dir: &PathBuf| -> Vec<(String, Vec<u8>)> {
+    let files = |dir: &Path| -> Vec<(String, Vec<u8>)> {
         let mut all = Vec::new();
         for sub in ["imgs", "depth", "features"] {
             let mut names: Vec<_> = std::fs::read_dir(dir.join(sub)).unwrap().map(|e| e.unwrap().path()).collect();
@@ -279,7 +276,7 @@ fn a_seed_gives_identical_files_and_another_seed_different_ones() {
         .unwrap()
         .install(|| write_sequence(&config, &b, |_| {}))
         .unwrap();
-    let strip = |v: Vec<(String, Vec<u8>)>, dir: &PathBuf| -> Vec<(String, Vec<u8>)> {
+    let strip = |v: Vec<(String, Vec<u8>)>, dir: &Path| -> Vec<(String, Vec<u8>)> {
         v.into_iter().map(|(n, bytes)| (n.replace(&dir.display().to_string(), ""), bytes)).collect()
     };
     assert_eq!(strip(files(&a), &a), strip(files(&b), &b), "same seed, 2 threads vs 1: identical files");

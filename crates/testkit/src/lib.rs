@@ -1,12 +1,18 @@
-//! Test helpers shared by the crates' fixture tests: where `../shared` is, and typed access to the reference
-//! fixtures (`../shared/fixtures/reference/*.safetensors`, spec §12).
+//! Test helpers shared by the crates' fixture tests: where `../shared` is, typed access to the reference
+//! fixtures (`../shared/fixtures/reference/*.safetensors`, spec §12), scratch folders that remove themselves,
+//! and the committed golden CSVs read by column name.
 //!
 //! Only used from tests, so failing to find or parse a fixture panics with a message naming the file.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod golden;
+mod scratch;
+
 use std::path::PathBuf;
 
+pub use golden::{csv_record, median};
 use safetensors::{Dtype, SafeTensors};
+pub use scratch::{ScratchDir, ScratchFile};
 
 /// The project root (the workspace folder).
 pub fn project_root() -> PathBuf {

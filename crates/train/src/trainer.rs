@@ -506,8 +506,7 @@ mod tests {
 
     #[test]
     fn only_the_newest_step_checkpoints_are_kept() {
-        let dir = std::env::temp_dir().join(format!("uwdepth-prune-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = uwdepth_testkit::ScratchDir::new("prune");
         for step in [1, 2, 3, 10] {
             for ext in ["safetensors", "json", "optim.bpk"] {
                 std::fs::write(dir.join(format!("step_{step:07}.{ext}")), b"x").unwrap();
@@ -520,6 +519,5 @@ mod tests {
         left.sort();
         assert_eq!(left.len(), 7, "{left:?}");
         assert!(left.iter().all(|n| n.starts_with("epoch_") || n.contains("0000003") || n.contains("0000010")));
-        let _ = std::fs::remove_dir_all(&dir);
     }
 }

@@ -18,8 +18,8 @@ const REQUIRED_FALL: f64 = 0.7;
 
 #[test]
 fn two_frames_are_overfitted() {
-    let dir = std::env::temp_dir().join(format!("uwdepth-train-overfit-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
+    let scratch = uwdepth_testkit::ScratchDir::new("train-overfit");
+    let dir = scratch.join("run");
     let index = read_index_csv(&examples_dir().join("dataset.csv")).unwrap();
     let options = LoadOptions {
         input_size: (320, 256),
@@ -56,5 +56,4 @@ fn two_frames_are_overfitted() {
     assert_eq!((state.epochs_done, state.steps_done), (STEPS, STEPS));
     let (reloaded, _) = UdfNet::load(&dir.join(&state.checkpoint), &default_device()).unwrap();
     assert_eq!(reloaded.config().n_bins, 80);
-    let _ = std::fs::remove_dir_all(&dir);
 }

@@ -10,11 +10,8 @@ pub fn uwdepth(args: &[&str]) -> Output {
 }
 
 /// A fresh, empty scratch folder for one test.
-pub fn scratch(name: &str) -> PathBuf {
-    let dir = std::env::temp_dir().join(format!("uwdepth-cli-{name}-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&dir);
-    std::fs::create_dir_all(&dir).unwrap();
-    dir
+pub fn scratch(name: &str) -> uwdepth_testkit::ScratchDir {
+    uwdepth_testkit::ScratchDir::new(&format!("cli-{name}"))
 }
 
 /// Writes the 200 priors the reference fed its frame-0 prediction (uw_1.safetensors `features_selected`, in

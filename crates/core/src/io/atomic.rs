@@ -63,8 +63,7 @@ mod tests {
 
     #[test]
     fn failed_write_keeps_the_old_file_and_leaves_no_temporary() {
-        let dir = std::env::temp_dir().join(format!("uwdepth-atomic-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = uwdepth_testkit::ScratchDir::new("atomic");
         let path = dir.join("a.txt");
         write_bytes_atomic(&path, b"old").unwrap();
         let err = write_atomic(&path, |w| {
@@ -74,6 +73,5 @@ mod tests {
         assert!(err.is_err());
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
-        std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -173,10 +173,8 @@ fn write_float_tiff(
 mod tests {
     use super::*;
 
-    fn temp(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("uwdepth-depth-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
+    fn temp(name: &str) -> uwdepth_testkit::ScratchFile {
+        uwdepth_testkit::ScratchFile::new(name)
     }
 
     fn sample() -> DepthMap {

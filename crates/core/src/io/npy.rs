@@ -203,8 +203,7 @@ mod tests {
 
     #[test]
     fn round_trip_and_alignment() {
-        let dir = std::env::temp_dir().join(format!("uwdepth-npy-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = uwdepth_testkit::ScratchDir::new("npy");
         let path = dir.join("a.npy");
         write_npy_f32(&path, 2, 3, &[0.0, 1.5, -2.0, 3.25, 4.0, 5.0]).unwrap();
         let bytes = std::fs::read(&path).unwrap();
@@ -216,8 +215,7 @@ mod tests {
 
     #[test]
     fn truncated_and_wrong_dtype_are_errors() {
-        let dir = std::env::temp_dir().join(format!("uwdepth-npy-bad-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
+        let dir = uwdepth_testkit::ScratchDir::new("npy-bad");
         let path = dir.join("a.npy");
         write_npy_f32(&path, 2, 2, &[1.0; 4]).unwrap();
         let mut bytes = std::fs::read(&path).unwrap();

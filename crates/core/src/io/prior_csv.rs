@@ -113,10 +113,8 @@ pub fn write_sparse_priors_with_uncertainty(path: &Path, points: &[(SparsePoint,
 mod tests {
     use super::*;
 
-    fn write(name: &str, text: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("uwdepth-csv-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let path = dir.join(name);
+    fn write(name: &str, text: &str) -> uwdepth_testkit::ScratchFile {
+        let path = uwdepth_testkit::ScratchFile::new(name);
         std::fs::write(&path, text).unwrap();
         path
     }

@@ -191,10 +191,8 @@ pub(crate) fn dims_u32(width: usize, height: usize) -> Result<(u32, u32)> {
 mod tests {
     use super::*;
 
-    fn temp(name: &str) -> std::path::PathBuf {
-        let dir = std::env::temp_dir().join(format!("uwdepth-rgb-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        dir.join(name)
+    fn temp(name: &str) -> uwdepth_testkit::ScratchFile {
+        uwdepth_testkit::ScratchFile::new(name)
     }
 
     #[test]
