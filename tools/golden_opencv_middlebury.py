@@ -4,7 +4,9 @@ pipeline uwdepth-sparse uses: SIFT on a 4x4 patch grid (62 per patch, contrastTh
 A match is correct when |y_right - y_left| <= 1 px and |(x_left - x_right) - d_gt(left)| <= 1 px, with d_gt the
 ground-truth disparity at the rounded left position (matches on unknown disparity are left out).
 
-Writes testdata/middlebury/opencv.csv: method, matches, correct, inliers, correct_inliers, precision, recall.
+Writes testdata/middlebury/opencv.csv: method, matches, correct, and for the matches in their order inliers,
+correct_inliers, precision, recall; then precision_median and recall_median over 10 match orders
+(tools/opencv_inliers.py).
 
     pip install opencv-python-headless==5.1.0.95 numpy
     python3 tools/golden_opencv_middlebury.py
@@ -15,6 +17,7 @@ import os
 
 import cv2
 import numpy as np
+from opencv_inliers import METHODS, inlier_stats
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 DATA = os.path.join(ROOT, "../shared/data/middlebury-motorcycle")
@@ -54,18 +57,13 @@ def main():
     known = np.isfinite(d)
     correct = known & (np.abs(b[:, 1] - a[:, 1]) <= TOL_PX) & (np.abs((a[:, 0] - b[:, 0]) - d) <= TOL_PX)
     rows = []
-    for name, method, args in (("lmeds", cv2.FM_LMEDS, ()), ("ransac", cv2.FM_RANSAC, (3.0, 0.99))):
-        _, mask = cv2.findFundamentalMat(a.astype(np.float32), b.astype(np.float32), method, *args)
-        inl = mask.ravel() == 1
-        n_known_inl = int((inl & known).sum())
-        ci = int((inl & correct).sum())
-        precision = ci / n_known_inl
-        recall = ci / int(correct.sum())
-        rows.append([name, int(known.sum()), int(correct.sum()), n_known_inl, ci, precision, recall])
+    for name, method, args in METHODS:
+        rows.append([name, int(known.sum()), int(correct.sum()), *inlier_stats(a, b, known, correct, method, args)])
         print(*rows[-1])
     with open(os.path.join(OUT, "opencv.csv"), "w", newline="") as f:
         wr = csv.writer(f)
-        wr.writerow(["method", "matches", "correct", "inliers", "correct_inliers", "precision", "recall"])
+        wr.writerow(["method", "matches", "correct", "inliers", "correct_inliers", "precision", "recall",
+                     "precision_median", "recall_median"])
         wr.writerows(rows)
 
 

@@ -8,7 +8,8 @@ depth at its nearest full-resolution pixel and moved by the known pose, lands wi
 depth are left out. Intrinsics (not part of FLSea's example data): f = 700 px, principal point at the centre of
 968x608. Pose: X_second = R X_source + t, R a 2 degree turn about the camera's y axis, t = (0.08, 0.02, 0.05) m.
 
-Writes testdata/warped/<stem>_second.png and testdata/warped/opencv.csv.
+Writes testdata/warped/<stem>_second.png and testdata/warped/opencv.csv (for the matches in their order, and the
+median precision and recall over 10 match orders, tools/opencv_inliers.py).
 
     pip install opencv-python-headless==5.1.0.95 numpy
     python3 tools/golden_warped_views.py
@@ -20,6 +21,7 @@ import os
 
 import cv2
 import numpy as np
+from opencv_inliers import METHODS, inlier_stats
 
 ROOT = os.path.join(os.path.dirname(__file__), "..")
 EX = os.path.join(ROOT, "examples/flsea")
@@ -92,17 +94,14 @@ def main():
         b = np.array([pb[m.trainIdx] for m in matches])
         exp, known = expected(a, depth)
         correct = known & (np.abs(exp - b).max(1) <= TOL)
-        for name, method, args in (("lmeds", cv2.FM_LMEDS, ()), ("ransac", cv2.FM_RANSAC, (3.0, 0.99))):
-            _, mask = cv2.findFundamentalMat(a.astype(np.float32), b.astype(np.float32), method, *args)
-            inl = mask.ravel() == 1
-            ci = int((inl & correct).sum())
-            row = [stem, name, int(known.sum()), int(correct.sum()), int((inl & known).sum()), ci,
-                   ci / int((inl & known).sum()), ci / int(correct.sum())]
+        for name, method, args in METHODS:
+            row = [stem, name, int(known.sum()), int(correct.sum()), *inlier_stats(a, b, known, correct, method, args)]
             rows.append(row)
             print(*row)
     with open(os.path.join(OUT, "opencv.csv"), "w", newline="") as f:
         w = csv.writer(f)
-        w.writerow(["frame", "method", "matches", "correct", "inliers", "correct_inliers", "precision", "recall"])
+        w.writerow(["frame", "method", "matches", "correct", "inliers", "correct_inliers", "precision", "recall",
+                    "precision_median", "recall_median"])
         w.writerows(rows)
 
 

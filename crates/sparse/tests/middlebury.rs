@@ -10,7 +10,7 @@ use uwdepth_sparse::fundamental::{Method, estimate};
 use uwdepth_sparse::matching::mutual_matches;
 use uwdepth_sparse::sift::detect_grid;
 use uwdepth_sparse::triangulate::{Pinhole, RelativePose, TriangulationFilter, stereo_depth, triangulate};
-use uwdepth_testkit::{project_root, shared_dir};
+use uwdepth_testkit::{csv_record, median, project_root, shared_dir};
 
 /// Calibration of the downsampled pair (the data's README).
 const FOCAL_PX: f64 = 994.978;
@@ -22,11 +22,6 @@ const CORRECT_TOL_PX: f64 = 1.0;
 const POINTS_TOL: f64 = 1.0;
 /// Seeds of the robust estimators.
 const SEEDS: u64 = 10;
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 #[test]
 fn motorcycle_matching_and_depth() {
@@ -56,9 +51,9 @@ fn motorcycle_matching_and_depth() {
         })
         .collect();
     let n_correct = correct.iter().filter(|&&c| c).count();
-    let golden = std::fs::read_to_string(project_root().join("testdata/middlebury/opencv.csv")).unwrap();
-    // OpenCV samples with its own RNG, and one draw of LMedS moves precision and recall by about ±1.5 points, so
-    // OpenCV's figure is compared with our median over ten seeds.
+    let golden = project_root().join("testdata/middlebury/opencv.csv");
+    // One draw of LMedS moves precision and recall by about ±1.5 points, so medians are compared: ours over ten
+    // seeds, OpenCV's over ten orders of the matches (its sampler has a fixed seed; tools/opencv_inliers.py).
     for (name, method) in [("lmeds", Method::LMedS), ("ransac", Method::Ransac { threshold_px: 3.0 })] {
         let (mut precisions, mut recalls) = (Vec::new(), Vec::new());
         for seed in 0..SEEDS {
@@ -69,14 +64,8 @@ fn motorcycle_matching_and_depth() {
             recalls.push(inl_correct as f64 / n_correct as f64);
         }
         let (precision, recall) = (median(&mut precisions), median(&mut recalls));
-        let cv: Vec<f64> = golden
-            .lines()
-            .find(|l| l.starts_with(name))
-            .unwrap()
-            .split(',')
-            .skip(5)
-            .map(|v| v.parse().unwrap())
-            .collect();
+        let record = csv_record(&golden, &[name]);
+        let cv = [record["precision_median"], record["recall_median"]];
         eprintln!(
             "{name}: {} matches with GT, {n_correct} correct; inliers: precision {:.1} % (OpenCV {:.1} %), recall {:.1} % (OpenCV {:.1} %), medians over {SEEDS} seeds",
             known.iter().filter(|&&k| k).count(),

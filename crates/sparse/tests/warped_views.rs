@@ -8,7 +8,7 @@ use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_sparse::FrameFeatures;
 use uwdepth_sparse::fundamental::{Method, estimate};
 use uwdepth_sparse::matching::mutual_matches;
-use uwdepth_testkit::{examples_dir, project_root};
+use uwdepth_testkit::{csv_record, examples_dir, median, project_root};
 
 /// The script's camera: f = 700 px, principal point at the centre of 968x608.
 const F: f64 = 700.0;
@@ -19,14 +19,10 @@ const YAW_DEG: f64 = 2.0;
 const T: [f64; 3] = [0.08, 0.02, 0.05];
 /// A match is correct within this many pixels (640x480) of the GT position.
 const TOL_PX: f64 = 1.0;
-/// Ours may be this many percentage points below OpenCV's; medians over 10 seeds (see `middlebury.rs`).
+/// Ours may be this many percentage points from OpenCV's; medians over 10 seeds and 10 match orders (see
+/// `middlebury.rs`).
 const POINTS_TOL: f64 = 1.0;
 const SEEDS: u64 = 10;
-
-fn median(v: &mut [f64]) -> f64 {
-    v.sort_by(f64::total_cmp);
-    v[v.len() / 2]
-}
 
 /// Where a 640x480 keypoint of the source lands in the second view, if its depth is known.
 fn expected(x: f64, y: f64, depth: &uwdepth_core::DepthMap) -> Option<(f64, f64)> {
@@ -46,7 +42,7 @@ fn expected(x: f64, y: f64, depth: &uwdepth_core::DepthMap) -> Option<(f64, f64)
 
 #[test]
 fn precision_and_recall_on_rendered_second_views_match_opencv() {
-    let golden = std::fs::read_to_string(project_root().join("testdata/warped/opencv.csv")).unwrap();
+    let golden = project_root().join("testdata/warped/opencv.csv");
     for stem in ["0000", "0002"] {
         let source =
             FrameFeatures::detect(&read_rgb(&examples_dir().join(format!("rgb/{stem}.tiff"))).unwrap()).unwrap();
@@ -77,14 +73,8 @@ fn precision_and_recall_on_rendered_second_views_match_opencv() {
                 recalls.push(inl_correct as f64 / n_correct as f64);
             }
             let (precision, recall) = (median(&mut precisions), median(&mut recalls));
-            let cv: Vec<f64> = golden
-                .lines()
-                .find(|l| l.starts_with(&format!("{stem},{name}")))
-                .unwrap()
-                .split(',')
-                .skip(6)
-                .map(|v| v.parse().unwrap())
-                .collect();
+            let record = csv_record(&golden, &[stem, name]);
+            let cv = [record["precision_median"], record["recall_median"]];
             eprintln!(
                 "{stem} {name}: {} matches with GT, {n_correct} correct; precision {:.1} % (OpenCV {:.1} %), recall {:.1} % (OpenCV {:.1} %)",
                 gt.iter().filter(|g| g.is_some()).count(),
@@ -93,10 +83,8 @@ fn precision_and_recall_on_rendered_second_views_match_opencv() {
                 100.0 * recall,
                 100.0 * cv[1]
             );
-            // Not worse than OpenCV by more than a point. Better is allowed: OpenCV's single LMedS draw on frame 0002
-            // keeps a model with 92.8 % recall, where our median over seeds is 99.4 %.
-            assert!((cv[0] - precision) * 100.0 <= POINTS_TOL, "{stem} {name} precision");
-            assert!((cv[1] - recall) * 100.0 <= POINTS_TOL, "{stem} {name} recall");
+            assert!((precision - cv[0]).abs() * 100.0 <= POINTS_TOL, "{stem} {name} precision");
+            assert!((recall - cv[1]).abs() * 100.0 <= POINTS_TOL, "{stem} {name} recall");
         }
     }
 }
