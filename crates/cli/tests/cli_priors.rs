@@ -52,6 +52,85 @@ fn example_frames_give_the_reference_extractors_priors() {
     assert!(share >= MIN_SAME_ROWS, "{:.2} %", 100.0 * share);
 }
 
+/// The prior files of `dir`, by name.
+fn prior_files(dir: &Path) -> Vec<(String, Vec<u8>)> {
+    let mut files: Vec<(String, Vec<u8>)> = std::fs::read_dir(dir)
+        .unwrap()
+        .map(|e| {
+            let path = e.unwrap().path();
+            (path.file_name().unwrap().to_string_lossy().into_owned(), std::fs::read(&path).unwrap())
+        })
+        .collect();
+    files.sort();
+    files
+}
+
+#[test]
+fn a_folder_with_a_depth_folder_and_a_single_pair_give_the_index_csvs_priors() {
+    let dir = scratch("priors-inputs");
+    let examples = examples_dir();
+    let from_index = dir.join("index");
+    let run = uwdepth(&["priors", "--dataset", s(&examples.join("dataset.csv")), "--out", s(&from_index)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+
+    // The example index lists rgb/*.tiff in name order with depth/<stem>_depth.tif: one folder, one sequence.
+    let from_folder = dir.join("folder");
+    let run = uwdepth(&[
+        "priors",
+        "--images",
+        s(&examples.join("rgb")),
+        "--depth-dir",
+        s(&examples.join("depth")),
+        "--out",
+        s(&from_folder),
+    ]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("12 prior file(s) written, 0 frame(s) skipped"));
+    let index_files = prior_files(&from_index);
+    assert_eq!(index_files.len(), 12);
+    assert!(prior_files(&from_folder) == index_files, "--images --depth-dir wrote other files than --dataset");
+
+    // A pair: only the second frame's file, matched with the first, as the sequence run wrote it.
+    let from_pair = dir.join("pair");
+    let run = uwdepth(&[
+        "priors",
+        "--pair",
+        s(&examples.join("rgb/0004.tiff")),
+        s(&examples.join("rgb/0005.tiff")),
+        "--depth",
+        s(&examples.join("depth/0005_depth.tif")),
+        "--out",
+        s(&from_pair),
+    ]);
+    let stdout = String::from_utf8_lossy(&run.stdout);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    assert!(stdout.contains("0005: ") && stdout.contains("matches are inliers"), "{stdout}");
+    let pair_files = prior_files(&from_pair);
+    assert_eq!(pair_files.len(), 1);
+    assert!(pair_files[0] == index_files[5], "the pair's 0005_features.csv differs from the sequence's");
+
+    // --images alone says what it needs; a depth folder without a frame's depth skips that frame.
+    let alone = uwdepth(&["priors", "--images", s(&examples.join("rgb")), "--out", s(&dir.join("alone"))]);
+    assert!(!alone.status.success());
+    assert!(String::from_utf8_lossy(&alone.stderr).contains("--depth-dir DIR"));
+    let partial = dir.join("partial-depth");
+    std::fs::create_dir_all(&partial).unwrap();
+    std::fs::copy(examples.join("depth/0000_depth.tif"), partial.join("0000_depth.tif")).unwrap();
+    let run = uwdepth(&[
+        "priors",
+        "--images",
+        s(&examples.join("rgb")),
+        "--depth-dir",
+        s(&partial),
+        "--out",
+        s(&dir.join("partial")),
+    ]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("0001: skipped: no ground-truth depth to read the priors from: no depth map 0001.tif"));
+    assert!(String::from_utf8_lossy(&run.stdout).contains("1 prior file(s) written, 11 frame(s) skipped"));
+}
+
 fn write_frame(dir: &Path, name: &str, rgb: &RgbImage, depth: &Path) -> String {
     let path = dir.join(format!("imgs/{name}.png"));
     std::fs::create_dir_all(path.parent().unwrap()).unwrap();

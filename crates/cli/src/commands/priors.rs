@@ -34,6 +34,23 @@ pub struct Args {
     dataset: DatasetArgs,
     #[command(flatten)]
     no_gt: NoGroundTruthArgs,
+    /// With --images: the folder of the frames' ground-truth depth maps. The depth of `<stem>.<ext>` is the file
+    /// `<stem>.{tif,tiff,png,npy}`, `<stem>_SeaErra_abs_depth.tif` (FLSea), `<stem>_depth.{tif,tiff,png,npy}`, or
+    /// else the one file named `<stem>_*`. Depth is read from it as from an index CSV's depth column.
+    #[arg(long, value_name = "DIR", requires = "images", conflicts_with_all = ["poses", "intrinsics"])]
+    depth_dir: Option<PathBuf>,
+    /// One consecutive pair PREV CUR: the priors of CUR, matched with PREV, depth read from --depth.
+    #[arg(
+        long,
+        num_args = 2,
+        value_names = ["PREV", "CUR"],
+        requires = "depth",
+        conflicts_with_all = ["dataset", "flsea", "images", "stereo"]
+    )]
+    pair: Option<Vec<PathBuf>>,
+    /// With --pair: the ground-truth depth map of CUR.
+    #[arg(long, value_name = "FILE", requires = "pair")]
+    depth: Option<PathBuf>,
     /// Folder for `<stem>_features.csv` (default: `features/` beside each image folder, as FLSea's loader reads).
     #[arg(long)]
     out: Option<PathBuf>,
@@ -100,28 +117,33 @@ pub fn run(args: &Args) -> Result<()> {
         let out = args.out.as_deref().context("--stereo needs --out DIR")?;
         return run_stereo(&args.no_gt, pair, out, args.overwrite);
     }
-    if let Some(dir) = &args.no_gt.images {
-        let out = args.out.as_deref().context("--images needs --out DIR")?;
+    if let Some(dir) = &args.no_gt.images
+        && args.depth_dir.is_none()
+    {
+        if args.no_gt.poses.is_none() || args.no_gt.intrinsics.is_none() {
+            bail!(
+                "--images needs --depth-dir DIR (depth read from ground truth) or --poses FILE and --intrinsics FILE \
+                 (depth by triangulation)"
+            );
+        }
+        let out = args.out.as_deref().context("--images with --poses needs --out DIR")?;
         return run_poses(&args.no_gt, dir, out, args.overwrite, &options);
     }
-    let index = args.dataset.load_unchecked()?;
-    if index.samples.is_empty() {
-        bail!("{} lists no frames", args.dataset.describe());
-    }
-    let targets: Vec<PathBuf> = index.samples.iter().map(|s| output_path(&s.rgb, args.out.as_deref())).collect();
+    let frames = ground_truth_frames(args)?;
+    let targets: Vec<Option<PathBuf>> =
+        frames.iter().map(|f| f.write.then(|| output_path(&f.rgb, args.out.as_deref()))).collect();
     if !args.overwrite
-        && let Some(existing) = targets.iter().find(|p| p.exists())
+        && let Some(existing) = targets.iter().flatten().find(|p| p.exists())
     {
         bail!("{} exists (and maybe more): pass --overwrite to replace prior files, or --out DIR", existing.display());
     }
     let start = Instant::now();
-    let bar = progress::bar(index.samples.len(), "priors");
+    let bar = progress::bar(frames.len(), "priors");
     let mut previous: Option<(PathBuf, FrameFeatures)> = None;
     let (mut written, mut fallbacks, mut skipped, mut points_total) = (0usize, 0usize, 0usize, 0usize);
-    for (sample, target) in index.samples.iter().zip(&targets) {
+    for (sample, target) in frames.iter().zip(&targets) {
         bar.inc(1);
-        let stem = sample.stem();
-        let sequence = sample.rgb.parent().map(Path::to_path_buf).unwrap_or_default();
+        let stem = sample.rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
         let frame =
             match read_rgb(&sample.rgb).map_err(anyhow::Error::from).and_then(|rgb| Ok(FrameFeatures::detect(&rgb)?)) {
                 Ok(f) => f,
@@ -132,13 +154,19 @@ pub fn run(args: &Args) -> Result<()> {
                     continue;
                 }
             };
-        let prev = previous.as_ref().filter(|(seq, _)| *seq == sequence).map(|(_, f)| f);
+        let prev = previous.as_ref().filter(|(seq, _)| *seq == sample.sequence).map(|(_, f)| f);
         let chosen = select_points(&frame, prev, &options);
-        previous = Some((sequence, frame));
-        let Some(depth_path) = &sample.depth else {
-            progress::warn(&bar, &format!("{stem}: skipped: no ground-truth depth to read the priors from"));
-            skipped += 1;
+        previous = Some((sample.sequence.clone(), frame));
+        let Some(target) = target else {
             continue;
+        };
+        let depth_path = match &sample.depth {
+            Ok(path) => path,
+            Err(why) => {
+                progress::warn(&bar, &format!("{stem}: skipped: no ground-truth depth to read the priors from: {why}"));
+                skipped += 1;
+                continue;
+            }
         };
         let grid = match read_depth(depth_path).map_err(anyhow::Error::from).and_then(|d| Ok(GroundTruthGrid::new(&d)?))
         {
@@ -178,6 +206,105 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
+/// One frame of the ground-truth mode.
+struct GroundTruthFrame {
+    /// The image.
+    rgb: PathBuf,
+    /// Its ground-truth depth map, or why it has none (the frame is then skipped with that warning).
+    depth: Result<PathBuf, String>,
+    /// Frames match with the previous frame only within one sequence.
+    sequence: PathBuf,
+    /// Whether its prior file is written (`--pair`'s first frame is only matched against).
+    write: bool,
+}
+
+/// The frames of `--pair`, `--images` with `--depth-dir`, or the index CSV / FLSea root.
+fn ground_truth_frames(args: &Args) -> Result<Vec<GroundTruthFrame>> {
+    if let (Some(pair), Some(depth)) = (&args.pair, &args.depth) {
+        let sequence = PathBuf::from("--pair");
+        return Ok(vec![
+            GroundTruthFrame {
+                rgb: pair[0].clone(),
+                depth: Err("the first frame of --pair".into()),
+                sequence: sequence.clone(),
+                write: false,
+            },
+            GroundTruthFrame { rgb: pair[1].clone(), depth: Ok(depth.clone()), sequence, write: true },
+        ]);
+    }
+    if let (Some(images), Some(depth_dir)) = (&args.no_gt.images, &args.depth_dir) {
+        let files = image_files(images)?;
+        if files.is_empty() {
+            bail!("{} holds no images (.tif, .tiff, .png, .jpg)", images.display());
+        }
+        let depths = depth_files(depth_dir)?;
+        return Ok(files
+            .into_iter()
+            .map(|rgb| {
+                let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+                let depth = depth_for(&stem, &depths).map_err(|e| format!("{e} in {}", depth_dir.display()));
+                GroundTruthFrame { depth, rgb, sequence: images.clone(), write: true }
+            })
+            .collect());
+    }
+    let index = args.dataset.load_unchecked()?;
+    if index.samples.is_empty() {
+        bail!("{} lists no frames", args.dataset.describe());
+    }
+    Ok(index
+        .samples
+        .into_iter()
+        .map(|s| GroundTruthFrame {
+            sequence: s.rgb.parent().map(Path::to_path_buf).unwrap_or_default(),
+            rgb: s.rgb,
+            depth: s.depth.ok_or_else(|| "the index gives it no ground-truth depth map".to_string()),
+            write: true,
+        })
+        .collect())
+}
+
+/// Extensions of depth maps that `read_depth` reads.
+const DEPTH_EXTENSIONS: [&str; 4] = ["tif", "tiff", "png", "npy"];
+
+/// The depth maps of a folder, sorted by name.
+fn depth_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    files_with_extensions(dir, &DEPTH_EXTENSIONS).with_context(|| format!("reading the depth folder {}", dir.display()))
+}
+
+/// The files of a folder whose extension (any case) is one of `extensions`, sorted by name.
+fn files_with_extensions(dir: &Path, extensions: &[&str]) -> std::io::Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+            extensions.contains(&ext.as_str())
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// The depth map of the image `stem` among `depths` (the rule of `--depth-dir`), or why there is none.
+fn depth_for(stem: &str, depths: &[PathBuf]) -> Result<PathBuf, String> {
+    let name_of = |p: &PathBuf| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let find = |name: String| depths.iter().find(|p| name_of(p) == name).cloned();
+    let exact = DEPTH_EXTENSIONS.iter().find_map(|ext| find(format!("{stem}.{ext}")));
+    let flsea = || find(format!("{stem}{}", uwdepth_data::flsea::DEPTH_SUFFIX));
+    let suffixed = || DEPTH_EXTENSIONS.iter().find_map(|ext| find(format!("{stem}_depth.{ext}")));
+    let prefixed = || {
+        let prefix = format!("{stem}_");
+        let candidates: Vec<&PathBuf> = depths.iter().filter(|p| name_of(p).starts_with(&prefix)).collect();
+        match candidates.as_slice() {
+            [only] => Ok((*only).clone()),
+            [] => Err(format!("no depth map {stem}.tif, {stem}_depth.tif, {stem}_*.tif (or .tiff, .png, .npy)")),
+            [a, b, ..] => {
+                Err(format!("{} depth maps named {stem}_* ({}, {}, ...)", candidates.len(), name_of(a), name_of(b)))
+            }
+        }
+    };
+    exact.or_else(flsea).or_else(suffixed).map_or_else(prefixed, Ok)
+}
+
 /// Priors without ground truth: `--stereo` or `--images` with `--poses`.
 #[derive(clap::Args, Debug)]
 pub struct NoGroundTruthArgs {
@@ -197,9 +324,10 @@ pub struct NoGroundTruthArgs {
     /// Largest row difference of a stereo match (pixels).
     #[arg(long, default_value_t = 1.0, requires = "stereo")]
     pub max_row_diff: f64,
-    /// A folder of consecutive frames of one camera (sorted by name): depth by triangulation with the previous
-    /// frame. Needs --poses and --intrinsics.
-    #[arg(long, conflicts_with_all = ["dataset", "flsea"], requires_all = ["poses", "intrinsics"])]
+    /// A folder of consecutive frames of one camera (sorted by name). With --depth-dir, depth is read from the
+    /// ground truth as for --dataset; with --poses and --intrinsics, it comes from triangulation with the
+    /// previous frame.
+    #[arg(long, value_name = "DIR", conflicts_with_all = ["dataset", "flsea"])]
     pub images: Option<PathBuf>,
     /// Camera-to-world poses, one line per frame in the images' order: TUM format `timestamp tx ty tz qx qy qz qw`
     /// (metres; camera x right, y down, z forward), as `uwdepth synth` writes them.
@@ -220,18 +348,12 @@ pub struct NoGroundTruthArgs {
     pub min_parallax_deg: f64,
 }
 
+/// Extensions of the images `read_rgb` reads.
+const IMAGE_EXTENSIONS: [&str; 5] = ["tif", "tiff", "png", "jpg", "jpeg"];
+
 /// Image files of a folder, sorted by name.
 fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("reading {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
-            matches!(ext.as_str(), "tif" | "tiff" | "png" | "jpg" | "jpeg")
-        })
-        .collect();
-    files.sort();
-    Ok(files)
+    files_with_extensions(dir, &IMAGE_EXTENSIONS).with_context(|| format!("reading {}", dir.display()))
 }
 
 /// Detects the 4x4-grid SIFT keypoints (1000 per frame) of an image at its own resolution.
@@ -388,4 +510,28 @@ pub fn run_poses(
     bar.finish_and_clear();
     println!("{written} prior file(s) in {}, {total} priors", out.display());
     Ok(())
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    fn paths(names: &[&str]) -> Vec<PathBuf> {
+        names.iter().map(|n| PathBuf::from("d").join(n)).collect()
+    }
+
+    #[test]
+    fn depth_maps_are_found_by_the_documented_names_in_order() {
+        let depths = paths(&["7.png", "7_depth.tif", "8_SeaErra_abs_depth.tif", "8_depth.tif", "9_depth.npy"]);
+        assert_eq!(depth_for("7", &depths).unwrap(), PathBuf::from("d/7.png"));
+        assert_eq!(depth_for("8", &depths).unwrap(), PathBuf::from("d/8_SeaErra_abs_depth.tif"));
+        assert_eq!(depth_for("9", &depths).unwrap(), PathBuf::from("d/9_depth.npy"));
+        let other = paths(&["3_gt.tif", "4_a.tif", "4_b.tif"]);
+        assert_eq!(depth_for("3", &other).unwrap(), PathBuf::from("d/3_gt.tif"));
+        assert!(depth_for("4", &other).unwrap_err().contains("2 depth maps named 4_*"));
+        assert!(depth_for("5", &other).unwrap_err().contains("no depth map 5.tif"));
+        // "1" is not a prefix of "10_depth.tif".
+        assert!(depth_for("1", &paths(&["10_depth.tif"])).is_err());
+    }
 }
