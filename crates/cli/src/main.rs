@@ -3,6 +3,7 @@
 
 mod commands;
 mod compute;
+mod cpu;
 mod input;
 mod progress;
 
@@ -60,6 +61,7 @@ fn exit_quietly_on_broken_pipe() {
 }
 
 fn main() -> std::process::ExitCode {
+    cpu::exit_if_unsupported();
     exit_quietly_on_broken_pipe();
     let cli = Cli::parse();
     let result = match cli.command {

@@ -275,3 +275,32 @@ fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
         String::from_utf8_lossy(&bad.stderr)
     );
 }
+
+/// The x86-64-v3 build (`.cargo/config.toml`, chosen for the detector's speed) on a CPU without AVX: run under
+/// user-mode QEMU emulating a Westmere (2010), it must stop with the error naming the missing features, not die
+/// of an illegal instruction. `.ci/run` installs qemu-user; without it the check is reported as not run.
+#[cfg(all(target_arch = "x86_64", target_os = "linux", target_feature = "avx2"))]
+#[test]
+fn a_cpu_without_avx2_gets_a_clear_error_not_an_illegal_instruction() {
+    let Ok(run) = std::process::Command::new("qemu-x86_64")
+        .args(["-cpu", "Westmere", env!("CARGO_BIN_EXE_uwdepth"), "--version"])
+        .output()
+    else {
+        eprintln!("qemu-x86_64 not installed: the CPU check was not run (apt-get install qemu-user)");
+        return;
+    };
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert_eq!(run.status.code(), Some(1), "{stderr}");
+    assert!(
+        stderr.contains("built for x86-64-v3 CPUs")
+            && stderr.contains("lacks avx, avx2, fma, bmi1, bmi2, f16c, lzcnt, movbe."),
+        "{stderr}"
+    );
+    assert!(stderr.contains("RUSTFLAGS=\"-C target-cpu=x86-64\""), "{stderr}");
+    // The same binary on an emulated Haswell (2013) runs.
+    let haswell = std::process::Command::new("qemu-x86_64")
+        .args(["-cpu", "Haswell", env!("CARGO_BIN_EXE_uwdepth"), "--version"])
+        .output()
+        .unwrap();
+    assert!(haswell.status.success(), "{}", String::from_utf8_lossy(&haswell.stderr));
+}

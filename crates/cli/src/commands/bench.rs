@@ -104,6 +104,11 @@ enum What {
 }
 
 pub fn run(args: &Args) -> Result<()> {
+    println!(
+        "build: {}, {} profile",
+        crate::cpu::build_target(),
+        if cfg!(debug_assertions) { "debug" } else { "release" }
+    );
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
         What::Model { weights, compute, iters, batch_size, unfolded } => {
