@@ -66,8 +66,9 @@ fn a_synthetic_sequence_is_read_by_the_index_and_flsea_loaders() {
 #[test]
 fn bad_arguments_are_clear_errors() {
     let dir = scratch("synth-bad");
-    let cases: [(&[&str], &str); 5] = [
+    let cases: [(&[&str], &str); 6] = [
         (&["--frames", "0"], "frame count"),
+        (&["--prior-source", "sift", "--prior-noise", "0.02"], "--prior-noise applies to --prior-source random"),
         (&["--water", "muddy"], "jerlov-i, jerlov-iii"),
         (&["--size", "1x1"], "2..16384"),
         (&["--max-range", "0.01"], "max range"),
@@ -82,6 +83,33 @@ fn bad_arguments_are_clear_errors() {
         assert!(!out.status.success(), "{extra:?} should fail");
         assert!(stderr.contains(message), "{extra:?}: {stderr}");
         assert!(!stderr.contains("panicked"), "{stderr}");
+    }
+}
+
+#[test]
+fn sift_priors_come_from_the_reference_extractor_on_the_rendered_frames() {
+    let dir = scratch("synth-sift");
+    let seq = dir.join("seq");
+    let out = uwdepth(&["synth", "--frames", "3", "--seed", "3", "--prior-source", "sift", "--out", s(&seq)]);
+    let stdout = String::from_utf8_lossy(&out.stdout);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(stdout.contains("frame_000000: ") && stdout.contains("standalone keypoints: first frame"), "{stdout}");
+    assert!(stdout.contains("frame_000001: ") && stdout.contains("matches are inliers"), "{stdout}");
+    assert!(stdout.contains("3 prior file(s) written, 0 frame(s) skipped"), "{stdout}");
+    // The index names the extracted files, and every prior carries the rendered depth at its position.
+    let index = read_index_csv(&seq.join("dataset.csv")).unwrap();
+    assert_eq!(index.samples.len(), 3);
+    for files in &index.samples {
+        let csv = files.features.as_ref().unwrap();
+        let priors = uwdepth_core::io::prior_csv::read_sparse_priors(csv).unwrap().points;
+        assert!(priors.len() > 200, "{}: {} priors", csv.display(), priors.len());
+        let depth = uwdepth_core::io::depth::read_depth(files.depth.as_ref().unwrap()).unwrap();
+        let grid = uwdepth_sparse::lookup::GroundTruthGrid::new(&depth).unwrap();
+        for p in &priors {
+            // The grid position is the 640x480 keypoint position halved (spec §6).
+            let xy = ((p.col * 2.0) as f32, (p.row * 2.0) as f32);
+            assert_eq!(grid.priors(&[xy])[0].depth_m, p.depth_m, "{}: a prior off the rendered depth", csv.display());
+        }
     }
 }
 

@@ -130,11 +130,21 @@ pub fn run(args: &Args) -> Result<()> {
         return run_poses(&args.no_gt, dir, out, args.overwrite, &options);
     }
     let frames = ground_truth_frames(args)?;
-    let targets: Vec<Option<PathBuf>> =
-        frames.iter().map(|f| f.write.then(|| output_path(&f.rgb, args.out.as_deref()))).collect();
-    if !args.overwrite
-        && let Some(existing) = targets.iter().flatten().find(|p| p.exists())
-    {
+    run_ground_truth(&frames, args.out.as_deref(), args.overwrite, &options)?;
+    Ok(())
+}
+
+/// The reference extractor over `frames`: priors of every frame to write, depth from its ground truth, into
+/// `out` (or `features/` beside each image folder). Prints a line per frame and a summary; returns the number of
+/// files written.
+pub fn run_ground_truth(
+    frames: &[GroundTruthFrame],
+    out: Option<&Path>,
+    overwrite: bool,
+    options: &SelectOptions,
+) -> Result<usize> {
+    let targets: Vec<Option<PathBuf>> = frames.iter().map(|f| f.write.then(|| output_path(&f.rgb, out))).collect();
+    if !overwrite && let Some(existing) = targets.iter().flatten().find(|p| p.exists()) {
         bail!("{} exists (and maybe more): pass --overwrite to replace prior files, or --out DIR", existing.display());
     }
     let start = Instant::now();
@@ -155,7 +165,7 @@ pub fn run(args: &Args) -> Result<()> {
                 }
             };
         let prev = previous.as_ref().filter(|(seq, _)| *seq == sample.sequence).map(|(_, f)| f);
-        let chosen = select_points(&frame, prev, &options);
+        let chosen = select_points(&frame, prev, options);
         previous = Some((sample.sequence.clone(), frame));
         let Some(target) = target else {
             continue;
@@ -203,11 +213,11 @@ pub fn run(args: &Args) -> Result<()> {
         if written > 0 { points_total as f64 / written as f64 } else { 0.0 },
         start.elapsed().as_secs_f64()
     );
-    Ok(())
+    Ok(written)
 }
 
 /// One frame of the ground-truth mode.
-struct GroundTruthFrame {
+pub struct GroundTruthFrame {
     /// The image.
     rgb: PathBuf,
     /// Its ground-truth depth map, or why it has none (the frame is then skipped with that warning).
@@ -233,19 +243,7 @@ fn ground_truth_frames(args: &Args) -> Result<Vec<GroundTruthFrame>> {
         ]);
     }
     if let (Some(images), Some(depth_dir)) = (&args.no_gt.images, &args.depth_dir) {
-        let files = image_files(images)?;
-        if files.is_empty() {
-            bail!("{} holds no images (.tif, .tiff, .png, .jpg)", images.display());
-        }
-        let depths = depth_files(depth_dir)?;
-        return Ok(files
-            .into_iter()
-            .map(|rgb| {
-                let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-                let depth = depth_for(&stem, &depths).map_err(|e| format!("{e} in {}", depth_dir.display()));
-                GroundTruthFrame { depth, rgb, sequence: images.clone(), write: true }
-            })
-            .collect());
+        return folder_frames(images, depth_dir);
     }
     let index = args.dataset.load_unchecked()?;
     if index.samples.is_empty() {
@@ -259,6 +257,23 @@ fn ground_truth_frames(args: &Args) -> Result<Vec<GroundTruthFrame>> {
             rgb: s.rgb,
             depth: s.depth.ok_or_else(|| "the index gives it no ground-truth depth map".to_string()),
             write: true,
+        })
+        .collect())
+}
+
+/// The frames of an image folder (one sequence, in name order) with their depth maps from `depth_dir`.
+pub fn folder_frames(images: &Path, depth_dir: &Path) -> Result<Vec<GroundTruthFrame>> {
+    let files = image_files(images)?;
+    if files.is_empty() {
+        bail!("{} holds no images (.tif, .tiff, .png, .jpg)", images.display());
+    }
+    let depths = depth_files(depth_dir)?;
+    Ok(files
+        .into_iter()
+        .map(|rgb| {
+            let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+            let depth = depth_for(&stem, &depths).map_err(|e| format!("{e} in {}", depth_dir.display()));
+            GroundTruthFrame { depth, rgb, sequence: images.to_path_buf(), write: true }
         })
         .collect())
 }

@@ -6,16 +6,19 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
 use uwdepth_core::RgbImage;
+use uwdepth_core::io::atomic::write_bytes_atomic;
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::rgb::{read_rgb, write_rgb_png};
 use uwdepth_core::validity::is_valid_depth;
+use uwdepth_sparse::SelectOptions;
 use uwdepth_synth::render::{Caustics, Lights};
 use uwdepth_synth::scene::{DEFAULT_GRID_SPACING_M, DEFAULT_WATER_DEPTH_M};
-use uwdepth_synth::sequence::{Compression, DEPTH_SUFFIX, frame_stem};
+use uwdepth_synth::sequence::{Compression, DEPTH_SUFFIX, FEATURES_SUFFIX, frame_stem};
 use uwdepth_synth::trajectory::{DEFAULT_RATE_HZ, DEFAULT_SPEED_MPS};
 use uwdepth_synth::{Intrinsics, Motion, RenderConfig, SceneConfig, SceneKind, SequenceConfig, Water, write_sequence};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
+use crate::commands::priors;
 use crate::progress;
 
 /// The water type when `--water` is not given.
@@ -61,9 +64,14 @@ pub struct Args {
     /// Height-field vertex spacing (m).
     #[arg(long, default_value_t = DEFAULT_GRID_SPACING_M)]
     grid_spacing: f64,
-    /// Sparse priors per frame sampled from the rendered depth (0: no prior files).
+    /// Sparse priors per frame sampled from the rendered depth (0: no prior files; with --prior-source random).
     #[arg(long, default_value_t = 400)]
     priors: usize,
+    /// Where the priors come from: random pixels of the rendered depth (--priors per frame), or sift: the
+    /// reference extractor run on the rendered frames (`uwdepth priors`: SIFT grid, matching with the previous
+    /// frame, LMedS inliers, depth read from the rendered depth), so the points sit where real priors would.
+    #[arg(long, value_enum, default_value_t = PriorSourceArg::Random)]
+    prior_source: PriorSourceArg,
     /// Relative (log-normal) noise of the prior depths, e.g. 0.02 for 2 %.
     #[arg(long, default_value_t = 0.0)]
     prior_noise: f64,
@@ -114,6 +122,15 @@ pub enum CompressionArg {
     None,
 }
 
+/// `--prior-source` values.
+#[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum PriorSourceArg {
+    /// Pixels of the rendered depth drawn at random (seeded).
+    Random,
+    /// The reference extractor on the rendered frames.
+    Sift,
+}
+
 /// `--motion` values.
 #[derive(ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
 pub enum MotionArg {
@@ -142,6 +159,9 @@ pub fn run(args: &Args) -> Result<()> {
     let water_name = args.water.clone().unwrap_or_else(|| DEFAULT_WATER.into());
     if !(0.0..=1.0).contains(&args.prior_noise) {
         bail!("--prior-noise {} is outside 0..=1", args.prior_noise);
+    }
+    if args.prior_source == PriorSourceArg::Sift && args.prior_noise > 0.0 {
+        bail!("--prior-noise applies to --prior-source random; the extractor reads the exact rendered depth");
     }
     if let Some(g) = args.exposure
         && !(g.is_finite() && g > 0.0)
@@ -174,7 +194,7 @@ pub fn run(args: &Args) -> Result<()> {
         rate_hz: args.rate,
         intrinsics: Intrinsics::from_hfov(args.size.0, args.size.1, args.hfov)?,
         render,
-        priors_per_frame: args.priors,
+        priors_per_frame: if args.prior_source == PriorSourceArg::Random { args.priors } else { 0 },
         prior_noise: args.prior_noise,
         exposure: args.exposure,
         seed: args.seed,
@@ -219,7 +239,31 @@ pub fn run(args: &Args) -> Result<()> {
         100.0 * summary.mean_valid_fraction,
         summary.exposure
     );
+    if args.prior_source == PriorSourceArg::Sift {
+        add_extracted_priors(&args.out, &summary.index)?;
+    }
     println!("index: {}", summary.index.display());
+    Ok(())
+}
+
+/// `--prior-source sift`: the reference extractor over the written frames into `features/`, and the index's
+/// features column filled in for every frame that got a file.
+fn add_extracted_priors(out: &Path, index: &Path) -> Result<()> {
+    let frames = priors::folder_frames(&out.join("imgs"), &out.join("depth"))?;
+    priors::run_ground_truth(&frames, Some(&out.join("features")), true, &SelectOptions::default())?;
+    let text = std::fs::read_to_string(index).with_context(|| format!("reading {}", index.display()))?;
+    let mut rewritten = String::with_capacity(text.len() * 2);
+    for line in text.lines() {
+        let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
+        let stem = Path::new(&fields[0]).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let features = format!("features/{stem}{FEATURES_SUFFIX}");
+        if fields.len() == 3 && out.join(&features).exists() {
+            fields[2] = features;
+        }
+        rewritten += &fields.join(",");
+        rewritten.push('\n');
+    }
+    write_bytes_atomic(index, rewritten.as_bytes())?;
     Ok(())
 }
 
