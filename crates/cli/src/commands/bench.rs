@@ -306,26 +306,31 @@ fn bench_synth(scene: &str, frames: usize, iters: usize) -> Result<()> {
     let (_, first) = render_radiance(&scene_built, &shot(0), &config.render)?;
     let gain = auto_exposure(&first);
     let (mut cast, mut camera, mut write) = (Vec::new(), Vec::new(), Vec::new());
-    for k in 0..=iters {
-        let frame = k * (frames - 1) / iters;
-        let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
-        let t = Instant::now();
-        let (depth, radiance) = render_radiance(&scene_built, &shot(frame), &config.render)?;
-        let cast_ms = ms(t);
-        let t = Instant::now();
-        let rgb = expose(&radiance, &Shot { exposure: gain, ..shot(frame) }, &config.render)?;
-        let camera_ms = ms(t);
-        let t = Instant::now();
-        write_depth_tiff(&dir.join("depth.tif"), &depth, TiffCompression::Deflate)?;
-        write_rgb_tiff(&dir.join("rgb.tiff"), &rgb, TiffCompression::Deflate)?;
-        let write_ms = ms(t);
-        if k > 0 {
-            cast.push(cast_ms);
-            camera.push(camera_ms);
-            write.push(write_ms);
+    // The scratch folder goes whether the timing loop succeeds or not.
+    let timed = (|| -> Result<()> {
+        for k in 0..=iters {
+            let frame = k * (frames - 1) / iters;
+            let ms = |t: Instant| t.elapsed().as_secs_f64() * 1e3;
+            let t = Instant::now();
+            let (depth, radiance) = render_radiance(&scene_built, &shot(frame), &config.render)?;
+            let cast_ms = ms(t);
+            let t = Instant::now();
+            let rgb = expose(&radiance, &Shot { exposure: gain, ..shot(frame) }, &config.render)?;
+            let camera_ms = ms(t);
+            let t = Instant::now();
+            write_depth_tiff(&dir.join("depth.tif"), &depth, TiffCompression::Deflate)?;
+            write_rgb_tiff(&dir.join("rgb.tiff"), &rgb, TiffCompression::Deflate)?;
+            let write_ms = ms(t);
+            if k > 0 {
+                cast.push(cast_ms);
+                camera.push(camera_ms);
+                write.push(write_ms);
+            }
         }
-    }
+        Ok(())
+    })();
     let _ = std::fs::remove_dir_all(&dir);
+    timed?;
     let median = |mut v: Vec<f64>| {
         v.sort_by(f64::total_cmp);
         v[v.len() / 2]
