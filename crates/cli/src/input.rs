@@ -1,6 +1,6 @@
-//! Dataset selection shared by subcommands: an index CSV or an FLSea root.
+//! Input selection shared by subcommands: an index CSV or an FLSea root, and folders of files.
 
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
 use clap::{Args, ValueEnum};
@@ -73,4 +73,31 @@ impl DatasetArgs {
             _ => String::new(),
         }
     }
+}
+
+/// Extensions of the images `read_rgb` reads.
+pub const IMAGE_EXTENSIONS: [&str; 5] = ["tif", "tiff", "png", "jpg", "jpeg"];
+
+/// Image files of a folder, sorted by name.
+pub fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
+    files_with_extensions(dir, &IMAGE_EXTENSIONS)
+}
+
+/// The files of a folder whose extension (any case) is one of `extensions`, sorted by name.
+pub fn files_with_extensions(dir: &Path, extensions: &[&str]) -> Result<Vec<PathBuf>> {
+    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+        .with_context(|| format!("listing {}", dir.display()))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .filter(|p| {
+            let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
+            p.is_file() && extensions.contains(&ext.as_str())
+        })
+        .collect();
+    files.sort();
+    Ok(files)
+}
+
+/// The file name of `path` without its extension (empty when it has none).
+pub fn file_stem(path: &Path) -> String {
+    path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default()
 }

@@ -16,6 +16,7 @@ use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
 use crate::compute::{ComputeArgs, load_model};
+use crate::input::{file_stem, image_files};
 use crate::progress;
 
 /// Arguments of `uwdepth infer`.
@@ -168,23 +169,14 @@ fn input_index(args: &Args) -> Result<DatasetIndex> {
 
 /// Image files of a folder, sorted, with `<stem>_features.csv` from `priors_dir` where it exists.
 fn folder_index(dir: &Path, priors_dir: &Path) -> Result<DatasetIndex> {
-    let mut images: Vec<PathBuf> = std::fs::read_dir(dir)
-        .with_context(|| format!("listing {}", dir.display()))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            let ext = p.extension().and_then(|e| e.to_str()).unwrap_or_default().to_ascii_lowercase();
-            p.is_file() && matches!(ext.as_str(), "tif" | "tiff" | "png" | "jpg" | "jpeg")
-        })
-        .collect();
-    images.sort();
+    let images = image_files(dir)?;
     if images.is_empty() {
         bail!("{}: no .tif/.tiff/.png/.jpg images", dir.display());
     }
     let samples = images
         .into_iter()
         .map(|rgb| {
-            let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let csv = priors_dir.join(format!("{stem}_features.csv"));
+            let csv = priors_dir.join(format!("{}_features.csv", file_stem(&rgb)));
             SampleFiles { rgb, depth: None, features: csv.is_file().then_some(csv) }
         })
         .collect();

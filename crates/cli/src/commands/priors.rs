@@ -21,7 +21,7 @@ use uwdepth_sparse::triangulate::{
 use uwdepth_sparse::{Features, FrameFeatures, GrayImage, PointSource, SelectOptions, detect_grid, select_points};
 use uwdepth_synth::{Intrinsics, read_tum_poses};
 
-use crate::input::DatasetArgs;
+use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files};
 use crate::progress;
 
 /// Suffix of the written prior files (the reference's).
@@ -86,8 +86,7 @@ pub enum EpipolarArg {
 
 /// Where the priors of `rgb` go.
 fn output_path(rgb: &Path, out: Option<&Path>) -> PathBuf {
-    let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-    let name = format!("{stem}{FEATURES_SUFFIX}");
+    let name = format!("{}{FEATURES_SUFFIX}", file_stem(rgb));
     match out {
         Some(dir) => dir.join(name),
         None => {
@@ -153,7 +152,7 @@ pub fn run_ground_truth(
     let (mut written, mut fallbacks, mut skipped, mut points_total) = (0usize, 0usize, 0usize, 0usize);
     for (sample, target) in frames.iter().zip(&targets) {
         bar.inc(1);
-        let stem = sample.rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+        let stem = file_stem(&sample.rgb);
         let frame =
             match read_rgb(&sample.rgb).map_err(anyhow::Error::from).and_then(|rgb| Ok(FrameFeatures::detect(&rgb)?)) {
                 Ok(f) => f,
@@ -271,8 +270,7 @@ pub fn folder_frames(images: &Path, depth_dir: &Path) -> Result<Vec<GroundTruthF
     Ok(files
         .into_iter()
         .map(|rgb| {
-            let stem = rgb.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-            let depth = depth_for(&stem, &depths).map_err(|e| format!("{e} in {}", depth_dir.display()));
+            let depth = depth_for(&file_stem(&rgb), &depths).map_err(|e| format!("{e} in {}", depth_dir.display()));
             GroundTruthFrame { depth, rgb, sequence: images.to_path_buf(), write: true }
         })
         .collect())
@@ -283,20 +281,7 @@ const DEPTH_EXTENSIONS: [&str; 4] = ["tif", "tiff", "png", "npy"];
 
 /// The depth maps of a folder, sorted by name.
 fn depth_files(dir: &Path) -> Result<Vec<PathBuf>> {
-    files_with_extensions(dir, &DEPTH_EXTENSIONS).with_context(|| format!("reading the depth folder {}", dir.display()))
-}
-
-/// The files of a folder whose extension (any case) is one of `extensions`, sorted by name.
-fn files_with_extensions(dir: &Path, extensions: &[&str]) -> std::io::Result<Vec<PathBuf>> {
-    let mut files: Vec<PathBuf> = std::fs::read_dir(dir)?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .filter(|p| {
-            let ext = p.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase).unwrap_or_default();
-            extensions.contains(&ext.as_str())
-        })
-        .collect();
-    files.sort();
-    Ok(files)
+    files_with_extensions(dir, &DEPTH_EXTENSIONS).context("reading the depth folder")
 }
 
 /// The depth map of the image `stem` among `depths` (the rule of `--depth-dir`), or why there is none.
@@ -361,14 +346,6 @@ pub struct NoGroundTruthArgs {
     /// Smallest angle between the two viewing rays (degrees).
     #[arg(long, default_value_t = TriangulationFilter::default().min_parallax_deg)]
     pub min_parallax_deg: f64,
-}
-
-/// Extensions of the images `read_rgb` reads.
-const IMAGE_EXTENSIONS: [&str; 5] = ["tif", "tiff", "png", "jpg", "jpeg"];
-
-/// Image files of a folder, sorted by name.
-fn image_files(dir: &Path) -> Result<Vec<PathBuf>> {
-    files_with_extensions(dir, &IMAGE_EXTENSIONS).with_context(|| format!("reading {}", dir.display()))
 }
 
 /// Detects the 4x4-grid SIFT keypoints (1000 per frame) of an image at its own resolution.

@@ -19,6 +19,7 @@ use uwdepth_synth::{Intrinsics, Motion, RenderConfig, SceneConfig, SceneKind, Se
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::priors;
+use crate::input::file_stem;
 use crate::progress;
 
 /// The water type when `--water` is not given.
@@ -255,8 +256,7 @@ fn add_extracted_priors(out: &Path, index: &Path) -> Result<()> {
     let mut rewritten = String::with_capacity(text.len() * 2);
     for line in text.lines() {
         let mut fields: Vec<String> = line.split(',').map(str::to_string).collect();
-        let stem = Path::new(&fields[0]).file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
-        let features = format!("features/{stem}{FEATURES_SUFFIX}");
+        let features = format!("features/{}{FEATURES_SUFFIX}", file_stem(Path::new(&fields[0])));
         if fields.len() == 3 && out.join(&features).exists() {
             fields[2] = features;
         }
