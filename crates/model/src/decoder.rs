@@ -1,5 +1,7 @@
 //! The U-Net decoder with the prior injected at every stage (spec §1.3).
 
+use std::sync::Arc;
+
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::leaky_relu;
@@ -7,6 +9,7 @@ use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor};
 
+use crate::cpu_stage::{CpuStage, is_plain_cpu};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
@@ -42,25 +45,38 @@ pub struct CombinedUpsample {
     conv_a: Conv2d,
     /// `convB`.
     conv_b: Conv2d,
+    /// The same convolutions for the CPU kernels (inference form on the CPU only, see [`crate::cpu_stage`]).
+    #[module(skip)]
+    cpu: Option<Arc<CpuStage>>,
 }
 
 impl CombinedUpsample {
-    fn from_state_dict(sd: &mut StateDict, prefix: &str, c_in: usize, c_out: usize, device: &Device) -> Result<Self> {
-        Ok(Self {
-            conv_a: conv2d_from(sd, &format!("{prefix}.convA"), ConvSpec::new(c_in, c_out, 3, 1), device)?,
-            conv_b: conv2d_from(sd, &format!("{prefix}.convB"), ConvSpec::new(c_out, c_out, 3, 1), device)?,
-        })
+    fn from_state_dict(
+        sd: &mut StateDict,
+        prefix: &str,
+        (c_in, c_out): (usize, usize),
+        cpu_kernels: bool,
+        device: &Device,
+    ) -> Result<Self> {
+        let conv_a = conv2d_from(sd, &format!("{prefix}.convA"), ConvSpec::new(c_in, c_out, 3, 1), device)?;
+        let conv_b = conv2d_from(sd, &format!("{prefix}.convB"), ConvSpec::new(c_out, c_out, 3, 1), device)?;
+        let cpu =
+            if cpu_kernels && is_plain_cpu(device) { Some(Arc::new(CpuStage::new(&conv_a, &conv_b)?)) } else { None };
+        Ok(Self { conv_a, conv_b, cpu })
     }
 
     /// # Shapes
     /// x `[N, Cx, h, w]`, skip `[N, Cs, H, W]`, prior `[N, 2, Hp, Wp]` → `[N, c_out, H, W]`
-    pub fn forward(&self, x: Tensor<4>, skip: Tensor<4>, prior: Tensor<4>) -> Tensor<4> {
+    pub fn forward(&self, x: Tensor<4>, skip: Tensor<4>, prior: Tensor<4>) -> Result<Tensor<4>> {
+        if let Some(cpu) = self.cpu.as_ref().filter(|_| is_plain_cpu(&skip.device())) {
+            return cpu.forward(x, skip, prior, LEAKY_SLOPE as f32);
+        }
         let [_, _, h, w] = skip.dims();
         let x = resize_bilinear_aligned(x, h, w); // [N, Cx, H, W]
         let prior = resize_bilinear_aligned(prior, h, w); // [N, 2, H, W]
         let cat = Tensor::cat(vec![x, skip, prior], 1); // [N, Cx + Cs + 2, H, W]
         let y = leaky_relu(self.conv_a.forward(cat), LEAKY_SLOPE);
-        leaky_relu(self.conv_b.forward(y), LEAKY_SLOPE)
+        Ok(leaky_relu(self.conv_b.forward(y), LEAKY_SLOPE))
     }
 }
 
@@ -71,6 +87,8 @@ pub struct DecoderTrace {
     pub conv1x1: Option<Tensor<4>>,
     /// Outputs of up0..up5.
     pub up: Vec<Tensor<4>>,
+    /// Wall time of each step (`conv1x1`, `up0`..`up5`) in seconds.
+    pub times_s: Vec<(String, f64)>,
 }
 
 /// `Decoder(in_channels=1280, out_channels=46, prior_channels=2)`.
@@ -95,15 +113,17 @@ impl Decoder {
         }
     }
 
-    /// Loads `decoder.*`.
-    pub fn from_state_dict(sd: &mut StateDict, device: &Device) -> Result<Self> {
+    /// Loads `decoder.*`. With `cpu_kernels` (inference form) and a CPU `device`, the stages' filters are also
+    /// prepared for the CPU kernels ([`crate::cpu_stage`]).
+    pub fn from_state_dict(sd: &mut StateDict, cpu_kernels: bool, device: &Device) -> Result<Self> {
         let conv1x1 =
             conv2d_from(sd, "decoder.conv1x1", ConvSpec::new(LAST_CHANNELS, BOTTLENECK_CHANNELS, 1, 1), device)?;
         let up = STAGES
             .iter()
             .enumerate()
             .map(|(i, &(cx, cs, co))| {
-                CombinedUpsample::from_state_dict(sd, &format!("decoder.up{i}"), cx + cs + PRIOR_CHANNELS, co, device)
+                let channels = (cx + cs + PRIOR_CHANNELS, co);
+                CombinedUpsample::from_state_dict(sd, &format!("decoder.up{i}"), channels, cpu_kernels, device)
             })
             .collect::<Result<_>>()?;
         Ok(Self { conv1x1, up })
@@ -113,18 +133,27 @@ impl Decoder {
     /// features of `[N, 3, H, W]`, prior `[N, 2, H/2, W/2]` → `[N, 46, H/2, W/2]`
     ///
     /// The skips are consumed, so each is freed as soon as its stage has used it.
-    pub fn forward(&self, feats: EncoderFeatures, prior: Tensor<4>, mut trace: Option<&mut DecoderTrace>) -> Tensor<4> {
+    pub fn forward(
+        &self,
+        feats: EncoderFeatures,
+        prior: Tensor<4>,
+        mut trace: Option<&mut DecoderTrace>,
+    ) -> Result<Tensor<4>> {
         let [f2, f4, f6, f9, f15, f18, f19] = feats.skips;
+        let mut clock = std::time::Instant::now();
         let mut x = self.conv1x1.forward(f19); // [N, 768, h + 2, w + 2]
         if let Some(t) = trace.as_deref_mut() {
             t.conv1x1 = Some(x.clone());
+            t.times_s.push(("decoder conv1x1".into(), clock.elapsed().as_secs_f64()));
         }
-        for (stage, skip) in self.up.iter().zip([f18, f15, f9, f6, f4, f2]) {
-            x = stage.forward(x, skip, prior.clone());
+        for (i, (stage, skip)) in self.up.iter().zip([f18, f15, f9, f6, f4, f2]).enumerate() {
+            clock = std::time::Instant::now();
+            x = stage.forward(x, skip, prior.clone())?;
             if let Some(t) = trace.as_deref_mut() {
                 t.up.push(x.clone());
+                t.times_s.push((format!("decoder up{i}"), clock.elapsed().as_secs_f64()));
             }
         }
-        x
+        Ok(x)
     }
 }

@@ -12,6 +12,7 @@
 //!
 //! The CPU backend is burn's `flex` (SIMD kernels, rayon threads); GPU backends are features ([`device`]).
 
+pub mod cpu_stage;
 pub mod decoder;
 pub mod device;
 pub mod encoder;

@@ -1,11 +1,16 @@
 //! `UDFNet(n_bins)`: encoder → decoder (+prior) → mini-ViT bins → per-pixel bin mixture (spec §1.1, §1.5).
 
+use std::sync::Arc;
+
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
+use uwdepth_kernels::BinHead;
+
+use crate::cpu_stage::{bin_head, head_forward, is_plain_cpu};
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
@@ -62,6 +67,9 @@ pub struct UdfNetTrace {
     pub bin_centers_m: Tensor<2>,
     /// The outputs.
     pub output: UdfNetOutput,
+    /// Wall time of each part of the pass in seconds, in order (encoder, decoder steps, mViT, head). The CPU
+    /// backend computes eagerly, so these are the parts' compute times there.
+    pub times_s: Vec<(String, f64)>,
 }
 
 /// UDFNet in inference form (BatchNorm folded into the convolutions at load).
@@ -73,6 +81,9 @@ pub struct UdfNet {
     /// `conv_out.0`: 1x1, 48 → n_bins, followed by a softmax over bins.
     conv_out: Conv2d,
     n_bins: usize,
+    /// `conv_out` for the CPU head kernel (inference form on the CPU only, see [`crate::cpu_stage`]).
+    #[module(skip)]
+    cpu_head: Option<Arc<BinHead>>,
 }
 
 impl UdfNet {
@@ -98,11 +109,12 @@ impl UdfNet {
             None => return Err(sd.architecture("no conv_out.0.weight (is this a UDFNet state_dict?)".into())),
         };
         let encoder = Encoder::from_state_dict(&mut sd, fold, device)?;
-        let decoder = Decoder::from_state_dict(&mut sd, device)?;
+        let decoder = Decoder::from_state_dict(&mut sd, fold, device)?;
         let mvit = MiniVit::from_state_dict(&mut sd, n_bins, device)?;
         let conv_out = conv2d_from(&mut sd, "conv_out.0", ConvSpec::new(EMBEDDING_DIM, n_bins, 1, 0), device)?;
         let report = sd.finish()?;
-        Ok((Self { encoder, decoder, mvit, conv_out, n_bins }, report))
+        let cpu_head = if fold && is_plain_cpu(device) { Some(Arc::new(bin_head(&conv_out)?)) } else { None };
+        Ok((Self { encoder, decoder, mvit, conv_out, n_bins, cpu_head }, report))
     }
 
     /// Loads a `.pth` (as `torch.save(model.state_dict())`) or `.safetensors` file.
@@ -186,7 +198,7 @@ impl UdfNet {
     /// rgb `[N, 3, H, W]` in [0, 1], prior `[N, 2, H/2, W/2]` (S1 metres, S2) → depth `[N, 1, H/2, W/2]`
     pub fn forward(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        Ok(self.run(rgb, prior, None, None, 0.0))
+        self.run(rgb, prior, None, None, 0.0)
     }
 
     /// Train-mode forward pass: BatchNorm normalises with the batch statistics, which are returned for
@@ -205,7 +217,7 @@ impl UdfNet {
             return Err(ModelError::Input(format!("dropout probability {dropout_p} is not in [0, 1)")));
         }
         let mut stats = Vec::new();
-        let output = self.run(rgb, prior, None, Some(&mut stats), dropout_p);
+        let output = self.run(rgb, prior, None, Some(&mut stats), dropout_p)?;
         if stats.is_empty() {
             return Err(ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into()));
         }
@@ -221,7 +233,7 @@ impl UdfNet {
     pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
         let mut parts = TraceParts::default();
-        let output = self.run(rgb, prior, Some(&mut parts), None, 0.0);
+        let output = self.run(rgb, prior, Some(&mut parts), None, 0.0)?;
         let missing = || ModelError::Input("tracing recorded no intermediates".into());
         let (bins, bin_centers_m) = parts.bins.ok_or_else(missing)?;
         Ok(UdfNetTrace {
@@ -234,6 +246,7 @@ impl UdfNet {
             range_attention_maps: bins.range_attention_maps,
             bin_centers_m,
             output,
+            times_s: parts.times_s,
         })
     }
 
@@ -245,18 +258,26 @@ impl UdfNet {
         mut trace: Option<&mut TraceParts>,
         stats: Option<&mut Vec<BatchStats>>,
         dropout_p: f64,
-    ) -> UdfNetOutput {
+    ) -> Result<UdfNetOutput> {
+        let mut clock = std::time::Instant::now();
         let encoder = self.encoder.forward(rgb, stats);
         let dec_trace = trace.as_deref_mut().map(|t| {
+            t.times_s.push(("encoder".into(), clock.elapsed().as_secs_f64()));
             t.encoder = Some(encoder.clone());
             &mut t.decoder
         });
-        let decoder_out = self.decoder.forward(encoder, prior.clone(), dec_trace); // [N, 46, h, w]
+        let decoder_out = self.decoder.forward(encoder, prior.clone(), dec_trace)?; // [N, 46, h, w]
         if let Some(t) = trace.as_deref_mut() {
             t.decoder_out = Some(decoder_out.clone());
+            t.times_s.append(&mut t.decoder.times_s);
         }
+        clock = std::time::Instant::now();
         let x = Tensor::cat(vec![decoder_out, prior], 1); // [N, 48, h, w]
         let bins = self.mvit.forward(x, trace.as_deref_mut().map(|t| &mut t.mvit), dropout_p);
+        if let Some(t) = trace.as_deref_mut() {
+            t.times_s.push(("mViT (with the range attention maps)".into(), clock.elapsed().as_secs_f64()));
+        }
+        clock = std::time::Instant::now();
         let [n, _] = bins.widths.dims();
         let device = bins.widths.device();
         let zeros = Tensor::<2>::zeros([n, 1], &device);
@@ -264,12 +285,20 @@ impl UdfNet {
         let edges = edges_normed * bins.max_depth.clone(); // [N, n_bins + 1]
         let nb = self.n_bins;
         let centers = (edges.clone().narrow(1, 0, nb) + edges.clone().narrow(1, 1, nb)).mul_scalar(0.5); // [N, n_bins]
-        if let Some(t) = trace {
+        if let Some(t) = trace.as_deref_mut() {
             t.bins = Some((bins.clone(), centers.clone()));
         }
-        let probs = softmax(self.conv_out.forward(bins.range_attention_maps), 1); // [N, n_bins, h, w]
-        let depth = (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1); // [N, 1, h, w]
-        UdfNetOutput { depth_m: depth, bin_edges_m: edges }
+        let depth = match self.cpu_head.as_ref().filter(|_| is_plain_cpu(&device)) {
+            Some(head) => head_forward(head, bins.range_attention_maps, centers)?,
+            None => {
+                let probs = softmax(self.conv_out.forward(bins.range_attention_maps), 1); // [N, n_bins, h, w]
+                (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1) // [N, 1, h, w]
+            }
+        };
+        if let Some(t) = trace {
+            t.times_s.push(("bins and head (conv_out, softmax, mixture)".into(), clock.elapsed().as_secs_f64()));
+        }
+        Ok(UdfNetOutput { depth_m: depth, bin_edges_m: edges })
     }
 }
 
@@ -281,4 +310,5 @@ struct TraceParts {
     decoder_out: Option<Tensor<4>>,
     mvit: MvitTrace,
     bins: Option<(MvitOutput, Tensor<2>)>,
+    times_s: Vec<(String, f64)>,
 }

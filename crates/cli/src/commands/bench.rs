@@ -59,6 +59,9 @@ enum What {
         /// Keep BatchNorm as separate layers (the training form) instead of folding it into the convolutions.
         #[arg(long)]
         unfolded: bool,
+        /// Also time each part of the pass (encoder, decoder stages, mViT, head): medians over the passes.
+        #[arg(long)]
+        profile: bool,
     },
     /// Synthetic rendering at 968x608: scene build once, then per frame the ray casting and shading, the camera
     /// model, and encoding and writing the two TIFFs (deflate), each the median over frames of a forward transect.
@@ -111,8 +114,9 @@ pub fn run(args: &Args) -> Result<()> {
     );
     match &args.what {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
-        What::Model { weights, compute, iters, batch_size, unfolded } => {
-            bench_model(weights, &compute.device()?, (*iters).max(1), (*batch_size).max(1), *unfolded)
+        What::Model { weights, compute, iters, batch_size, unfolded, profile } => {
+            let device = compute.device()?;
+            bench_model(weights, &device, (*iters).max(1), (*batch_size).max(1), *unfolded, *profile)
         }
         What::Synth { scene, frames, iters, threads } => {
             if let Some(n) = threads {
@@ -198,7 +202,14 @@ const MODEL_WARMUP: usize = 2;
 /// The bundled example index, relative to the workspace root (the bench runs from there).
 const EXAMPLE_INDEX: &str = "examples/flsea/dataset.csv";
 
-fn bench_model(weights: &Path, device: &Device, iters: usize, batch_size: usize, unfolded: bool) -> Result<()> {
+fn bench_model(
+    weights: &Path,
+    device: &Device,
+    iters: usize,
+    batch_size: usize,
+    unfolded: bool,
+    profile: bool,
+) -> Result<()> {
     let model = load_model(weights, device, unfolded)?;
     let index = read_index_csv(Path::new(EXAMPLE_INDEX)).context("the model bench runs from the workspace root")?;
     let sample = load_sample(&index.samples[0], 0, &LoadOptions::default())?;
@@ -223,7 +234,34 @@ fn bench_model(weights: &Path, device: &Device, iters: usize, batch_size: usize,
         per_image / 1e3,
         1e3 / per_image
     );
+    if profile {
+        // One warm-up pass, then `iters` traced passes.
+        let runs = (0..=iters)
+            .map(|_| model.forward_traced(rgb.clone(), prior.clone()).map(|t| t.times_s))
+            .collect::<Result<Vec<_>, _>>()?;
+        print_model_profile(&runs[1..]);
+    }
     Ok(())
+}
+
+/// Per-part medians over traced passes, with each part's share of their sum.
+fn print_model_profile(runs: &[Vec<(String, f64)>]) {
+    let names: Vec<String> = runs[0].iter().map(|(n, _)| n.clone()).collect();
+    let medians: Vec<f64> = (0..names.len())
+        .map(|k| {
+            let mut t: Vec<f64> = runs.iter().map(|r| r[k].1).collect();
+            t.sort_by(f64::total_cmp);
+            t[t.len() / 2]
+        })
+        .collect();
+    let total: f64 = medians.iter().sum();
+    println!();
+    println!("| part | median | share |");
+    println!("|---|---|---|");
+    for (name, t) in names.iter().zip(&medians) {
+        println!("| {name} | {:.1} ms | {:.1} % |", t * 1e3, 100.0 * t / total);
+    }
+    println!("| sum of the parts | {:.1} ms | |", total * 1e3);
 }
 
 fn bench_train_step(weights: &Path, device: &Device, iters: usize, batch_size: usize) -> Result<()> {

@@ -1,0 +1,169 @@
+//! A register-blocked f32 GEMM, `C = A · B`, with the left operand packed once (weights) and the right operand a
+//! plain row-major block whose width is a multiple of [`COL_ALIGN`].
+//!
+//! The inner kernel computes an [`MR`] x `2·lanes` block of C in registers (16 AVX-512 or 8 AVX2 accumulators
+//! of 2 vectors each), with the SIMD width picked at run time by `pulp` (AVX-512, AVX2/FMA or scalar). No
+//! `unsafe`: loads and stores go through `bytemuck`'s unaligned reads, which compile to plain vector moves.
+
+use pulp::{Simd, WithSimd};
+
+/// Rows of C computed per register block (and the panel height of [`PackedLhs`]).
+pub const MR: usize = 8;
+/// The right operand's width and C's width must be multiples of this: two vectors of the widest SIMD (AVX-512).
+pub const COL_ALIGN: usize = 32;
+
+/// A left operand `rows x depth`, stored as panels of [`MR`] rows (zero-padded): for panel `p` and depth index `k`,
+/// the [`MR`] values `A[p·MR + i][k]` are consecutive.
+#[derive(Clone, Debug, PartialEq)]
+pub struct PackedLhs {
+    rows: usize,
+    depth: usize,
+    data: Vec<f32>,
+}
+
+impl PackedLhs {
+    /// Packs `A[row][k] = value(row, k)`.
+    pub fn from_fn(rows: usize, depth: usize, value: impl Fn(usize, usize) -> f32) -> Self {
+        let panels = rows.div_ceil(MR);
+        let mut data = vec![0f32; panels * depth * MR];
+        for (p, panel) in data.chunks_exact_mut(depth * MR).enumerate() {
+            for (k, column) in panel.chunks_exact_mut(MR).enumerate() {
+                for (i, v) in column.iter_mut().enumerate() {
+                    let row = p * MR + i;
+                    if row < rows {
+                        *v = value(row, k);
+                    }
+                }
+            }
+        }
+        Self { rows, depth, data }
+    }
+
+    /// Rows of A (before padding).
+    pub fn rows(&self) -> usize {
+        self.rows
+    }
+
+    /// Rows of C that [`gemm`] writes: `rows` rounded up to a multiple of [`MR`].
+    pub fn padded_rows(&self) -> usize {
+        self.rows.div_ceil(MR) * MR
+    }
+
+    /// The shared dimension.
+    pub fn depth(&self) -> usize {
+        self.depth
+    }
+}
+
+/// `C = A · B`: `b` holds `A.depth()` rows of `ncols` values at row stride `ldb`; `c` receives
+/// `A.padded_rows()` rows of `ncols` values at row stride `ldc` (the padding rows get zeros).
+///
+/// # Panics
+/// If `ncols` is not a multiple of [`COL_ALIGN`] or a slice is too short for the strides (programming errors).
+pub fn gemm(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
+    assert!(ncols.is_multiple_of(COL_ALIGN), "gemm: ncols {ncols} is not a multiple of {COL_ALIGN}");
+    assert!(ldb >= ncols && ldc >= ncols, "gemm: strides shorter than the rows");
+    if a.depth > 0 {
+        assert!(b.len() >= (a.depth - 1) * ldb + ncols, "gemm: right operand too short");
+    }
+    assert!(c.len() >= (a.padded_rows().max(1) - 1) * ldc + ncols, "gemm: output too short");
+    pulp::Arch::new().dispatch(GemmOp { a, b, ldb, ncols, c, ldc });
+}
+
+struct GemmOp<'a> {
+    a: &'a PackedLhs,
+    b: &'a [f32],
+    ldb: usize,
+    ncols: usize,
+    c: &'a mut [f32],
+    ldc: usize,
+}
+
+impl WithSimd for GemmOp<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: Simd>(self, simd: S) {
+        let Self { a, b, ldb, ncols, c, ldc } = self;
+        let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
+        let nr = 2 * lanes;
+        let depth = a.depth;
+        for (p, panel) in a.data.chunks_exact((depth * MR).max(1)).enumerate().take(a.rows.div_ceil(MR)) {
+            let c_panel = &mut c[p * MR * ldc..];
+            for j0 in (0..ncols).step_by(nr) {
+                let mut acc = [[simd.splat_f32s(0.0); 2]; MR];
+                for k in 0..depth {
+                    let row = &b[k * ldb + j0..k * ldb + j0 + nr];
+                    let b0 = load::<S>(&row[..lanes]);
+                    let b1 = load::<S>(&row[lanes..]);
+                    let col = &panel[k * MR..k * MR + MR];
+                    for i in 0..MR {
+                        let av = simd.splat_f32s(col[i]);
+                        acc[i][0] = simd.mul_add_f32s(av, b0, acc[i][0]);
+                        acc[i][1] = simd.mul_add_f32s(av, b1, acc[i][1]);
+                    }
+                }
+                for (i, pair) in acc.iter().enumerate() {
+                    let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
+                    store::<S>(&mut out[..lanes], pair[0]);
+                    store::<S>(&mut out[lanes..], pair[1]);
+                }
+            }
+        }
+    }
+}
+
+/// One vector from `lanes` unaligned values.
+#[inline(always)]
+fn load<S: Simd>(values: &[f32]) -> S::f32s {
+    bytemuck::pod_read_unaligned(bytemuck::cast_slice(values))
+}
+
+/// One vector into `lanes` values.
+#[inline(always)]
+fn store<S: Simd>(out: &mut [f32], v: S::f32s) {
+    bytemuck::cast_slice_mut::<f32, u8>(out).copy_from_slice(bytemuck::bytes_of(&v));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    fn lcg(seed: &mut u64) -> f32 {
+        *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((*seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+
+    #[test]
+    fn matches_the_plain_product_on_odd_shapes() {
+        let mut seed = 3;
+        for &(rows, depth, ncols, ldb_extra) in &[(1, 1, 32, 0), (7, 5, 32, 3), (13, 114, 64, 0), (46, 3, 96, 17)] {
+            let a: Vec<f32> = (0..rows * depth).map(|_| lcg(&mut seed)).collect();
+            let ldb = ncols + ldb_extra;
+            let b: Vec<f32> = (0..depth * ldb).map(|_| lcg(&mut seed)).collect();
+            let packed = PackedLhs::from_fn(rows, depth, |r, k| a[r * depth + k]);
+            let ldc = ncols + 5;
+            let mut c = vec![f32::NAN; packed.padded_rows() * ldc];
+            gemm(&packed, &b, ldb, ncols, &mut c, ldc);
+            for r in 0..packed.padded_rows() {
+                for j in 0..ncols {
+                    let want: f64 = if r < rows {
+                        (0..depth).map(|k| f64::from(a[r * depth + k]) * f64::from(b[k * ldb + j])).sum()
+                    } else {
+                        0.0
+                    };
+                    let got = f64::from(c[r * ldc + j]);
+                    assert!((got - want).abs() <= 1e-5 * (1.0 + want.abs()), "{rows}x{depth}x{ncols} [{r},{j}]");
+                }
+            }
+        }
+    }
+
+    #[test]
+    #[should_panic(expected = "multiple of")]
+    fn unaligned_width_is_refused() {
+        let packed = PackedLhs::from_fn(1, 1, |_, _| 1.0);
+        let mut c = vec![0.0; 40];
+        gemm(&packed, &[0.0; 40], 40, 20, &mut c, 40);
+    }
+}

@@ -1,0 +1,127 @@
+//! UDFNet's head on the CPU: per pixel, `depth = Σ_b softmax_b(W·x + bias) · centre_b` (the 1x1 `conv_out`, the
+//! softmax over bins and the bin mixture, spec §1.5) in one pass over pixel blocks, without the
+//! `n_bins x H x W` probability tensor.
+
+use rayon::prelude::*;
+
+use crate::KernelError;
+use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+
+/// Pixels per block: a multiple of [`COL_ALIGN`]; the block's logits (`n_bins x PIXELS`) stay in L1/L2.
+const PIXELS: usize = 8 * COL_ALIGN;
+
+/// `exp(x)` in f32 (Cephes' `expf`: range reduction by ln 2, degree-6 polynomial, about 1 ulp), written without
+/// calls or branches so that loops over it vectorise. Inputs below -87.3 give about 1e-38 (the softmax's
+/// shifted logits are ≤ 0).
+#[inline(always)]
+pub fn exp_f32(x: f32) -> f32 {
+    const LOG2E: f32 = std::f32::consts::LOG2_E;
+    const LN2_HI: f32 = 0.693_359_4;
+    const LN2_LO: f32 = -2.121_944_4e-4;
+    const P: [f32; 6] = [1.987_569_1e-4, 1.398_2e-3, 8.333_452e-3, 4.166_579_6e-2, 0.166_666_65, 0.5];
+    let x = x.clamp(-87.336_55, 88.376_26);
+    let n = (x * LOG2E + 0.5).floor();
+    let r = x - n * LN2_HI - n * LN2_LO;
+    let mut p = P[0];
+    for c in &P[1..] {
+        p = p * r + c;
+    }
+    let y = p * r * r + r + 1.0;
+    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+}
+
+/// The head's weights: `conv_out` (`n_bins x channels`, packed) and its bias.
+#[derive(Clone, Debug, PartialEq)]
+pub struct BinHead {
+    weight: PackedLhs,
+    bias: Vec<f32>,
+}
+
+impl BinHead {
+    /// From `conv_out.0`'s weight `[n_bins, channels, 1, 1]` (PyTorch layout) and bias `[n_bins]`.
+    pub fn new(n_bins: usize, channels: usize, weight: &[f32], bias: &[f32]) -> Result<Self, KernelError> {
+        if n_bins == 0 || weight.len() != n_bins * channels || bias.len() != n_bins {
+            return Err(KernelError::Shape(format!(
+                "head {channels} -> {n_bins} bins: weight {} values, bias {}",
+                weight.len(),
+                bias.len()
+            )));
+        }
+        let weight = PackedLhs::from_fn(n_bins, channels, |b, c| weight[b * channels + c]);
+        Ok(Self { weight, bias: bias.to_vec() })
+    }
+
+    /// Depth per pixel of one image from its features `[channels, pixels]` and bin centres `[n_bins]`.
+    ///
+    /// # Shapes
+    /// features `[channels, pixels]`, centres `[n_bins]` → `[pixels]`
+    pub fn forward(&self, features: &[f32], pixels: usize, centers: &[f32]) -> Result<Vec<f32>, KernelError> {
+        let (n_bins, channels) = (self.weight.rows(), self.weight.depth());
+        if features.len() != channels * pixels || centers.len() != n_bins {
+            return Err(KernelError::Shape(format!(
+                "head expects {channels}x{pixels} features and {n_bins} centres, got {} and {}",
+                features.len(),
+                centers.len()
+            )));
+        }
+        let mut depth = vec![0f32; pixels];
+        depth.par_chunks_mut(PIXELS).enumerate().for_each_init(
+            || (vec![0f32; self.weight.padded_rows() * PIXELS], Vec::new()),
+            |(logits, block), (i, out)| {
+                let p0 = i * PIXELS;
+                let width = out.len();
+                let ncols = width.div_ceil(COL_ALIGN) * COL_ALIGN;
+                if width == PIXELS {
+                    gemm(&self.weight, &features[p0..], pixels, ncols, logits, ncols);
+                } else {
+                    // The last, partial block: copied into a zero-padded one.
+                    block.clear();
+                    block.resize(channels * ncols, 0.0);
+                    for (c, row) in block.chunks_exact_mut(ncols).enumerate() {
+                        row[..width].copy_from_slice(&features[c * pixels + p0..][..width]);
+                    }
+                    gemm(&self.weight, block, ncols, ncols, logits, ncols);
+                }
+                self.mixture(&logits[..n_bins * ncols], ncols, centers, out);
+            },
+        );
+        Ok(depth)
+    }
+
+    /// Softmax over the bins of `logits` (`[n_bins][ncols]`, bias not yet added) and the centre mixture, into
+    /// `out` (the block's first `out.len()` columns).
+    fn mixture(&self, logits: &[f32], ncols: usize, centers: &[f32], out: &mut [f32]) {
+        let mut max = vec![f32::NEG_INFINITY; ncols];
+        for (row, &b) in logits.chunks_exact(ncols).zip(&self.bias) {
+            max.iter_mut().zip(row).for_each(|(m, &l)| *m = m.max(l + b));
+        }
+        let mut sum = vec![0f32; ncols];
+        let mut weighted = vec![0f32; ncols];
+        for ((row, &b), &c) in logits.chunks_exact(ncols).zip(&self.bias).zip(centers) {
+            for (((s, wsum), &m), &l) in sum.iter_mut().zip(weighted.iter_mut()).zip(&max).zip(row) {
+                let e = exp_f32(l + b - m);
+                *s += e;
+                *wsum += e * c;
+            }
+        }
+        for ((o, &s), &w) in out.iter_mut().zip(&sum).zip(&weighted) {
+            *o = w / s;
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn exp_is_within_two_ulps_of_libm() {
+        let mut x = -87.0f32;
+        while x < 88.0 {
+            let (got, want) = (exp_f32(x), x.exp());
+            assert!((got - want).abs() <= 2.0 * f32::EPSILON * want, "exp({x}) = {got}, libm {want}");
+            x += 0.013;
+        }
+        assert!(exp_f32(-200.0) < 1e-37 && exp_f32(-200.0) >= 0.0);
+    }
+}

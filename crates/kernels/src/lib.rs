@@ -1,0 +1,26 @@
+//! Framework-free CPU kernels for uwdepth's inference path.
+//!
+//! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
+//! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
+//!   tensors without building it, with bias and activation fused.
+//! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
+//! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass.
+//!
+//! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
+
+pub mod gemm;
+pub mod head;
+pub mod resize;
+pub mod winograd;
+
+pub use head::BinHead;
+pub use resize::resize_bilinear_aligned;
+pub use winograd::{Activation, Planes, WinogradConv3x3};
+
+/// Errors of the kernels: shapes that do not fit together.
+#[derive(Debug, thiserror::Error)]
+pub enum KernelError {
+    /// Tensor sizes that do not match the kernel.
+    #[error("shape mismatch: {0}")]
+    Shape(String),
+}

@@ -1,0 +1,437 @@
+//! 3x3 convolution (stride 1, zero padding 1, bias) by Winograd's minimal filtering F(4x4, 3x3) (Lavin & Gray,
+//! "Fast Algorithms for Convolutional Neural Networks", 2016), with interpolation points 0, ±1, ±2 and ∞.
+//!
+//! Each 4x4 output tile needs one 6x6 input tile: `Y = Aᵀ [(G g Gᵀ) ⊙ (Bᵀ d B)] A`. Over all tiles and
+//! channels the element-wise product becomes 36 independent GEMMs `M_ξ = U_ξ · V_ξ` (`c_out x c_in` times
+//! `c_in x tiles`), which need 36 multiplies per tile and channel pair instead of the direct method's 144: a
+//! quarter of the arithmetic. The filter transform `U = G g Gᵀ` is done once, in f64, at construction.
+//!
+//! The input may be several NCHW tensors read as one channel concatenation (the decoder's
+//! `cat([x, skip, prior])` is never built), and the bias and activation are applied in the output transform.
+//!
+//! Work is split into chunks of up to 64 tiles (raster order) whose transformed input fits the L2 cache; a layer
+//! with few chunks runs its input channels, 36 GEMMs and output channels in parallel inside each chunk instead, so
+//! that small, deep layers use every thread too.
+
+use rayon::prelude::*;
+
+use crate::KernelError;
+use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+
+/// Output tile side (F(4x4, 3x3)).
+const TILE: usize = 4;
+/// Input tile side: output tile + kernel - 1.
+const ALPHA: usize = 6;
+/// Transform elements per tile.
+const XI: usize = ALPHA * ALPHA;
+
+/// `G` (6x3): the filter transform.
+const G: [[f64; 3]; ALPHA] = [
+    [1.0 / 4.0, 0.0, 0.0],
+    [-1.0 / 6.0, -1.0 / 6.0, -1.0 / 6.0],
+    [-1.0 / 6.0, 1.0 / 6.0, -1.0 / 6.0],
+    [1.0 / 24.0, 1.0 / 12.0, 1.0 / 6.0],
+    [1.0 / 24.0, -1.0 / 12.0, 1.0 / 6.0],
+    [0.0, 0.0, 1.0],
+];
+
+/// The activation applied after the bias.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Activation {
+    /// None.
+    Identity,
+    /// `max(x, slope·x)` for a slope in [0, 1].
+    LeakyRelu(f32),
+}
+
+impl Activation {
+    #[inline(always)]
+    fn apply(self, x: f32) -> f32 {
+        match self {
+            Self::Identity => x,
+            Self::LeakyRelu(slope) => {
+                if x >= 0.0 {
+                    x
+                } else {
+                    x * slope
+                }
+            }
+        }
+    }
+}
+
+/// One NCHW input tensor `[batch, channels, height, width]`, row-major, read as consecutive input channels.
+#[derive(Clone, Copy, Debug)]
+pub struct Planes<'a> {
+    /// The values.
+    pub data: &'a [f32],
+    /// Its channel count.
+    pub channels: usize,
+}
+
+/// A 3x3 convolution (stride 1, padding 1, with bias) with its filters transformed for F(4x4, 3x3).
+#[derive(Clone, Debug, PartialEq)]
+pub struct WinogradConv3x3 {
+    c_in: usize,
+    c_out: usize,
+    /// `U_ξ` for the 36 transform elements, each `c_out x c_in`, packed for the GEMM.
+    filters: Vec<PackedLhs>,
+    bias: Vec<f32>,
+}
+
+impl WinogradConv3x3 {
+    /// From PyTorch's layout: `weight` `[c_out, c_in, 3, 3]` and `bias` `[c_out]`.
+    pub fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self, KernelError> {
+        if c_in == 0 || c_out == 0 {
+            return Err(KernelError::Shape(format!("conv3x3 with {c_in} input and {c_out} output channels")));
+        }
+        if weight.len() != c_out * c_in * 9 || bias.len() != c_out {
+            return Err(KernelError::Shape(format!(
+                "conv3x3 {c_in} -> {c_out}: weight has {} values (expected {}), bias {} (expected {c_out})",
+                weight.len(),
+                c_out * c_in * 9,
+                bias.len()
+            )));
+        }
+        // U[o][c] = G g Gᵀ, 6x6, in f64.
+        let mut u = vec![0f64; c_out * c_in * XI];
+        for (g, out) in weight.chunks_exact(9).zip(u.chunks_exact_mut(XI)) {
+            let mut gg = [[0f64; 3]; ALPHA]; // G g
+            for (i, row) in gg.iter_mut().enumerate() {
+                for (b, v) in row.iter_mut().enumerate() {
+                    *v = (0..3).map(|a| G[i][a] * f64::from(g[a * 3 + b])).sum();
+                }
+            }
+            for i in 0..ALPHA {
+                for j in 0..ALPHA {
+                    out[i * ALPHA + j] = (0..3).map(|b| gg[i][b] * G[j][b]).sum();
+                }
+            }
+        }
+        let filters =
+            (0..XI).map(|xi| PackedLhs::from_fn(c_out, c_in, |o, c| u[(o * c_in + c) * XI + xi] as f32)).collect();
+        Ok(Self { c_in, c_out, filters, bias: bias.to_vec() })
+    }
+
+    /// Input channels.
+    pub fn c_in(&self) -> usize {
+        self.c_in
+    }
+
+    /// Output channels.
+    pub fn c_out(&self) -> usize {
+        self.c_out
+    }
+
+    /// # Shapes
+    /// `inputs` `[batch, c_i, height, width]` with `Σ c_i = c_in` → `[batch, c_out, height, width]`
+    pub fn forward(
+        &self,
+        inputs: &[Planes<'_>],
+        batch: usize,
+        height: usize,
+        width: usize,
+        activation: Activation,
+    ) -> Result<Vec<f32>, KernelError> {
+        let plane = height * width;
+        let channels: usize = inputs.iter().map(|p| p.channels).sum();
+        if channels != self.c_in {
+            return Err(KernelError::Shape(format!("conv3x3 expects {} input channels, got {channels}", self.c_in)));
+        }
+        if let Some(p) = inputs.iter().find(|p| p.data.len() != batch * p.channels * plane) {
+            return Err(KernelError::Shape(format!(
+                "conv3x3 input of {} channels has {} values, expected {batch}x{}x{height}x{width}",
+                p.channels,
+                p.data.len(),
+                p.channels
+            )));
+        }
+        let mut output = vec![0f32; batch * self.c_out * plane];
+        if plane == 0 {
+            return Ok(output);
+        }
+        let grid = TileGrid::new(height, width, self.c_in);
+        let per_image = grid.tiles().div_ceil(grid.chunk_tiles);
+        let n_chunks = batch * per_image;
+        // Few chunks (the small, deep layers): parallel inside each chunk instead.
+        let inner = n_chunks < CHUNKS_PER_THREAD * rayon::current_num_threads();
+        let results: Vec<Vec<f32>> = (0..n_chunks)
+            .into_par_iter()
+            .map(|index| {
+                let image = index / per_image;
+                let p0 = (index % per_image) * grid.chunk_tiles;
+                let tiles = p0..(p0 + grid.chunk_tiles).min(grid.tiles());
+                let planes: Vec<&[f32]> = inputs
+                    .iter()
+                    .flat_map(|p| (0..p.channels).map(move |c| &p.data[(image * p.channels + c) * plane..][..plane]))
+                    .collect();
+                self.chunk(&planes, &grid, tiles, activation, inner)
+            })
+            .collect();
+        output.par_chunks_mut(plane).enumerate().for_each(|(index, out)| {
+            let (image, k) = (index / self.c_out, index % self.c_out);
+            for (chunk, y) in results[image * per_image..(image + 1) * per_image].iter().enumerate() {
+                let p0 = chunk * grid.chunk_tiles;
+                let tiles = p0..(p0 + grid.chunk_tiles).min(grid.tiles());
+                scatter(&y[k * TILE * TILE * grid.ncols..][..TILE * TILE * grid.ncols], &grid, tiles, out);
+            }
+        });
+        Ok(output)
+    }
+
+    /// Tiles `tiles` (raster order) of one image: input transform, 36 GEMMs, output transform with bias and
+    /// activation. Returns `[c_out][4 rows][4 columns][ncols]`. `inner`: parallel over channels and ξ.
+    fn chunk(
+        &self,
+        planes: &[&[f32]],
+        grid: &TileGrid,
+        tiles: std::ops::Range<usize>,
+        activation: Activation,
+        inner: bool,
+    ) -> Vec<f32> {
+        let ncols = grid.ncols;
+        let segments = grid.segments(tiles);
+        // V: [c_in][ξ][ncols]
+        let mut v = vec![0f32; self.c_in * XI * ncols];
+        let transform_in = |scratch: &mut Vec<f32>, (vc, plane): (&mut [f32], &&[f32])| {
+            for seg in &segments {
+                input_transform(plane, grid, seg, vc, ncols, scratch);
+            }
+        };
+        if inner {
+            v.par_chunks_mut(XI * ncols).zip(planes.par_iter()).for_each_init(Vec::new, transform_in);
+        } else {
+            let mut scratch = Vec::new();
+            v.chunks_mut(XI * ncols).zip(planes.iter()).for_each(|pair| transform_in(&mut scratch, pair));
+        }
+        // M: [ξ][c_out padded][ncols]
+        let kp = self.filters[0].padded_rows();
+        let mut m = vec![0f32; XI * kp * ncols];
+        let multiply = |(xi, (mx, u)): (usize, (&mut [f32], &PackedLhs))| {
+            gemm(u, &v[xi * ncols..], XI * ncols, ncols, mx, ncols);
+        };
+        if inner {
+            m.par_chunks_mut(kp * ncols).zip(self.filters.par_iter()).enumerate().for_each(multiply);
+        } else {
+            m.chunks_mut(kp * ncols).zip(self.filters.iter()).enumerate().for_each(multiply);
+        }
+        drop(v);
+        let mut y = vec![0f32; self.c_out * TILE * TILE * ncols];
+        let transform_out = |scratch: &mut Vec<f32>, (k, yk): (usize, &mut [f32])| {
+            let m_k: [&[f32]; XI] = std::array::from_fn(|xi| &m[(xi * kp + k) * ncols..][..ncols]);
+            output_transform(&m_k, ncols, self.bias[k], activation, yk, scratch);
+        };
+        if inner {
+            y.par_chunks_mut(TILE * TILE * ncols).enumerate().for_each_init(Vec::new, transform_out);
+        } else {
+            let mut scratch = Vec::new();
+            y.chunks_mut(TILE * TILE * ncols).enumerate().for_each(|pair| transform_out(&mut scratch, pair));
+        }
+        y
+    }
+}
+
+/// Chunks per thread below which a layer is parallelised inside its chunks.
+const CHUNKS_PER_THREAD: usize = 4;
+/// A chunk's transformed input (`c_in x 36 x ncols` floats) is kept at most about this size, so that it stays
+/// in the L2 cache between the input transform and the GEMMs.
+const CHUNK_BYTES: usize = 1 << 20;
+/// Most tiles per chunk.
+const MAX_CHUNK_TILES: usize = 64;
+
+/// How the output is cut into 4x4 tiles and the tiles into chunks.
+struct TileGrid {
+    height: usize,
+    width: usize,
+    tiles_y: usize,
+    tiles_x: usize,
+    /// Tiles per chunk (raster order, across tile rows).
+    chunk_tiles: usize,
+    /// GEMM columns per chunk: `chunk_tiles` rounded up to [`COL_ALIGN`].
+    ncols: usize,
+}
+
+/// Part of one tile row inside a chunk.
+struct Segment {
+    ty: usize,
+    tx0: usize,
+    tx1: usize,
+    /// The first tile's column in the chunk.
+    col: usize,
+}
+
+impl TileGrid {
+    fn new(height: usize, width: usize, c_in: usize) -> Self {
+        let tiles_y = height.div_ceil(TILE);
+        let tiles_x = width.div_ceil(TILE);
+        let fit = CHUNK_BYTES / (c_in * XI * std::mem::size_of::<f32>());
+        let ncols = (fit / COL_ALIGN * COL_ALIGN).clamp(COL_ALIGN, MAX_CHUNK_TILES);
+        // Not more columns than tiles (rounded up).
+        let ncols = ncols.min((tiles_y * tiles_x).div_ceil(COL_ALIGN) * COL_ALIGN);
+        Self { height, width, tiles_y, tiles_x, chunk_tiles: ncols, ncols }
+    }
+
+    fn tiles(&self) -> usize {
+        self.tiles_y * self.tiles_x
+    }
+
+    /// The tile-row pieces of the raster range `tiles`.
+    fn segments(&self, tiles: std::ops::Range<usize>) -> Vec<Segment> {
+        let mut out = Vec::new();
+        let mut p = tiles.start;
+        while p < tiles.end {
+            let (ty, tx0) = (p / self.tiles_x, p % self.tiles_x);
+            let tx1 = self.tiles_x.min(tx0 + tiles.end - p);
+            out.push(Segment { ty, tx0, tx1, col: p - tiles.start });
+            p += tx1 - tx0;
+        }
+        out
+    }
+}
+
+/// `out[t] = f(a[t], b[t], c[t], d[t])` over `out`'s length, written so that it vectorises.
+#[inline(always)]
+fn map4(out: &mut [f32], a: &[f32], b: &[f32], c: &[f32], d: &[f32], f: impl Fn(f32, f32, f32, f32) -> f32) {
+    let n = out.len();
+    let (a, b, c, d) = (&a[..n], &b[..n], &c[..n], &d[..n]);
+    for (o, (((&a, &b), &c), &d)) in out.iter_mut().zip(a.iter().zip(b).zip(c).zip(d)) {
+        *o = f(a, b, c, d);
+    }
+}
+
+/// `Bᵀ` applied along the 6 rows `r`: `out[i] = Σ_k Bᵀ[i][k]·r[k]` element-wise, the 6 output rows `len` long at
+/// stride `out_stride`.
+#[inline(always)]
+fn input_rows(r: [&[f32]; ALPHA], out: &mut [f32], out_stride: usize, len: usize) {
+    let [r0, r1, r2, r3, r4, r5] = r;
+    for (i, o) in out.chunks_mut(out_stride).take(ALPHA).enumerate() {
+        let o = &mut o[..len];
+        match i {
+            0 => map4(o, r0, r2, r4, r4, |a, c, e, _| 4.0 * a - 5.0 * c + e),
+            1 => map4(o, r1, r2, r3, r4, |b, c, d, e| -4.0 * (b + c) + d + e),
+            2 => map4(o, r1, r2, r3, r4, |b, c, d, e| 4.0 * (b - c) - d + e),
+            3 => map4(o, r1, r2, r3, r4, |b, c, d, e| 2.0 * (d - b) - c + e),
+            4 => map4(o, r1, r2, r3, r4, |b, c, d, e| 2.0 * (b - d) - c + e),
+            _ => map4(o, r1, r3, r5, r5, |b, d, f, _| 4.0 * b - 5.0 * d + f),
+        }
+    }
+}
+
+/// `Aᵀ` applied along the 6 rows `m`: the 4 output rows `len` long at stride `out_stride`.
+#[inline(always)]
+fn output_rows(m: [&[f32]; ALPHA], out: &mut [f32], out_stride: usize, len: usize) {
+    let [m0, m1, m2, m3, m4, m5] = m;
+    let mut rows = out.chunks_mut(out_stride);
+    let mut next = || rows.next().map(|o| &mut o[..len]);
+    if let Some(o) = next() {
+        // m0 + (m1 + m2) + (m3 + m4): one map of four terms plus m0.
+        map4(o, m1, m2, m3, m4, |b, c, d, e| (b + c) + (d + e));
+        o.iter_mut().zip(&m0[..len]).for_each(|(o, &a)| *o += a);
+    }
+    if let Some(o) = next() {
+        map4(o, m1, m2, m3, m4, |b, c, d, e| (b - c) + 2.0 * (d - e));
+    }
+    if let Some(o) = next() {
+        map4(o, m1, m2, m3, m4, |b, c, d, e| (b + c) + 4.0 * (d + e));
+    }
+    if let Some(o) = next() {
+        map4(o, m1, m2, m3, m4, |b, c, d, e| (b - c) + 8.0 * (d - e));
+        o.iter_mut().zip(&m5[..len]).for_each(|(o, &f)| *o += f);
+    }
+}
+
+/// `V = Bᵀ d B` for the tiles of one segment of one channel `plane`, into `vc` (`[ξ][ncols]`).
+///
+/// Each padded input row is split by column phase (column mod 4), so that the 6 columns of every tile become 6
+/// contiguous vectors over the tiles and both transforms run element-wise over the segment.
+fn input_transform(
+    plane: &[f32],
+    grid: &TileGrid,
+    seg: &Segment,
+    vc: &mut [f32],
+    ncols: usize,
+    scratch: &mut Vec<f32>,
+) {
+    let (h, w) = (grid.height, grid.width);
+    let tx = seg.tx1 - seg.tx0;
+    let np = tx + 1; // phase length: one tile more for the overlap
+    scratch.clear();
+    scratch.resize(TILE * np * (1 + 2 * ALPHA), 0.0);
+    // padded[i] is column 4·tx0 - 1 + i; phases: [phase m][input row r][np]; rows_t: [phase m][i][np]
+    let (padded, rest) = scratch.split_at_mut(TILE * np);
+    let (phases, rows_t) = rest.split_at_mut(TILE * ALPHA * np);
+    let first_col = TILE * seg.tx0; // column of padded[1]
+    for r in 0..ALPHA {
+        // Input row y = 4·ty + r - 1.
+        let y = (TILE * seg.ty + r).checked_sub(1).filter(|&y| y < h);
+        padded.fill(0.0);
+        if let Some(y) = y {
+            // Columns first_col - 1 ..= first_col + 4·tx + 2, clipped to the image.
+            let lo = first_col.saturating_sub(1);
+            let hi = w.min(first_col + TILE * np - 1);
+            let at = lo + 1 - first_col;
+            padded[at..at + hi - lo].copy_from_slice(&plane[y * w + lo..y * w + hi]);
+        }
+        for (t, quad) in padded.chunks_exact(TILE).enumerate() {
+            for (m, &v) in quad.iter().enumerate() {
+                phases[(m * ALPHA + r) * np + t] = v;
+            }
+        }
+    }
+    for m in 0..TILE {
+        let block = &phases[m * ALPHA * np..(m + 1) * ALPHA * np];
+        let r: [&[f32]; ALPHA] = std::array::from_fn(|k| &block[k * np..(k + 1) * np]);
+        input_rows(r, &mut rows_t[m * ALPHA * np..], np, np);
+    }
+    for i in 0..ALPHA {
+        // The tile's 6 columns: phases 0-3 of its own quad, then phases 0-1 of the next.
+        let e = |m: usize, shift: usize| &rows_t[(m * ALPHA + i) * np + shift..][..tx];
+        let cols = [e(0, 0), e(1, 0), e(2, 0), e(3, 0), e(0, 1), e(1, 1)];
+        input_rows(cols, &mut vc[i * ALPHA * ncols + seg.col..], ncols, tx);
+    }
+}
+
+/// `Y = Aᵀ M A` plus bias and activation for one output channel (`m[ξ]` over a chunk's columns) into `y`
+/// (`[4 rows][4 columns][ncols]`).
+fn output_transform(
+    m: &[&[f32]; XI],
+    ncols: usize,
+    bias: f32,
+    activation: Activation,
+    y: &mut [f32],
+    scratch: &mut Vec<f32>,
+) {
+    // s: [r][j][ncols]
+    scratch.clear();
+    scratch.resize(TILE * ALPHA * ncols, 0.0);
+    for j in 0..ALPHA {
+        let inputs: [&[f32]; ALPHA] = std::array::from_fn(|i| m[i * ALPHA + j]);
+        output_rows(inputs, &mut scratch[j * ncols..], ALPHA * ncols, ncols);
+    }
+    for r in 0..TILE {
+        let block = &scratch[r * ALPHA * ncols..(r + 1) * ALPHA * ncols];
+        let inputs: [&[f32]; ALPHA] = std::array::from_fn(|j| &block[j * ncols..(j + 1) * ncols]);
+        output_rows(inputs, &mut y[r * TILE * ncols..], ncols, ncols);
+    }
+    y.iter_mut().for_each(|v| *v = activation.apply(*v + bias));
+}
+
+/// Writes a chunk's output tiles of one channel (`y`: `[4 rows][4 columns][ncols]`) into its plane.
+fn scatter(y: &[f32], grid: &TileGrid, tiles: std::ops::Range<usize>, out: &mut [f32]) {
+    let (h, w) = (grid.height, grid.width);
+    for seg in grid.segments(tiles) {
+        for r in 0..TILE {
+            let row = TILE * seg.ty + r;
+            if row >= h {
+                break;
+            }
+            let out_row = &mut out[row * w..(row + 1) * w];
+            let x0 = TILE * seg.tx0;
+            let x1 = w.min(TILE * seg.tx1);
+            let cols: [&[f32]; TILE] = std::array::from_fn(|c| &y[(r * TILE + c) * grid.ncols + seg.col..]);
+            for (x, o) in out_row[x0..x1].iter_mut().enumerate() {
+                *o = cols[x % TILE][x / TILE];
+            }
+        }
+    }
+}

@@ -1,0 +1,89 @@
+//! The bin head and the resize against plain implementations in f64, on random shapes.
+
+use uwdepth_kernels::{BinHead, resize_bilinear_aligned};
+
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f32 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+    fn vec(&mut self, n: usize, scale: f32) -> Vec<f32> {
+        (0..n).map(|_| scale * self.next()).collect()
+    }
+}
+
+#[test]
+fn head_matches_conv_softmax_and_mixture() {
+    let mut rng = Lcg(5);
+    // (bins, channels, pixels): partial blocks, one pixel, more than one block, the model's 80 bins x 48.
+    for (bins, channels, pixels) in [(1, 1, 1), (3, 5, 37), (80, 48, 700), (17, 9, 256), (80, 48, 2 * 256 + 31)] {
+        let weight = rng.vec(bins * channels, 1.0);
+        let bias = rng.vec(bins, 1.0);
+        let features = rng.vec(channels * pixels, 4.0);
+        let centers: Vec<f32> = (0..bins).map(|b| 0.1 + b as f32 * 0.05).collect();
+        let head = BinHead::new(bins, channels, &weight, &bias).unwrap();
+        let got = head.forward(&features, pixels, &centers).unwrap();
+        for p in 0..pixels {
+            let logits: Vec<f64> = (0..bins)
+                .map(|b| {
+                    f64::from(bias[b])
+                        + (0..channels)
+                            .map(|c| f64::from(weight[b * channels + c]) * f64::from(features[c * pixels + p]))
+                            .sum::<f64>()
+                })
+                .collect();
+            let max = logits.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let e: Vec<f64> = logits.iter().map(|l| (l - max).exp()).collect();
+            let s: f64 = e.iter().sum();
+            let want: f64 = e.iter().zip(&centers).map(|(e, &c)| e / s * f64::from(c)).sum();
+            // f32 logits carry an error of a few ulps of their terms' magnitude; the mixture inherits it times the
+            // centres' spread.
+            let magnitude = (0..bins)
+                .map(|b| {
+                    (0..channels)
+                        .map(|c| f64::from((weight[b * channels + c] * features[c * pixels + p]).abs()))
+                        .sum::<f64>()
+                        + f64::from(bias[b].abs())
+                })
+                .fold(0.0, f64::max);
+            let spread = f64::from(centers[bins - 1]);
+            let tol = 8.0 * f64::from(f32::EPSILON) * (magnitude * spread + want.abs());
+            let err = (f64::from(got[p]) - want).abs();
+            assert!(err <= tol, "{bins}x{channels}x{pixels} pixel {p}: {} vs {want}", got[p]);
+        }
+    }
+    assert!(BinHead::new(2, 3, &[0.0; 5], &[0.0; 2]).is_err());
+    let head = BinHead::new(2, 3, &[0.0; 6], &[0.0; 2]).unwrap();
+    assert!(head.forward(&[0.0; 7], 2, &[0.0; 2]).is_err());
+}
+
+#[test]
+fn resize_matches_align_corners_bilinear() {
+    let mut rng = Lcg(9);
+    for (planes, ih, iw, oh, ow) in
+        [(1, 1, 1, 4, 5), (2, 17, 22, 15, 20), (3, 15, 20, 30, 40), (1, 5, 7, 5, 7), (2, 9, 4, 3, 11)]
+    {
+        let src = rng.vec(planes * ih * iw, 3.0);
+        let got = resize_bilinear_aligned(&src, planes, (ih, iw), (oh, ow)).unwrap();
+        let axis = |i: usize, n_in: usize, n_out: usize| {
+            let s = if n_out > 1 { i as f64 * (n_in - 1) as f64 / (n_out - 1) as f64 } else { 0.0 };
+            let i0 = (s.floor() as usize).min(n_in - 1);
+            (i0, (i0 + 1).min(n_in - 1), s - i0 as f64)
+        };
+        for p in 0..planes {
+            for y in 0..oh {
+                let (r0, r1, ly) = axis(y, ih, oh);
+                for x in 0..ow {
+                    let (c0, c1, lx) = axis(x, iw, ow);
+                    let v = |r: usize, c: usize| f64::from(src[(p * ih + r) * iw + c]);
+                    let want = (1.0 - ly) * ((1.0 - lx) * v(r0, c0) + lx * v(r0, c1))
+                        + ly * ((1.0 - lx) * v(r1, c0) + lx * v(r1, c1));
+                    let g = f64::from(got[(p * oh + y) * ow + x]);
+                    assert!((g - want).abs() <= 1e-5, "{ih}x{iw} -> {oh}x{ow} [{p},{y},{x}]: {g} vs {want}");
+                }
+            }
+        }
+    }
+}

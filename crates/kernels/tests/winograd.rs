@@ -1,0 +1,108 @@
+//! Winograd F(4x4, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
+//! input tensors, both activations).
+
+use uwdepth_kernels::{Activation, KernelError, Planes, WinogradConv3x3};
+
+struct Lcg(u64);
+
+impl Lcg {
+    fn next(&mut self) -> f32 {
+        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+    }
+    fn vec(&mut self, n: usize) -> Vec<f32> {
+        (0..n).map(|_| self.next()).collect()
+    }
+    fn below(&mut self, n: usize) -> usize {
+        (((self.next() + 1.0) * 0.5 * n as f32) as usize).min(n - 1)
+    }
+}
+
+/// Direct 3x3 convolution, stride 1, zero padding 1, in f64, over the channel concatenation of `inputs`.
+fn direct(inputs: &[(&[f32], usize)], weight: &[f32], bias: &[f32], batch: usize, h: usize, w: usize) -> Vec<f64> {
+    let c_in: usize = inputs.iter().map(|p| p.1).sum();
+    let c_out = bias.len();
+    let mut out = vec![0f64; batch * c_out * h * w];
+    for b in 0..batch {
+        let planes: Vec<&[f32]> = inputs
+            .iter()
+            .flat_map(|&(data, ch)| (0..ch).map(move |c| &data[(b * ch + c) * h * w..][..h * w]))
+            .collect();
+        for o in 0..c_out {
+            for y in 0..h {
+                for x in 0..w {
+                    let mut acc = f64::from(bias[o]);
+                    for (c, plane) in planes.iter().enumerate() {
+                        for ky in 0..3 {
+                            for kx in 0..3 {
+                                let (iy, ix) = (y + ky, x + kx);
+                                if iy >= 1 && iy <= h && ix >= 1 && ix <= w {
+                                    let v = f64::from(plane[(iy - 1) * w + ix - 1]);
+                                    acc += v * f64::from(weight[((o * c_in + c) * 3 + ky) * 3 + kx]);
+                                }
+                            }
+                        }
+                    }
+                    out[((b * c_out + o) * h + y) * w + x] = acc;
+                }
+            }
+        }
+    }
+    out
+}
+
+fn leaky(x: f64, slope: f64) -> f64 {
+    if x >= 0.0 { x } else { x * slope }
+}
+
+#[test]
+fn matches_direct_convolution_on_random_shapes() {
+    let mut rng = Lcg(11);
+    // (batch, height, width, channels per input, c_out): odd sizes, sizes below one tile, batch > 1, the
+    // decoder's three-input form and tile counts that are not multiples of the GEMM's column block.
+    let mut cases = vec![
+        (1, 1, 1, vec![1], 1),
+        (2, 5, 7, vec![3, 2], 9),
+        (3, 15, 20, vec![4, 5, 2], 17),
+        (1, 33, 47, vec![6], 8),
+        (2, 8, 164, vec![2, 3], 5),
+    ];
+    for _ in 0..4 {
+        let inputs = (0..1 + rng.below(3)).map(|_| 1 + rng.below(7)).collect();
+        cases.push((1 + rng.below(3), 1 + rng.below(40), 1 + rng.below(70), inputs, 1 + rng.below(20)));
+    }
+    for (batch, h, w, channels, c_out) in cases {
+        let c_in: usize = channels.iter().sum();
+        let data: Vec<Vec<f32>> = channels.iter().map(|&c| rng.vec(batch * c * h * w)).collect();
+        let weight = rng.vec(c_out * c_in * 9);
+        let bias = rng.vec(c_out);
+        let conv = WinogradConv3x3::new(c_in, c_out, &weight, &bias).unwrap();
+        let planes: Vec<Planes> = data.iter().zip(&channels).map(|(d, &c)| Planes { data: d, channels: c }).collect();
+        let refs: Vec<(&[f32], usize)> = data.iter().zip(&channels).map(|(d, &c)| (d.as_slice(), c)).collect();
+        let want = direct(&refs, &weight, &bias, batch, h, w);
+        for act in [Activation::Identity, Activation::LeakyRelu(0.2)] {
+            let got = conv.forward(&planes, batch, h, w, act).unwrap();
+            assert_eq!(got.len(), want.len());
+            let slope = if let Activation::LeakyRelu(s) = act { f64::from(s) } else { 1.0 };
+            let scale = (c_in * 9) as f64;
+            for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
+                let r = leaky(r, slope);
+                // f32 Winograd F(4,3): a few ulps times the magnitude of the sum's terms.
+                let ok = (f64::from(g) - r).abs() <= 2e-6 * scale;
+                assert!(ok, "batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
+            }
+        }
+    }
+}
+
+#[test]
+fn wrong_shapes_are_errors() {
+    let conv = WinogradConv3x3::new(3, 2, &[0.0; 54], &[0.0; 2]).unwrap();
+    let data = vec![0f32; 2 * 4 * 4];
+    let err = conv.forward(&[Planes { data: &data, channels: 2 }], 1, 4, 4, Activation::Identity);
+    assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("3 input channels")));
+    let err = conv.forward(&[Planes { data: &data, channels: 3 }], 1, 4, 4, Activation::Identity);
+    assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("expected 1x3x4x4")));
+    assert!(WinogradConv3x3::new(3, 2, &[0.0; 53], &[0.0; 2]).is_err());
+    assert!(WinogradConv3x3::new(0, 2, &[], &[0.0; 2]).is_err());
+}
