@@ -61,17 +61,33 @@ impl PackedLhs {
 /// # Panics
 /// If `ncols` is not a multiple of [`COL_ALIGN`] or a slice is too short for the strides (programming errors).
 pub fn gemm(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
+    gemm_panels(a, 0..a.rows.div_ceil(MR), b, ldb, ncols, c, ldc);
+}
+
+/// [`gemm`] for the row panels `panels` of A only (rows `panels.start·MR ..`): `c` receives
+/// `panels.len()·MR` rows.
+pub fn gemm_panels(
+    a: &PackedLhs,
+    panels: std::ops::Range<usize>,
+    b: &[f32],
+    ldb: usize,
+    ncols: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
     assert!(ncols.is_multiple_of(COL_ALIGN), "gemm: ncols {ncols} is not a multiple of {COL_ALIGN}");
     assert!(ldb >= ncols && ldc >= ncols, "gemm: strides shorter than the rows");
+    assert!(panels.end <= a.rows.div_ceil(MR), "gemm: panels out of range");
     if a.depth > 0 {
         assert!(b.len() >= (a.depth - 1) * ldb + ncols, "gemm: right operand too short");
     }
-    assert!(c.len() >= (a.padded_rows().max(1) - 1) * ldc + ncols, "gemm: output too short");
-    pulp::Arch::new().dispatch(GemmOp { a, b, ldb, ncols, c, ldc });
+    assert!(c.len() >= (panels.len().max(1) * MR - 1) * ldc + ncols, "gemm: output too short");
+    pulp::Arch::new().dispatch(GemmOp { a, panels, b, ldb, ncols, c, ldc });
 }
 
 struct GemmOp<'a> {
     a: &'a PackedLhs,
+    panels: std::ops::Range<usize>,
     b: &'a [f32],
     ldb: usize,
     ncols: usize,
@@ -84,11 +100,12 @@ impl WithSimd for GemmOp<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
-        let Self { a, b, ldb, ncols, c, ldc } = self;
+        let Self { a, panels, b, ldb, ncols, c, ldc } = self;
         let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
         let nr = 2 * lanes;
         let depth = a.depth;
-        for (p, panel) in a.data.chunks_exact((depth * MR).max(1)).enumerate().take(a.rows.div_ceil(MR)) {
+        let size = (depth * MR).max(1);
+        for (p, panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
             let c_panel = &mut c[p * MR * ldc..];
             for j0 in (0..ncols).step_by(nr) {
                 let mut acc = [[simd.splat_f32s(0.0); 2]; MR];

@@ -5,11 +5,13 @@
 //!   tensors without building it, with bias and activation fused.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
 //! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass.
+//! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
 pub mod gemm;
 pub mod head;
+pub mod mobilenet;
 pub mod resize;
 pub mod winograd;
 

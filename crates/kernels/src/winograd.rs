@@ -157,7 +157,7 @@ impl WinogradConv3x3 {
         let inner = n_chunks < CHUNKS_PER_THREAD * rayon::current_num_threads();
         let results: Vec<Vec<f32>> = (0..n_chunks)
             .into_par_iter()
-            .map(|index| {
+            .map_init(ChunkScratch::default, |scratch, index| {
                 let image = index / per_image;
                 let p0 = (index % per_image) * grid.chunk_tiles;
                 let tiles = p0..(p0 + grid.chunk_tiles).min(grid.tiles());
@@ -165,7 +165,7 @@ impl WinogradConv3x3 {
                     .iter()
                     .flat_map(|p| (0..p.channels).map(move |c| &p.data[(image * p.channels + c) * plane..][..plane]))
                     .collect();
-                self.chunk(&planes, &grid, tiles, activation, inner)
+                self.chunk(&planes, &grid, tiles, activation, inner, scratch)
             })
             .collect();
         output.par_chunks_mut(plane).enumerate().for_each(|(index, out)| {
@@ -188,46 +188,70 @@ impl WinogradConv3x3 {
         tiles: std::ops::Range<usize>,
         activation: Activation,
         inner: bool,
+        scratch: &mut ChunkScratch,
     ) -> Vec<f32> {
         let ncols = grid.ncols;
         let segments = grid.segments(tiles);
-        // V: [c_in][ξ][ncols]
-        let mut v = vec![0f32; self.c_in * XI * ncols];
-        let transform_in = |scratch: &mut Vec<f32>, (vc, plane): (&mut [f32], &&[f32])| {
-            for seg in &segments {
-                input_transform(plane, grid, seg, vc, ncols, scratch);
-            }
-        };
+        let kp = self.filters[0].padded_rows();
+        // Every column a chunk uses is written before it is read, so the buffers are reused unzeroed (a shorter
+        // last chunk leaves stale, finite values in columns nobody reads).
+        grow(&mut scratch.v, self.c_in * XI * ncols);
+        grow(&mut scratch.m, XI * kp * ncols);
+        let (v, m) = (&mut scratch.v[..self.c_in * XI * ncols], &mut scratch.m[..XI * kp * ncols]);
+        // V is [ξ][c_in][ncols] (each GEMM's right operand contiguous), except when the channels are transformed
+        // in parallel: then [c_in][ξ][ncols], one disjoint block per channel.
+        let (xi_stride, row_stride) = if inner { (ncols, XI * ncols) } else { (self.c_in * ncols, ncols) };
         if inner {
-            v.par_chunks_mut(XI * ncols).zip(planes.par_iter()).for_each_init(Vec::new, transform_in);
+            v.par_chunks_mut(XI * ncols).zip(planes.par_iter()).for_each_init(Vec::new, |buf, (vc, plane)| {
+                segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, buf));
+            });
         } else {
-            let mut scratch = Vec::new();
-            v.chunks_mut(XI * ncols).zip(planes.iter()).for_each(|pair| transform_in(&mut scratch, pair));
+            for (c, plane) in planes.iter().enumerate() {
+                let vc = &mut v[c * ncols..];
+                segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, &mut scratch.buf));
+            }
         }
         // M: [ξ][c_out padded][ncols]
-        let kp = self.filters[0].padded_rows();
-        let mut m = vec![0f32; XI * kp * ncols];
+        let v = &*v;
+        let b_start = |xi: usize| if inner { xi * ncols } else { xi * self.c_in * ncols };
         let multiply = |(xi, (mx, u)): (usize, (&mut [f32], &PackedLhs))| {
-            gemm(u, &v[xi * ncols..], XI * ncols, ncols, mx, ncols);
+            gemm(u, &v[b_start(xi)..], row_stride, ncols, mx, ncols);
         };
         if inner {
             m.par_chunks_mut(kp * ncols).zip(self.filters.par_iter()).enumerate().for_each(multiply);
         } else {
             m.chunks_mut(kp * ncols).zip(self.filters.iter()).enumerate().for_each(multiply);
         }
-        drop(v);
+        let m = &*m;
         let mut y = vec![0f32; self.c_out * TILE * TILE * ncols];
-        let transform_out = |scratch: &mut Vec<f32>, (k, yk): (usize, &mut [f32])| {
+        let transform_out = |buf: &mut Vec<f32>, (k, yk): (usize, &mut [f32])| {
             let m_k: [&[f32]; XI] = std::array::from_fn(|xi| &m[(xi * kp + k) * ncols..][..ncols]);
-            output_transform(&m_k, ncols, self.bias[k], activation, yk, scratch);
+            output_transform(&m_k, ncols, self.bias[k], activation, yk, buf);
         };
         if inner {
             y.par_chunks_mut(TILE * TILE * ncols).enumerate().for_each_init(Vec::new, transform_out);
         } else {
-            let mut scratch = Vec::new();
-            y.chunks_mut(TILE * TILE * ncols).enumerate().for_each(|pair| transform_out(&mut scratch, pair));
+            y.chunks_mut(TILE * TILE * ncols).enumerate().for_each(|pair| transform_out(&mut scratch.buf, pair));
         }
         y
+    }
+}
+
+/// Buffers reused across the chunks one thread computes.
+#[derive(Default)]
+struct ChunkScratch {
+    /// Transformed input.
+    v: Vec<f32>,
+    /// GEMM output.
+    m: Vec<f32>,
+    /// The transforms' rows.
+    buf: Vec<f32>,
+}
+
+/// Makes `buf` at least `len` long (new values zero).
+fn grow(buf: &mut Vec<f32>, len: usize) {
+    if buf.len() < len {
+        buf.resize(len, 0.0);
     }
 }
 
@@ -340,40 +364,41 @@ fn output_rows(m: [&[f32]; ALPHA], out: &mut [f32], out_stride: usize, len: usiz
     }
 }
 
-/// `V = Bᵀ d B` for the tiles of one segment of one channel `plane`, into `vc` (`[ξ][ncols]`).
+/// `V = Bᵀ d B` for the tiles of one segment of one channel `plane`, into `vc`: transform element ξ of the
+/// segment's tiles at `vc[ξ·xi_stride + seg.col..][..tiles]`.
 ///
-/// Each padded input row is split by column phase (column mod 4), so that the 6 columns of every tile become 6
+/// Each input row is split by column phase (column mod 4), so that the 6 columns of every tile become 6
 /// contiguous vectors over the tiles and both transforms run element-wise over the segment.
 fn input_transform(
     plane: &[f32],
     grid: &TileGrid,
     seg: &Segment,
     vc: &mut [f32],
-    ncols: usize,
+    xi_stride: usize,
     scratch: &mut Vec<f32>,
 ) {
     let (h, w) = (grid.height, grid.width);
     let tx = seg.tx1 - seg.tx0;
     let np = tx + 1; // phase length: one tile more for the overlap
-    scratch.clear();
-    scratch.resize(TILE * np * (1 + 2 * ALPHA), 0.0);
-    // padded[i] is column 4·tx0 - 1 + i; phases: [phase m][input row r][np]; rows_t: [phase m][i][np]
-    let (padded, rest) = scratch.split_at_mut(TILE * np);
-    let (phases, rows_t) = rest.split_at_mut(TILE * ALPHA * np);
-    let first_col = TILE * seg.tx0; // column of padded[1]
+    grow(scratch, 2 * TILE * ALPHA * np);
+    // phases: [phase m][input row r][np], phase m of quad t being column 4·(tx0 + t) + m - 1; rows_t likewise
+    // after Bᵀ along the rows.
+    let (phases, rows_t) = scratch[..2 * TILE * ALPHA * np].split_at_mut(TILE * ALPHA * np);
     for r in 0..ALPHA {
-        // Input row y = 4·ty + r - 1.
-        let y = (TILE * seg.ty + r).checked_sub(1).filter(|&y| y < h);
-        padded.fill(0.0);
-        if let Some(y) = y {
-            // Columns first_col - 1 ..= first_col + 4·tx + 2, clipped to the image.
-            let lo = first_col.saturating_sub(1);
-            let hi = w.min(first_col + TILE * np - 1);
-            let at = lo + 1 - first_col;
-            padded[at..at + hi - lo].copy_from_slice(&plane[y * w + lo..y * w + hi]);
-        }
-        for (t, quad) in padded.chunks_exact(TILE).enumerate() {
-            for (m, &v) in quad.iter().enumerate() {
+        // Input row y = 4·ty + r - 1 (zero padding outside).
+        let row = (TILE * seg.ty + r).checked_sub(1).filter(|&y| y < h).map(|y| &plane[y * w..(y + 1) * w]);
+        let value = |col: usize| row.and_then(|row| col.checked_sub(1).and_then(|c| row.get(c))).copied();
+        for t in 0..np {
+            let first = TILE * (seg.tx0 + t); // column + 1 of phase 0
+            let quad: [f32; TILE] = match row {
+                // Interior quads: one slice, no checks per value.
+                Some(row) if first >= 1 && first + TILE - 1 <= w => {
+                    let q = &row[first - 1..first + TILE - 1];
+                    [q[0], q[1], q[2], q[3]]
+                }
+                _ => std::array::from_fn(|m| value(first + m).unwrap_or(0.0)),
+            };
+            for (m, v) in quad.into_iter().enumerate() {
                 phases[(m * ALPHA + r) * np + t] = v;
             }
         }
@@ -387,7 +412,7 @@ fn input_transform(
         // The tile's 6 columns: phases 0-3 of its own quad, then phases 0-1 of the next.
         let e = |m: usize, shift: usize| &rows_t[(m * ALPHA + i) * np + shift..][..tx];
         let cols = [e(0, 0), e(1, 0), e(2, 0), e(3, 0), e(0, 1), e(1, 1)];
-        input_rows(cols, &mut vc[i * ALPHA * ncols + seg.col..], ncols, tx);
+        input_rows(cols, &mut vc[i * ALPHA * xi_stride + seg.col..], xi_stride, tx);
     }
 }
 
@@ -402,8 +427,7 @@ fn output_transform(
     scratch: &mut Vec<f32>,
 ) {
     // s: [r][j][ncols]
-    scratch.clear();
-    scratch.resize(TILE * ALPHA * ncols, 0.0);
+    grow(scratch, TILE * ALPHA * ncols);
     for j in 0..ALPHA {
         let inputs: [&[f32]; ALPHA] = std::array::from_fn(|i| m[i * ALPHA + j]);
         output_rows(inputs, &mut scratch[j * ncols..], ALPHA * ncols, ncols);

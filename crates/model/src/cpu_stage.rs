@@ -113,3 +113,14 @@ impl CpuStage {
         Ok(Tensor::from_data(TensorData::new(z, [n, self.conv_b.c_out(), h, w]), &device))
     }
 }
+
+/// Weight and bias of a folded convolution as plain values.
+pub fn conv_values(conv: &Conv2d) -> Result<(Vec<f32>, Vec<f32>)> {
+    let c_out = conv.weight.dims()[0];
+    let weight = conv.weight.val().into_data().try_into_vec::<f32>().map_err(kernel_data)?;
+    let bias = match &conv.bias {
+        Some(b) => b.val().into_data().try_into_vec::<f32>().map_err(kernel_data)?,
+        None => vec![0.0; c_out],
+    };
+    Ok((weight, bias))
+}

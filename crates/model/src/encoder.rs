@@ -1,12 +1,16 @@
 //! MobileNetV2 feature extractor (torchvision `mobilenet_v2().features`, spec §1.2), BatchNorm folded.
 
+use std::sync::Arc;
+
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu6;
 use burn::tensor::module::{batch_norm, batch_norm_train};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
+use uwdepth_kernels::mobilenet;
 
-use crate::error::Result;
+use crate::cpu_stage::{conv_values, is_plain_cpu};
+use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv2d_no_bias_from};
 use crate::state_dict::StateDict;
@@ -182,6 +186,73 @@ pub struct Encoder {
     stem: ConvAct,
     blocks: Vec<InvertedResidual>,
     head: ConvAct,
+    /// The same blocks for the CPU kernels (inference form on the CPU only, see [`crate::cpu_stage`]).
+    #[module(skip)]
+    cpu: Option<Arc<CpuEncoder>>,
+}
+
+/// The folded encoder as [`uwdepth_kernels::mobilenet`] blocks.
+#[derive(Clone, Debug)]
+pub struct CpuEncoder {
+    stem: mobilenet::Stem,
+    blocks: Vec<mobilenet::InvertedResidual>,
+    head: mobilenet::Pointwise,
+}
+
+impl CpuEncoder {
+    fn new(encoder: &Encoder) -> Result<Self> {
+        let kernel = |e: uwdepth_kernels::KernelError| ModelError::Input(e.to_string());
+        let pointwise = |c: &ConvAct| -> Result<mobilenet::Pointwise> {
+            let [c_out, c_in, _, _] = c.conv.weight.dims();
+            let (w, b) = conv_values(&c.conv)?;
+            mobilenet::Pointwise::new(c_in, c_out, &w, &b, c.relu6).map_err(kernel)
+        };
+        let (w, b) = conv_values(&encoder.stem.conv)?;
+        let [c_out, c_in, _, _] = encoder.stem.conv.weight.dims();
+        let stem = mobilenet::Stem::new(c_in, c_out, &w, &b).map_err(kernel)?;
+        let blocks = encoder
+            .blocks
+            .iter()
+            .map(|block| {
+                let dw = &block.depthwise.conv;
+                let (w, b) = conv_values(dw)?;
+                let depthwise = mobilenet::Depthwise::new(dw.weight.dims()[0], dw.stride[0], &w, &b).map_err(kernel)?;
+                let expand = block.expand.as_ref().map(pointwise).transpose()?;
+                mobilenet::InvertedResidual::new(expand, depthwise, pointwise(&block.project)?).map_err(kernel)
+            })
+            .collect::<Result<_>>()?;
+        Ok(Self { stem, blocks, head: pointwise(&encoder.head)? })
+    }
+
+    /// [`Encoder::forward`] in eval mode on the CPU kernels; `lap(block)` after each block.
+    fn forward(&self, rgb: Tensor<4>, mut lap: impl FnMut(usize)) -> Result<EncoderFeatures> {
+        let [n, _, h, w] = rgb.dims();
+        let device = rgb.device();
+        let kernel = |e: uwdepth_kernels::KernelError| ModelError::Input(e.to_string());
+        let to_tensor = |v: &[f32], c: usize, h: usize, w: usize| {
+            Tensor::<4>::from_data(TensorData::new(v.to_vec(), [n, c, h, w]), &device)
+        };
+        let rgb = rgb.into_data().try_into_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+        let mut x = self.stem.forward(&rgb, n, h, w).map_err(kernel)?;
+        let (mut h, mut w) = (h.div_ceil(2), w.div_ceil(2));
+        lap(0);
+        let mut skips = Vec::with_capacity(SKIP_INDICES.len());
+        for (i, block) in self.blocks.iter().enumerate() {
+            x = block.forward(&x, n, h, w).map_err(kernel)?;
+            let s = block.stride();
+            (h, w) = ((h - 1) / s + 1, (w - 1) / s + 1);
+            if SKIP_INDICES.contains(&(i + 2)) {
+                skips.push(to_tensor(&x, block.c_out(), h, w));
+            }
+            lap(i + 1);
+        }
+        let head = self.head.forward(&x, n, h * w).map_err(kernel)?;
+        skips.push(Tensor::from_data(TensorData::new(head, [n, LAST_CHANNELS, h, w]), &device));
+        lap(self.blocks.len() + 1);
+        <[Tensor<4>; 7]>::try_from(skips)
+            .map(|skips| EncoderFeatures { skips })
+            .map_err(|_| ModelError::Input("the encoder collects exactly seven skips".into()))
+    }
 }
 
 /// The encoder outputs the decoder uses: `feats[i]` for i in [`SKIP_INDICES`].
@@ -232,27 +303,50 @@ impl Encoder {
         }
         let head_spec = ConvSpec::new(c_in, LAST_CHANNELS, 1, 0);
         let head = ConvAct::load(sd, &format!("{p}.18.0"), &format!("{p}.18.1"), head_spec, true, fold, device)?;
-        Ok(Self { stem, blocks, head })
+        let mut encoder = Self { stem, blocks, head, cpu: None };
+        if fold && is_plain_cpu(device) {
+            encoder.cpu = Some(Arc::new(CpuEncoder::new(&encoder)?));
+        }
+        Ok(encoder)
     }
 
     /// # Shapes
     /// `[N, 3, H, W]` → skips at 1/2 (16 ch), 1/4 (24), 1/8 (32), 1/16 (64), 1/32 (160), 1/32 (320), 1/32 (1280)
     ///
     /// With `stats`, BatchNorm runs in train mode (batch statistics, recorded in forward order).
-    pub fn forward(&self, rgb: Tensor<4>, mut stats: Option<&mut Vec<BatchStats>>) -> EncoderFeatures {
+    ///
+    /// With `times`, the wall time of each block (`features.0` .. `features.18`) is appended.
+    pub fn forward(
+        &self,
+        rgb: Tensor<4>,
+        mut stats: Option<&mut Vec<BatchStats>>,
+        mut times: Option<&mut Vec<(String, f64)>>,
+    ) -> Result<EncoderFeatures> {
         let mut feats: Vec<Tensor<4>> = Vec::with_capacity(SKIP_INDICES.len());
+        let mut clock = std::time::Instant::now();
+        let mut lap = |times: &mut Option<&mut Vec<(String, f64)>>, block: usize| {
+            if let Some(t) = times.as_deref_mut() {
+                t.push((format!("encoder features.{block}"), clock.elapsed().as_secs_f64()));
+                clock = std::time::Instant::now();
+            }
+        };
+        if let Some(cpu) = self.cpu.as_ref().filter(|_| stats.is_none() && is_plain_cpu(&rgb.device())) {
+            return cpu.forward(rgb, |block| lap(&mut times, block));
+        }
         let mut x = self.stem.forward(rgb, stats.as_deref_mut()); // feats[1]
+        lap(&mut times, 0);
         for (i, block) in self.blocks.iter().enumerate() {
             x = block.forward(x, stats.as_deref_mut()); // feats[i + 2]
             if SKIP_INDICES.contains(&(i + 2)) {
                 feats.push(x.clone());
             }
+            lap(&mut times, i + 1);
         }
         feats.push(self.head.forward(x, stats)); // feats[19]
-        match <[Tensor<4>; 7]>::try_from(feats) {
-            Ok(skips) => EncoderFeatures { skips },
-            // Six block outputs are in SKIP_INDICES (2..=18) and the head adds feats[19]: always seven.
-            Err(_) => unreachable!("the encoder collects exactly seven skips"),
-        }
+        lap(&mut times, self.blocks.len() + 1);
+        // Six block outputs are in SKIP_INDICES (2..=18) and the head adds feats[19]: always seven.
+        <[Tensor<4>; 7]>::try_from(feats)
+            .map(|skips| EncoderFeatures { skips })
+            .map_err(|_| ModelError::Input("the encoder collects exactly seven skips".into()))
     }
 }

@@ -259,10 +259,8 @@ impl UdfNet {
         stats: Option<&mut Vec<BatchStats>>,
         dropout_p: f64,
     ) -> Result<UdfNetOutput> {
-        let mut clock = std::time::Instant::now();
-        let encoder = self.encoder.forward(rgb, stats);
+        let encoder = self.encoder.forward(rgb, stats, trace.as_deref_mut().map(|t| &mut t.times_s))?;
         let dec_trace = trace.as_deref_mut().map(|t| {
-            t.times_s.push(("encoder".into(), clock.elapsed().as_secs_f64()));
             t.encoder = Some(encoder.clone());
             &mut t.decoder
         });
@@ -271,7 +269,7 @@ impl UdfNet {
             t.decoder_out = Some(decoder_out.clone());
             t.times_s.append(&mut t.decoder.times_s);
         }
-        clock = std::time::Instant::now();
+        let mut clock = std::time::Instant::now();
         let x = Tensor::cat(vec![decoder_out, prior], 1); // [N, 48, h, w]
         let bins = self.mvit.forward(x, trace.as_deref_mut().map(|t| &mut t.mvit), dropout_p);
         if let Some(t) = trace.as_deref_mut() {
