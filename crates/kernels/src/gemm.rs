@@ -39,6 +39,15 @@ impl PackedLhs {
         Self { rows, depth, data }
     }
 
+    /// Sets `A[row][k]`.
+    ///
+    /// # Panics
+    /// If `row` or `k` is out of range (a programming error).
+    pub fn set(&mut self, row: usize, k: usize, value: f32) {
+        assert!(row < self.rows && k < self.depth, "PackedLhs::set out of range");
+        self.data[((row / MR) * self.depth + k) * MR + row % MR] = value;
+    }
+
     /// Rows of A (before padding).
     pub fn rows(&self) -> usize {
         self.rows
@@ -75,19 +84,49 @@ pub fn gemm_panels(
     c: &mut [f32],
     ldc: usize,
 ) {
+    // Blocks of the shared dimension, so that a block of B stays in cache across all panels of A.
+    if a.depth > DEPTH_BLOCK {
+        for (i, k0) in (0..a.depth).step_by(DEPTH_BLOCK).enumerate() {
+            let depth = k0..(k0 + DEPTH_BLOCK).min(a.depth);
+            gemm_block(a, panels.clone(), depth, i > 0, &b[k0 * ldb..], ldb, ncols, c, ldc);
+        }
+    } else {
+        gemm_block(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc);
+    }
+}
+
+/// Rows of B per block of the shared dimension.
+const DEPTH_BLOCK: usize = 256;
+
+/// `C (+)= A[panels, depth] · B`, `b` starting at row `depth.start`; with `accumulate`, added to C.
+#[allow(clippy::too_many_arguments)]
+fn gemm_block(
+    a: &PackedLhs,
+    panels: std::ops::Range<usize>,
+    depth: std::ops::Range<usize>,
+    accumulate: bool,
+    b: &[f32],
+    ldb: usize,
+    ncols: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let (kd, a_depth) = (depth.len(), a.depth);
     assert!(ncols.is_multiple_of(COL_ALIGN), "gemm: ncols {ncols} is not a multiple of {COL_ALIGN}");
     assert!(ldb >= ncols && ldc >= ncols, "gemm: strides shorter than the rows");
-    assert!(panels.end <= a.rows.div_ceil(MR), "gemm: panels out of range");
-    if a.depth > 0 {
-        assert!(b.len() >= (a.depth - 1) * ldb + ncols, "gemm: right operand too short");
+    assert!(panels.end <= a.rows.div_ceil(MR) && depth.end <= a_depth, "gemm: panels out of range");
+    if kd > 0 {
+        assert!(b.len() >= (kd - 1) * ldb + ncols, "gemm: right operand too short");
     }
     assert!(c.len() >= (panels.len().max(1) * MR - 1) * ldc + ncols, "gemm: output too short");
-    pulp::Arch::new().dispatch(GemmOp { a, panels, b, ldb, ncols, c, ldc });
+    pulp::Arch::new().dispatch(GemmOp { a, panels, depth, accumulate, b, ldb, ncols, c, ldc });
 }
 
 struct GemmOp<'a> {
     a: &'a PackedLhs,
     panels: std::ops::Range<usize>,
+    depth: std::ops::Range<usize>,
+    accumulate: bool,
     b: &'a [f32],
     ldb: usize,
     ncols: usize,
@@ -100,15 +139,22 @@ impl WithSimd for GemmOp<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
-        let Self { a, panels, b, ldb, ncols, c, ldc } = self;
+        let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc } = self;
         let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
         let nr = 2 * lanes;
-        let depth = a.depth;
-        let size = (depth * MR).max(1);
-        for (p, panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
+        let depth = k_range.len();
+        let size = (a.depth * MR).max(1);
+        for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
+            let panel = &full_panel[k_range.start * MR..k_range.end * MR];
             let c_panel = &mut c[p * MR * ldc..];
             for j0 in (0..ncols).step_by(nr) {
                 let mut acc = [[simd.splat_f32s(0.0); 2]; MR];
+                if accumulate {
+                    for (i, pair) in acc.iter_mut().enumerate() {
+                        let row = &c_panel[i * ldc + j0..i * ldc + j0 + nr];
+                        *pair = [load::<S>(&row[..lanes]), load::<S>(&row[lanes..])];
+                    }
+                }
                 for k in 0..depth {
                     let row = &b[k * ldb + j0..k * ldb + j0 + nr];
                     let b0 = load::<S>(&row[..lanes]);
@@ -154,7 +200,8 @@ mod tests {
     #[test]
     fn matches_the_plain_product_on_odd_shapes() {
         let mut seed = 3;
-        for &(rows, depth, ncols, ldb_extra) in &[(1, 1, 32, 0), (7, 5, 32, 3), (13, 114, 64, 0), (46, 3, 96, 17)] {
+        let shapes = [(1, 1, 32, 0), (7, 5, 32, 3), (13, 114, 64, 0), (46, 3, 96, 17), (9, 600, 32, 1)];
+        for &(rows, depth, ncols, ldb_extra) in &shapes {
             let a: Vec<f32> = (0..rows * depth).map(|_| lcg(&mut seed)).collect();
             let ldb = ncols + ldb_extra;
             let b: Vec<f32> = (0..depth * ldb).map(|_| lcg(&mut seed)).collect();

@@ -3,6 +3,7 @@
 //! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
 //!   tensors without building it, with bias and activation fused.
+//! * [`im2col`]: the same convolution by im2col and the GEMM, for deep layers on small maps.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
 //! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
@@ -11,11 +12,13 @@
 
 pub mod gemm;
 pub mod head;
+pub mod im2col;
 pub mod mobilenet;
 pub mod resize;
 pub mod winograd;
 
 pub use head::BinHead;
+pub use im2col::GemmConv3x3;
 pub use resize::resize_bilinear_aligned;
 pub use winograd::{Activation, Planes, WinogradConv3x3};
 

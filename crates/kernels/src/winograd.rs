@@ -46,7 +46,7 @@ pub enum Activation {
 
 impl Activation {
     #[inline(always)]
-    fn apply(self, x: f32) -> f32 {
+    pub(crate) fn apply(self, x: f32) -> f32 {
         match self {
             Self::Identity => x,
             Self::LeakyRelu(slope) => {
@@ -67,6 +67,29 @@ pub struct Planes<'a> {
     pub data: &'a [f32],
     /// Its channel count.
     pub channels: usize,
+}
+
+/// Checks that `inputs` are `batch` images of `height x width` with `c_in` channels in all.
+pub(crate) fn check_inputs(
+    inputs: &[Planes<'_>],
+    c_in: usize,
+    batch: usize,
+    height: usize,
+    width: usize,
+) -> Result<(), KernelError> {
+    let channels: usize = inputs.iter().map(|p| p.channels).sum();
+    if channels != c_in {
+        return Err(KernelError::Shape(format!("conv3x3 expects {c_in} input channels, got {channels}")));
+    }
+    if let Some(p) = inputs.iter().find(|p| p.data.len() != batch * p.channels * height * width) {
+        return Err(KernelError::Shape(format!(
+            "conv3x3 input of {} channels has {} values, expected {batch}x{}x{height}x{width}",
+            p.channels,
+            p.data.len(),
+            p.channels
+        )));
+    }
+    Ok(())
 }
 
 /// A 3x3 convolution (stride 1, padding 1, with bias) with its filters transformed for F(4x4, 3x3).
@@ -93,9 +116,10 @@ impl WinogradConv3x3 {
                 bias.len()
             )));
         }
-        // U[o][c] = G g Gᵀ, 6x6, in f64.
-        let mut u = vec![0f64; c_out * c_in * XI];
-        for (g, out) in weight.chunks_exact(9).zip(u.chunks_exact_mut(XI)) {
+        // U[o][c] = G g Gᵀ, 6x6, in f64, written straight into the 36 packed filters.
+        let mut filters = vec![PackedLhs::from_fn(c_out, c_in, |_, _| 0.0); XI];
+        for (index, g) in weight.chunks_exact(9).enumerate() {
+            let (o, c) = (index / c_in, index % c_in);
             let mut gg = [[0f64; 3]; ALPHA]; // G g
             for (i, row) in gg.iter_mut().enumerate() {
                 for (b, v) in row.iter_mut().enumerate() {
@@ -104,12 +128,11 @@ impl WinogradConv3x3 {
             }
             for i in 0..ALPHA {
                 for j in 0..ALPHA {
-                    out[i * ALPHA + j] = (0..3).map(|b| gg[i][b] * G[j][b]).sum();
+                    let u: f64 = (0..3).map(|b| gg[i][b] * G[j][b]).sum();
+                    filters[i * ALPHA + j].set(o, c, u as f32);
                 }
             }
         }
-        let filters =
-            (0..XI).map(|xi| PackedLhs::from_fn(c_out, c_in, |o, c| u[(o * c_in + c) * XI + xi] as f32)).collect();
         Ok(Self { c_in, c_out, filters, bias: bias.to_vec() })
     }
 
@@ -133,19 +156,8 @@ impl WinogradConv3x3 {
         width: usize,
         activation: Activation,
     ) -> Result<Vec<f32>, KernelError> {
+        check_inputs(inputs, self.c_in, batch, height, width)?;
         let plane = height * width;
-        let channels: usize = inputs.iter().map(|p| p.channels).sum();
-        if channels != self.c_in {
-            return Err(KernelError::Shape(format!("conv3x3 expects {} input channels, got {channels}", self.c_in)));
-        }
-        if let Some(p) = inputs.iter().find(|p| p.data.len() != batch * p.channels * plane) {
-            return Err(KernelError::Shape(format!(
-                "conv3x3 input of {} channels has {} values, expected {batch}x{}x{height}x{width}",
-                p.channels,
-                p.data.len(),
-                p.channels
-            )));
-        }
         let mut output = vec![0f32; batch * self.c_out * plane];
         if plane == 0 {
             return Ok(output);
@@ -388,19 +400,30 @@ fn input_transform(
         // Input row y = 4·ty + r - 1 (zero padding outside).
         let row = (TILE * seg.ty + r).checked_sub(1).filter(|&y| y < h).map(|y| &plane[y * w..(y + 1) * w]);
         let value = |col: usize| row.and_then(|row| col.checked_sub(1).and_then(|c| row.get(c))).copied();
-        for t in 0..np {
+        let [p0, p1, p2, p3] = phase_rows(phases, r, np);
+        // Quads whose 4 columns are all inside the image: t in t_lo..t_hi.
+        let t_lo = usize::from(seg.tx0 == 0);
+        let t_hi = ((w + 1) / TILE).saturating_sub(seg.tx0).clamp(t_lo, np);
+        for t in (0..t_lo).chain(t_hi..np) {
             let first = TILE * (seg.tx0 + t); // column + 1 of phase 0
-            let quad: [f32; TILE] = match row {
-                // Interior quads: one slice, no checks per value.
-                Some(row) if first >= 1 && first + TILE - 1 <= w => {
-                    let q = &row[first - 1..first + TILE - 1];
-                    [q[0], q[1], q[2], q[3]]
+            let quad: [f32; TILE] = std::array::from_fn(|m| value(first + m).unwrap_or(0.0));
+            [p0[t], p1[t], p2[t], p3[t]] = quad;
+        }
+        match row {
+            Some(row) if t_hi > t_lo => {
+                let start = TILE * (seg.tx0 + t_lo) - 1;
+                let quads = row[start..start + TILE * (t_hi - t_lo)].chunks_exact(TILE);
+                let dst = p0[t_lo..t_hi]
+                    .iter_mut()
+                    .zip(&mut p1[t_lo..t_hi])
+                    .zip(&mut p2[t_lo..t_hi])
+                    .zip(&mut p3[t_lo..t_hi]);
+                for ((((a, b), c), d), q) in dst.zip(quads) {
+                    (*a, *b, *c, *d) = (q[0], q[1], q[2], q[3]);
                 }
-                _ => std::array::from_fn(|m| value(first + m).unwrap_or(0.0)),
-            };
-            for (m, v) in quad.into_iter().enumerate() {
-                phases[(m * ALPHA + r) * np + t] = v;
             }
+            Some(_) => {}
+            None => [p0, p1, p2, p3].into_iter().for_each(|p| p[t_lo..t_hi].fill(0.0)),
         }
     }
     for m in 0..TILE {
@@ -414,6 +437,12 @@ fn input_transform(
         let cols = [e(0, 0), e(1, 0), e(2, 0), e(3, 0), e(0, 1), e(1, 1)];
         input_rows(cols, &mut vc[i * ALPHA * xi_stride + seg.col..], xi_stride, tx);
     }
+}
+
+/// The 4 phase rows of input row `r` in `phases` (`[phase m][row r][np]`).
+fn phase_rows(phases: &mut [f32], r: usize, np: usize) -> [&mut [f32]; TILE] {
+    let mut rows = phases.chunks_exact_mut(ALPHA * np).map(|block| &mut block[r * np..(r + 1) * np]);
+    std::array::from_fn(|_| rows.next().unwrap_or_default())
 }
 
 /// `Y = Aᵀ M A` plus bias and activation for one output channel (`m[ξ]` over a chunk's columns) into `y`

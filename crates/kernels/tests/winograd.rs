@@ -1,7 +1,7 @@
 //! Winograd F(4x4, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
 //! input tensors, both activations).
 
-use uwdepth_kernels::{Activation, KernelError, Planes, WinogradConv3x3};
+use uwdepth_kernels::{Activation, GemmConv3x3, KernelError, Planes, WinogradConv3x3};
 
 struct Lcg(u64);
 
@@ -77,12 +77,15 @@ fn matches_direct_convolution_on_random_shapes() {
         let weight = rng.vec(c_out * c_in * 9);
         let bias = rng.vec(c_out);
         let conv = WinogradConv3x3::new(c_in, c_out, &weight, &bias).unwrap();
+        let gemm_conv = GemmConv3x3::new(c_in, c_out, &weight, &bias).unwrap();
         let planes: Vec<Planes> = data.iter().zip(&channels).map(|(d, &c)| Planes { data: d, channels: c }).collect();
         let refs: Vec<(&[f32], usize)> = data.iter().zip(&channels).map(|(d, &c)| (d.as_slice(), c)).collect();
         let want = direct(&refs, &weight, &bias, batch, h, w);
         for act in [Activation::Identity, Activation::LeakyRelu(0.2)] {
             let got = conv.forward(&planes, batch, h, w, act).unwrap();
+            let got_gemm = gemm_conv.forward(&planes, batch, h, w, act).unwrap();
             assert_eq!(got.len(), want.len());
+            assert_eq!(got_gemm.len(), want.len());
             let slope = if let Activation::LeakyRelu(s) = act { f64::from(s) } else { 1.0 };
             let scale = (c_in * 9) as f64;
             for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
@@ -90,6 +93,9 @@ fn matches_direct_convolution_on_random_shapes() {
                 // f32 Winograd F(4,3): a few ulps times the magnitude of the sum's terms.
                 let ok = (f64::from(g) - r).abs() <= 2e-6 * scale;
                 assert!(ok, "batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
+                let g = got_gemm[i];
+                let ok = (f64::from(g) - r).abs() <= 1e-6 * scale;
+                assert!(ok, "im2col: batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
             }
         }
     }
@@ -105,4 +111,8 @@ fn wrong_shapes_are_errors() {
     assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("expected 1x3x4x4")));
     assert!(WinogradConv3x3::new(3, 2, &[0.0; 53], &[0.0; 2]).is_err());
     assert!(WinogradConv3x3::new(0, 2, &[], &[0.0; 2]).is_err());
+    let gemm_conv = GemmConv3x3::new(3, 2, &[0.0; 54], &[0.0; 2]).unwrap();
+    let err = gemm_conv.forward(&[Planes { data: &data, channels: 2 }], 1, 4, 4, Activation::Identity);
+    assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("3 input channels")));
+    assert!(GemmConv3x3::new(3, 2, &[0.0; 53], &[0.0; 2]).is_err());
 }

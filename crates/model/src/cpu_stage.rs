@@ -8,15 +8,47 @@
 
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
-use uwdepth_kernels::{Activation, BinHead, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned};
+use uwdepth_kernels::{
+    Activation, BinHead, GemmConv3x3, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned,
+};
 
 use crate::error::{ModelError, Result};
 
-/// `CombinedUpsample`'s convA and convB, filters transformed for F(4x4, 3x3).
+/// Layers with at least this many `c_in x c_out` filter pairs run by im2col + GEMM instead of Winograd: their
+/// transformed filters (4x the weights: 60 MB for up0's convA) would cost more memory than the deep 15x20 maps
+/// gain from them (20 tiles), and streaming them made the layer memory-bound anyway.
+const WINOGRAD_MAX_FILTERS: usize = 100_000;
+
+/// One 3x3 convolution on the CPU.
+#[derive(Clone, Debug)]
+enum Conv3x3 {
+    Winograd(WinogradConv3x3),
+    Gemm(GemmConv3x3),
+}
+
+impl Conv3x3 {
+    fn c_out(&self) -> usize {
+        match self {
+            Self::Winograd(c) => c.c_out(),
+            Self::Gemm(c) => c.c_out(),
+        }
+    }
+
+    fn forward(&self, inputs: &[Planes<'_>], n: usize, h: usize, w: usize, act: Activation) -> Result<Vec<f32>> {
+        match self {
+            Self::Winograd(c) => c.forward(inputs, n, h, w, act),
+            Self::Gemm(c) => c.forward(inputs, n, h, w, act),
+        }
+        .map_err(kernel)
+    }
+}
+
+/// `CombinedUpsample`'s convA and convB for the CPU kernels (Winograd F(4x4, 3x3) or, for the deepest layers,
+/// im2col + GEMM).
 #[derive(Clone, Debug)]
 pub struct CpuStage {
-    conv_a: WinogradConv3x3,
-    conv_b: WinogradConv3x3,
+    conv_a: Conv3x3,
+    conv_b: Conv3x3,
 }
 
 /// Whether `device` is the plain CPU backend (flex without autodiff), where [`CpuStage`] runs.
@@ -24,7 +56,7 @@ pub fn is_plain_cpu(device: &Device) -> bool {
     !device.is_autodiff() && *device == Device::flex()
 }
 
-fn winograd(conv: &Conv2d) -> Result<WinogradConv3x3> {
+fn conv3x3(conv: &Conv2d) -> Result<Conv3x3> {
     let [c_out, c_in, kh, kw] = conv.weight.dims();
     if (kh, kw) != (3, 3) || conv.stride != [1, 1] || conv.groups != 1 {
         return Err(ModelError::Input(format!("not a 3x3 stride-1 convolution: {:?}", conv.weight.dims())));
@@ -34,7 +66,12 @@ fn winograd(conv: &Conv2d) -> Result<WinogradConv3x3> {
         Some(b) => b.val().into_data().as_slice::<f32>().map_err(kernel_data)?.to_vec(),
         None => vec![0.0; c_out],
     };
-    WinogradConv3x3::new(c_in, c_out, weight.as_slice::<f32>().map_err(kernel_data)?, &bias).map_err(kernel)
+    let weight = weight.as_slice::<f32>().map_err(kernel_data)?;
+    if c_in * c_out >= WINOGRAD_MAX_FILTERS {
+        GemmConv3x3::new(c_in, c_out, weight, &bias).map(Conv3x3::Gemm).map_err(kernel)
+    } else {
+        WinogradConv3x3::new(c_in, c_out, weight, &bias).map(Conv3x3::Winograd).map_err(kernel)
+    }
 }
 
 fn kernel_data(e: impl std::fmt::Debug) -> ModelError {
@@ -60,37 +97,55 @@ fn resized(t: Tensor<4>, height: usize, width: usize) -> Result<Vec<f32>> {
     resize_bilinear_aligned(&v, n * c, (h, w), (height, width)).map_err(kernel)
 }
 
-/// `conv_out` + softmax over bins + bin mixture ([`BinHead`]) for a batch.
-///
-/// # Shapes
-/// range attention maps `[N, 48, H, W]`, centres `[N, n_bins]` → depth `[N, 1, H, W]`
-pub fn head_forward(head: &BinHead, ram: Tensor<4>, centers: Tensor<2>) -> Result<Tensor<4>> {
-    let [n, c, h, w] = ram.dims();
-    let device = ram.device();
-    let bins = centers.dims()[1];
-    let (ram, centers) = (values(ram)?, centers.into_data().try_into_vec::<f32>().map_err(kernel_data)?);
-    let mut depth = Vec::with_capacity(n * h * w);
-    for (features, centers) in ram.chunks_exact(c * h * w).zip(centers.chunks_exact(bins)) {
-        depth.extend(head.forward(features, h * w, centers).map_err(kernel)?);
-    }
-    Ok(Tensor::from_data(TensorData::new(depth, [n, 1, h, w]), &device))
+/// UDFNet's head with the range attention maps folded in: `conv_out(RAM)` with `RAM = K·x` is `(W·K)·x + b`,
+/// so per image the `n_bins x 48` product `W·K` (in f64) is formed and [`BinHead`] runs straight on the mViT
+/// input, without the `48 x H x W` maps.
+#[derive(Clone, Debug)]
+pub struct CpuHead {
+    /// `conv_out.0.weight`, `[n_bins][48]`.
+    weight: Vec<f64>,
+    bias: Vec<f32>,
+    n_bins: usize,
 }
 
-/// [`BinHead`] from `conv_out.0`.
-pub fn bin_head(conv: &Conv2d) -> Result<BinHead> {
-    let [bins, c, _, _] = conv.weight.dims();
-    let weight = conv.weight.val().into_data();
-    let bias = match &conv.bias {
-        Some(b) => b.val().into_data().as_slice::<f32>().map_err(kernel_data)?.to_vec(),
-        None => vec![0.0; bins],
-    };
-    BinHead::new(bins, c, weight.as_slice::<f32>().map_err(kernel_data)?, &bias).map_err(kernel)
+impl CpuHead {
+    /// From `conv_out.0`.
+    pub fn new(conv: &Conv2d) -> Result<Self> {
+        let n_bins = conv.weight.dims()[0];
+        let (w, bias) = conv_values(conv)?;
+        Ok(Self { weight: w.iter().map(|&v| f64::from(v)).collect(), bias, n_bins })
+    }
+
+    /// # Shapes
+    /// x (the mViT input) `[N, C, H, W]`, kernels `[N, C, C]`, centres `[N, n_bins]` → depth `[N, 1, H, W]`
+    pub fn forward(&self, x: Tensor<4>, kernels: Tensor<3>, centers: Tensor<2>) -> Result<Tensor<4>> {
+        let [n, c, h, w] = x.dims();
+        let device = x.device();
+        let x = values(x)?;
+        let kernels = kernels.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
+        let centers = centers.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
+        let nb = self.n_bins;
+        let mut depth = Vec::with_capacity(n * h * w);
+        let images = x.chunks_exact(c * h * w).zip(kernels.chunks_exact(c * c)).zip(centers.chunks_exact(nb));
+        for ((features, k), centers) in images {
+            // W'[b][j] = Σ_i W[b][i]·K[i][j]
+            let mut fused = vec![0f32; nb * c];
+            for (b, row) in fused.chunks_exact_mut(c).enumerate() {
+                for (j, v) in row.iter_mut().enumerate() {
+                    *v = (0..c).map(|i| self.weight[b * c + i] * f64::from(k[i * c + j])).sum::<f64>() as f32;
+                }
+            }
+            let head = BinHead::new(nb, c, &fused, &self.bias).map_err(kernel)?;
+            depth.extend(head.forward(features, h * w, centers).map_err(kernel)?);
+        }
+        Ok(Tensor::from_data(TensorData::new(depth, [n, 1, h, w]), &device))
+    }
 }
 
 impl CpuStage {
     /// Transforms the filters of a stage's two convolutions.
     pub fn new(conv_a: &Conv2d, conv_b: &Conv2d) -> Result<Self> {
-        Ok(Self { conv_a: winograd(conv_a)?, conv_b: winograd(conv_b)? })
+        Ok(Self { conv_a: conv3x3(conv_a)?, conv_b: conv3x3(conv_b)? })
     }
 
     /// `x` and `prior` are resized to the skip's size (bilinear, `align_corners=True`), then convA and convB
@@ -105,11 +160,11 @@ impl CpuStage {
         let data = [resized(x, h, w)?, values(skip)?, resized(prior, h, w)?];
         let planes: Vec<Planes> = data.iter().zip(channels).map(|(d, channels)| Planes { data: d, channels }).collect();
         let act = Activation::LeakyRelu(slope);
-        let y = self.conv_a.forward(&planes, n, h, w, act).map_err(kernel)?;
+        let y = self.conv_a.forward(&planes, n, h, w, act)?;
         drop(planes);
         drop(data);
         let c_mid = self.conv_a.c_out();
-        let z = self.conv_b.forward(&[Planes { data: &y, channels: c_mid }], n, h, w, act).map_err(kernel)?;
+        let z = self.conv_b.forward(&[Planes { data: &y, channels: c_mid }], n, h, w, act)?;
         Ok(Tensor::from_data(TensorData::new(z, [n, self.conv_b.c_out(), h, w]), &device))
     }
 }

@@ -1,11 +1,17 @@
 //! The mini-ViT adaptive-bins module (spec §1.4): patch embedding, learned positional encodings, 4 transformer
 //! layers, the bins MLP (Softplus + 0.1) and the range attention maps.
 
+use std::sync::Arc;
+
 use burn::module::{Module, Param};
 use burn::nn::Linear;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::{leaky_relu, softplus};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
+use rayon::prelude::*;
+use uwdepth_kernels::mobilenet;
+
+use crate::cpu_stage::{conv_values, is_plain_cpu};
 
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
@@ -35,8 +41,10 @@ pub struct MvitOutput {
     pub max_depth: Tensor<2>,
     /// Normalised bin widths, `[N, n_bins]`, summing to 1.
     pub widths: Tensor<2>,
-    /// Range attention maps, `[N, 48, H, W]`.
-    pub range_attention_maps: Tensor<4>,
+    /// The range-attention kernels (transformer tokens 1..=48), `[N, 48 kernels, 48]`.
+    pub kernels: Tensor<3>,
+    /// Range attention maps, `[N, 48, H, W]`, when asked for: `RAM[k] = Σ_c kernels[k][c]·x[c]`.
+    pub range_attention_maps: Option<Tensor<4>>,
 }
 
 /// Intermediates of the mViT (for parity checks).
@@ -60,6 +68,9 @@ pub struct MiniVit {
     layers: Vec<TransformerEncoderLayer>,
     /// `mlp.0`, `mlp.2`, `mlp.4`.
     mlp: Vec<Linear>,
+    /// The patch embedding as an im2col 1x1 convolution for the CPU kernels (inference form on the CPU only).
+    #[module(skip)]
+    cpu_patch: Option<Arc<mobilenet::Pointwise>>,
 }
 
 impl MiniVit {
@@ -76,8 +87,9 @@ impl MiniVit {
         }
     }
 
-    /// Loads `mViT.*` for `n_bins` bins.
-    pub fn from_state_dict(sd: &mut StateDict, n_bins: usize, device: &Device) -> Result<Self> {
+    /// Loads `mViT.*` for `n_bins` bins. With `cpu_kernels` and a CPU `device`, the patch embedding is also
+    /// prepared for the CPU kernels.
+    pub fn from_state_dict(sd: &mut StateDict, n_bins: usize, cpu_kernels: bool, device: &Device) -> Result<Self> {
         let e = EMBEDDING_DIM;
         let p = "mViT.patch_transformer_encoder";
         let spec = ConvSpec { c_in: e, c_out: e, kernel: PATCH_SIZE, stride: PATCH_SIZE, padding: 0, groups: 1 };
@@ -93,7 +105,16 @@ impl MiniVit {
             linear_from(sd, "mViT.mlp.2", MLP_HIDDEN, MLP_HIDDEN, device)?,
             linear_from(sd, "mViT.mlp.4", MLP_HIDDEN, n_bins + 1, device)?,
         ];
-        Ok(Self { embedding_conv, positional_encodings: Param::from_tensor(to_tensor(pos, device)), layers, mlp })
+        let cpu_patch = if cpu_kernels && is_plain_cpu(device) {
+            let (w, b) = conv_values(&embedding_conv)?;
+            let pw = mobilenet::Pointwise::new(e * PATCH_SIZE * PATCH_SIZE, e, &w, &b, false)
+                .map_err(|err| ModelError::Input(err.to_string()))?;
+            Some(Arc::new(pw))
+        } else {
+            None
+        };
+        let positional_encodings = Param::from_tensor(to_tensor(pos, device));
+        Ok(Self { embedding_conv, positional_encodings, layers, mlp, cpu_patch })
     }
 
     /// The patch grid of an input of `height x width`, or an error when it does not fit the model.
@@ -113,9 +134,19 @@ impl MiniVit {
     ///
     /// # Shapes
     /// `[N, 48, H, W]` → max_depth `[N, 1]`, widths `[N, n_bins]`, RAM `[N, 48, H, W]`
-    pub fn forward(&self, x: Tensor<4>, mut trace: Option<&mut MvitTrace>, dropout_p: f64) -> MvitOutput {
+    /// With `ram`, the range attention maps are computed too.
+    pub fn forward(
+        &self,
+        x: Tensor<4>,
+        mut trace: Option<&mut MvitTrace>,
+        dropout_p: f64,
+        ram: bool,
+    ) -> Result<MvitOutput> {
         let [n, c, h, w] = x.dims();
-        let emb = self.embedding_conv.forward(x.clone()); // [N, 48, h/16, w/16]
+        let emb = match self.cpu_patch.as_ref().filter(|_| is_plain_cpu(&x.device())) {
+            Some(pw) => patch_embed_cpu(pw, &x)?,
+            None => self.embedding_conv.forward(x.clone()), // [N, 48, h/16, w/16]
+        };
         let [_, e, ph, pw] = emb.dims();
         let s = ph * pw;
         if let Some(t) = trace.as_deref_mut() {
@@ -141,7 +172,37 @@ impl MiniVit {
         let max_depth = y.clone().narrow(1, 0, 1); // [N, 1]
         let raw = y.narrow(1, 1, bins); // [N, n_bins]
         let widths = raw.clone() / raw.sum_dim(1); // [N, n_bins]
-        let ram = kernels.matmul(x.reshape([n, c, h * w])).reshape([n, NUM_QUERY_KERNELS, h, w]); // [N, 48, H, W]
-        MvitOutput { max_depth, widths, range_attention_maps: ram }
+        let range_attention_maps = ram.then(|| {
+            kernels.clone().matmul(x.reshape([n, c, h * w])).reshape([n, NUM_QUERY_KERNELS, h, w]) // [N, 48, H, W]
+        });
+        Ok(MvitOutput { max_depth, widths, kernels, range_attention_maps })
     }
+}
+
+/// The patch embedding (16x16 conv, stride 16) as im2col + the 1x1 kernel.
+///
+/// # Shapes
+/// `[N, 48, H, W]` → `[N, 48, H/16, W/16]`
+fn patch_embed_cpu(pw: &mobilenet::Pointwise, x: &Tensor<4>) -> Result<Tensor<4>> {
+    let [n, c, h, w] = x.dims();
+    let (ph, pw_cols) = (h / PATCH_SIZE, w / PATCH_SIZE);
+    let patches = ph * pw_cols;
+    let values = x.clone().into_data().try_into_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+    let k = PATCH_SIZE * PATCH_SIZE;
+    // cols[b][(c, ky, kx)][(py, px)] = x[b][c][16·py + ky][16·px + kx]
+    let mut cols = vec![0f32; n * c * k * patches];
+    cols.par_chunks_mut(k * patches).zip(values.par_chunks_exact(h * w)).for_each(|(dst, plane)| {
+        for py in 0..ph {
+            for ky in 0..PATCH_SIZE {
+                let row = &plane[(PATCH_SIZE * py + ky) * w..][..pw_cols * PATCH_SIZE];
+                for (px, quad) in row.chunks_exact(PATCH_SIZE).enumerate() {
+                    for (kx, &v) in quad.iter().enumerate() {
+                        dst[(ky * PATCH_SIZE + kx) * patches + py * pw_cols + px] = v;
+                    }
+                }
+            }
+        }
+    });
+    let out = pw.forward(&cols, n, patches).map_err(|e| ModelError::Input(e.to_string()))?;
+    Ok(Tensor::from_data(TensorData::new(out, [n, EMBEDDING_DIM, ph, pw_cols]), &x.device()))
 }

@@ -8,9 +8,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use uwdepth_kernels::BinHead;
-
-use crate::cpu_stage::{bin_head, head_forward, is_plain_cpu};
+use crate::cpu_stage::{CpuHead, is_plain_cpu};
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
@@ -83,7 +81,7 @@ pub struct UdfNet {
     n_bins: usize,
     /// `conv_out` for the CPU head kernel (inference form on the CPU only, see [`crate::cpu_stage`]).
     #[module(skip)]
-    cpu_head: Option<Arc<BinHead>>,
+    cpu_head: Option<Arc<CpuHead>>,
 }
 
 impl UdfNet {
@@ -110,10 +108,10 @@ impl UdfNet {
         };
         let encoder = Encoder::from_state_dict(&mut sd, fold, device)?;
         let decoder = Decoder::from_state_dict(&mut sd, fold, device)?;
-        let mvit = MiniVit::from_state_dict(&mut sd, n_bins, device)?;
+        let mvit = MiniVit::from_state_dict(&mut sd, n_bins, fold, device)?;
         let conv_out = conv2d_from(&mut sd, "conv_out.0", ConvSpec::new(EMBEDDING_DIM, n_bins, 1, 0), device)?;
         let report = sd.finish()?;
-        let cpu_head = if fold && is_plain_cpu(device) { Some(Arc::new(bin_head(&conv_out)?)) } else { None };
+        let cpu_head = if fold && is_plain_cpu(device) { Some(Arc::new(CpuHead::new(&conv_out)?)) } else { None };
         Ok((Self { encoder, decoder, mvit, conv_out, n_bins, cpu_head }, report))
     }
 
@@ -243,7 +241,7 @@ impl UdfNet {
             mvit: parts.mvit,
             max_depth: bins.max_depth,
             widths: bins.widths,
-            range_attention_maps: bins.range_attention_maps,
+            range_attention_maps: bins.range_attention_maps.ok_or_else(missing)?,
             bin_centers_m,
             output,
             times_s: parts.times_s,
@@ -271,7 +269,10 @@ impl UdfNet {
         }
         let mut clock = std::time::Instant::now();
         let x = Tensor::cat(vec![decoder_out, prior], 1); // [N, 48, h, w]
-        let bins = self.mvit.forward(x, trace.as_deref_mut().map(|t| &mut t.mvit), dropout_p);
+        let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&x.device()));
+        // The range attention maps are only materialised for burn's head and for the trace.
+        let ram = cpu_head.is_none() || trace.is_some();
+        let bins = self.mvit.forward(x.clone(), trace.as_deref_mut().map(|t| &mut t.mvit), dropout_p, ram)?;
         if let Some(t) = trace.as_deref_mut() {
             t.times_s.push(("mViT (with the range attention maps)".into(), clock.elapsed().as_secs_f64()));
         }
@@ -286,12 +287,13 @@ impl UdfNet {
         if let Some(t) = trace.as_deref_mut() {
             t.bins = Some((bins.clone(), centers.clone()));
         }
-        let depth = match self.cpu_head.as_ref().filter(|_| is_plain_cpu(&device)) {
-            Some(head) => head_forward(head, bins.range_attention_maps, centers)?,
-            None => {
-                let probs = softmax(self.conv_out.forward(bins.range_attention_maps), 1); // [N, n_bins, h, w]
+        let depth = match (cpu_head, bins.range_attention_maps) {
+            (Some(head), _) => head.forward(x, bins.kernels, centers)?,
+            (None, Some(ram)) => {
+                let probs = softmax(self.conv_out.forward(ram), 1); // [N, n_bins, h, w]
                 (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1) // [N, 1, h, w]
             }
+            (None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),
         };
         if let Some(t) = trace {
             t.times_s.push(("bins and head (conv_out, softmax, mixture)".into(), clock.elapsed().as_secs_f64()));
