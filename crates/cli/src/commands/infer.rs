@@ -78,42 +78,78 @@ pub fn run(args: &Args) -> Result<()> {
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let bar = progress::bar(index.samples.len(), "infer");
-    let (mut done, mut failed, mut model_secs) = (0usize, 0usize, 0.0f64);
-    for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
-        let mut samples: Vec<Sample> = Vec::new();
-        for (j, f) in files.iter().enumerate() {
-            match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
-                Ok(s) => samples.push(s),
-                Err(e) => {
-                    progress::warn(&bar, &format!("{}: skipped: {e:#}", f.stem()));
-                    failed += 1;
+    // Three stages overlap: a loader thread decodes the next batch and builds its priors, this thread runs the
+    // network, a writer thread encodes and writes the previous batch's outputs.
+    let (done, failed, model_secs) = std::thread::scope(|scope| -> Result<(usize, usize, f64)> {
+        let (load_tx, load_rx) = std::sync::mpsc::sync_channel::<Vec<Sample>>(1);
+        let (write_tx, write_rx) = std::sync::mpsc::sync_channel::<(Vec<Sample>, Vec<Grid<f32>>, f64)>(1);
+        let loader = scope.spawn(|| {
+            let mut failed = 0usize;
+            for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
+                let mut samples: Vec<Sample> = Vec::new();
+                for (j, f) in files.iter().enumerate() {
+                    match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
+                        Ok(s) => samples.push(s),
+                        Err(e) => {
+                            progress::warn(&bar, &format!("{}: skipped: {e:#}", f.stem()));
+                            failed += 1;
+                            bar.inc(1);
+                        }
+                    }
+                }
+                if !samples.is_empty() && load_tx.send(samples).is_err() {
+                    break; // the network stage stopped on an error
+                }
+            }
+            drop(load_tx);
+            failed
+        });
+        let writer = scope.spawn(|| -> Result<usize> {
+            let mut done = 0usize;
+            for (samples, depth, secs) in write_rx {
+                for (sample, depth_m) in samples.iter().zip(&depth) {
+                    write_outputs(args, sample, depth_m)?;
+                    let (near_m, far_m) = depth_m.value_range();
+                    let per_image_ms = 1e3 * secs / samples.len() as f64;
+                    let line = format!(
+                        "{}: {} priors, depth {near_m:.3}-{far_m:.3} m, {per_image_ms:.0} ms",
+                        sample.stem,
+                        sample.priors.len()
+                    );
+                    progress::info(&bar, &line);
+                    done += 1;
                     bar.inc(1);
                 }
             }
+            Ok(done)
+        });
+        let mut model_secs = 0.0f64;
+        let mut result = Ok(());
+        for samples in load_rx {
+            let pairs: Vec<_> = samples.iter().map(|s| (&s.rgb, &s.prior_maps)).collect();
+            let start = Instant::now();
+            let depth = batch_inputs(&pairs, &device)
+                .map_err(anyhow::Error::from)
+                .and_then(|(rgb, prior)| Ok(depth_grids(model.forward(rgb, prior)?.depth_m)?));
+            let secs = start.elapsed().as_secs_f64();
+            match depth {
+                Ok(depth) => {
+                    model_secs += secs;
+                    if write_tx.send((samples, depth, secs)).is_err() {
+                        break; // the writer stopped on an error, reported below
+                    }
+                }
+                Err(e) => {
+                    result = Err(e);
+                    break;
+                }
+            }
         }
-        if samples.is_empty() {
-            continue;
-        }
-        let pairs: Vec<_> = samples.iter().map(|s| (&s.rgb, &s.prior_maps)).collect();
-        let (rgb, prior) = batch_inputs(&pairs, &device)?;
-        let start = Instant::now();
-        let depth = depth_grids(model.forward(rgb, prior)?.depth_m)?;
-        let secs = start.elapsed().as_secs_f64();
-        model_secs += secs;
-        for (sample, depth_m) in samples.iter().zip(&depth) {
-            write_outputs(args, sample, depth_m)?;
-            let (near_m, far_m) = depth_m.value_range();
-            let per_image_ms = 1e3 * secs / samples.len() as f64;
-            let line = format!(
-                "{}: {} priors, depth {near_m:.3}-{far_m:.3} m, {per_image_ms:.0} ms",
-                sample.stem,
-                sample.priors.len()
-            );
-            progress::info(&bar, &line);
-            done += 1;
-            bar.inc(1);
-        }
-    }
+        drop(write_tx);
+        let failed = loader.join().map_err(|_| anyhow::anyhow!("the image loader thread panicked"))?;
+        let done = writer.join().map_err(|_| anyhow::anyhow!("the output writer thread panicked"))??;
+        result.map(|()| (done, failed, model_secs))
+    })?;
     bar.finish_and_clear();
     let fps = if model_secs > 0.0 { done as f64 / model_secs } else { 0.0 };
     println!(
