@@ -7,11 +7,12 @@ use burn::nn::conv::Conv2d;
 use burn::tensor::activation::leaky_relu;
 use burn::tensor::module::interpolate;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
+use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{CpuStage, is_plain_cpu};
+use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
-use crate::error::Result;
+use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{ConvSpec, conv2d_from};
 use crate::state_dict::StateDict;
@@ -80,6 +81,31 @@ impl CombinedUpsample {
     }
 }
 
+/// The padded 1x1 bottleneck on the CPU: the GEMM over the `h x w` input, placed inside a ring of the bias (the
+/// zero padding's output).
+///
+/// # Shapes
+/// `[N, 1280, h, w]` → `[N, 768, h + 2, w + 2]`
+fn padded_conv1x1_cpu(conv: &mobilenet::Pointwise, bias: &[f32], x: Tensor<4>) -> Result<Tensor<4>> {
+    let [n, _, h, w] = x.dims();
+    let device = x.device();
+    let kernel = |e: uwdepth_kernels::KernelError| ModelError::Input(e.to_string());
+    let values = x.into_data().try_into_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+    let inner = conv.forward(&values, n, h * w).map_err(kernel)?;
+    let (hp, wp) = (h + 2, w + 2);
+    let mut out = Vec::with_capacity(n * bias.len() * hp * wp);
+    for (plane, &b) in inner.chunks_exact(h * w).zip(bias.iter().cycle()) {
+        out.extend(std::iter::repeat_n(b, wp));
+        for row in plane.chunks_exact(w) {
+            out.push(b);
+            out.extend_from_slice(row);
+            out.push(b);
+        }
+        out.extend(std::iter::repeat_n(b, wp));
+    }
+    Ok(Tensor::from_data(TensorData::new(out, [n, bias.len(), hp, wp]), &device))
+}
+
 /// The decoder's intermediate outputs (for parity checks).
 #[derive(Clone, Debug, Default)]
 pub struct DecoderTrace {
@@ -97,6 +123,9 @@ pub struct Decoder {
     /// 1x1 conv **with padding 1** (spec §1.3 oddity, kept because the weights were trained with it).
     conv1x1: Conv2d,
     up: Vec<CombinedUpsample>,
+    /// `conv1x1` for the CPU kernels: the 1x1 GEMM and its bias for the padding ring.
+    #[module(skip)]
+    cpu_conv1x1: Option<Arc<(mobilenet::Pointwise, Vec<f32>)>>,
 }
 
 /// `(x channels, skip channels, output channels)` of up0..up5 (spec §1.3 table).
@@ -126,7 +155,15 @@ impl Decoder {
                 CombinedUpsample::from_state_dict(sd, &format!("decoder.up{i}"), channels, cpu_kernels, device)
             })
             .collect::<Result<_>>()?;
-        Ok(Self { conv1x1, up })
+        let cpu_conv1x1 = if cpu_kernels && is_plain_cpu(device) {
+            let (w, b) = conv_values(&conv1x1)?;
+            let pw = mobilenet::Pointwise::new(LAST_CHANNELS, BOTTLENECK_CHANNELS, &w, &b, false)
+                .map_err(|e| ModelError::Input(e.to_string()))?;
+            Some(Arc::new((pw, b)))
+        } else {
+            None
+        };
+        Ok(Self { conv1x1, up, cpu_conv1x1 })
     }
 
     /// # Shapes
@@ -141,7 +178,10 @@ impl Decoder {
     ) -> Result<Tensor<4>> {
         let [f2, f4, f6, f9, f15, f18, f19] = feats.skips;
         let mut clock = std::time::Instant::now();
-        let mut x = self.conv1x1.forward(f19); // [N, 768, h + 2, w + 2]
+        let mut x = match self.cpu_conv1x1.as_ref().filter(|_| is_plain_cpu(&f19.device())) {
+            Some(conv) => padded_conv1x1_cpu(&conv.0, &conv.1, f19)?,
+            None => self.conv1x1.forward(f19), // [N, 768, h + 2, w + 2]
+        };
         if let Some(t) = trace.as_deref_mut() {
             t.conv1x1 = Some(x.clone());
             t.times_s.push(("decoder conv1x1".into(), clock.elapsed().as_secs_f64()));
