@@ -233,6 +233,8 @@ def check_train_step(model):
     for m in model.modules():
         if isinstance(m, nn.Dropout):
             m.p = 0.0
+        if isinstance(m, nn.MultiheadAttention):
+            m.dropout = 0.0  # the attention weights' dropout is a float, not a module
     pred, edges = model(ts["rgb"], ts["prior"])
     loss = objective(pred, edges, ts["target"], ts["mask"].bool()).item()
     ref = ts["loss_objective_train"].item()

@@ -110,3 +110,25 @@ fn another_architecture_is_a_clear_error() {
     let err = UdfNet::load(&reference_path("tolerances.json"), &default_device()).unwrap_err().to_string();
     assert!(err.contains("cannot read weights"), "{err}");
 }
+
+#[test]
+fn a_batch_of_two_equals_two_single_passes() {
+    // The CPU kernels split work by image; a batch must give each image what it gets alone.
+    let device = default_device();
+    let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
+    let fx = Fixture::load("uw_1.safetensors");
+    let (rgb, prior) = (input(&fx, "rgb"), input(&fx, "prior"));
+    let null = Tensor::<4>::zeros([1, 2, 240, 320], &device);
+    let single =
+        [model.forward(rgb.clone(), prior.clone()).unwrap(), model.forward(rgb.clone(), null.clone()).unwrap()];
+    let both = model.forward(Tensor::cat(vec![rgb.clone(), rgb], 0), Tensor::cat(vec![prior, null], 0)).unwrap();
+    let batch = common::values(both.depth_m);
+    let half = batch.len() / 2;
+    for (i, one) in single.into_iter().enumerate() {
+        let one = common::values(one.depth_m);
+        let part = &batch[i * half..(i + 1) * half];
+        // `<=` is false for NaN: a NaN anywhere fails.
+        let bad = one.iter().zip(part).position(|(a, b)| !((a - b).abs() <= 1e-6));
+        assert!(bad.is_none(), "image {i}, pixel {bad:?}: the batch differs from the single pass");
+    }
+}
