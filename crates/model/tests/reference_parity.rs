@@ -127,8 +127,8 @@ fn a_batch_of_two_equals_two_single_passes() {
     for (i, one) in single.into_iter().enumerate() {
         let one = common::values(one.depth_m);
         let part = &batch[i * half..(i + 1) * half];
-        // `<=` is false for NaN: a NaN anywhere fails.
-        let bad = one.iter().zip(part).position(|(a, b)| !((a - b).abs() <= 1e-6));
+        // A NaN anywhere fails too.
+        let bad = one.iter().zip(part).position(|(a, b)| (a - b).is_nan() || (a - b).abs() > 1e-6);
         assert!(bad.is_none(), "image {i}, pixel {bad:?}: the batch differs from the single pass");
     }
 }
