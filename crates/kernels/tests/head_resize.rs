@@ -2,26 +2,18 @@
 
 use uwdepth_kernels::{BinHead, resize_bilinear_aligned};
 
-struct Lcg(u64);
+mod common;
 
-impl Lcg {
-    fn next(&mut self) -> f32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-    }
-    fn vec(&mut self, n: usize, scale: f32) -> Vec<f32> {
-        (0..n).map(|_| scale * self.next()).collect()
-    }
-}
+use common::Lcg;
 
 #[test]
 fn head_matches_conv_softmax_and_mixture() {
     let mut rng = Lcg(5);
     // (bins, channels, pixels): partial blocks, one pixel, more than one block, the model's 80 bins x 48.
     for (bins, channels, pixels) in [(1, 1, 1), (3, 5, 37), (80, 48, 700), (17, 9, 256), (80, 48, 2 * 256 + 31)] {
-        let weight = rng.vec(bins * channels, 1.0);
-        let bias = rng.vec(bins, 1.0);
-        let features = rng.vec(channels * pixels, 4.0);
+        let weight = rng.scaled(bins * channels, 1.0);
+        let bias = rng.scaled(bins, 1.0);
+        let features = rng.scaled(channels * pixels, 4.0);
         let centers: Vec<f32> = (0..bins).map(|b| 0.1 + b as f32 * 0.05).collect();
         let head = BinHead::new(bins, channels, &weight, &bias).unwrap();
         let got = head.forward(&features, pixels, &centers).unwrap();
@@ -65,7 +57,7 @@ fn resize_matches_align_corners_bilinear() {
     for (planes, ih, iw, oh, ow) in
         [(1, 1, 1, 4, 5), (2, 17, 22, 15, 20), (3, 15, 20, 30, 40), (1, 5, 7, 5, 7), (2, 9, 4, 3, 11)]
     {
-        let src = rng.vec(planes * ih * iw, 3.0);
+        let src = rng.scaled(planes * ih * iw, 3.0);
         let got = resize_bilinear_aligned(&src, planes, (ih, iw), (oh, ow)).unwrap();
         let axis = |i: usize, n_in: usize, n_out: usize| {
             let s = if n_out > 1 { i as f64 * (n_in - 1) as f64 / (n_out - 1) as f64 } else { 0.0 };

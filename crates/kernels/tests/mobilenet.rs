@@ -3,17 +3,9 @@
 
 use uwdepth_kernels::mobilenet::{Depthwise, InvertedResidual, Pointwise, Stem};
 
-struct Lcg(u64);
+mod common;
 
-impl Lcg {
-    fn next(&mut self) -> f32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-    }
-    fn vec(&mut self, n: usize) -> Vec<f32> {
-        (0..n).map(|_| self.next()).collect()
-    }
-}
+use common::Lcg;
 
 /// Plain convolution in f64: `[batch, c_in, h, w]`, weight `[c_out, c_in / groups, k, k]`, padding (k-1)/2.
 #[allow(clippy::too_many_arguments)]

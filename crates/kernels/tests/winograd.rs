@@ -3,20 +3,9 @@
 
 use uwdepth_kernels::{Activation, GemmConv3x3, KernelError, Planes, WinogradConv3x3};
 
-struct Lcg(u64);
+mod common;
 
-impl Lcg {
-    fn next(&mut self) -> f32 {
-        self.0 = self.0.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        ((self.0 >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
-    }
-    fn vec(&mut self, n: usize) -> Vec<f32> {
-        (0..n).map(|_| self.next()).collect()
-    }
-    fn below(&mut self, n: usize) -> usize {
-        (((self.next() + 1.0) * 0.5 * n as f32) as usize).min(n - 1)
-    }
-}
+use common::Lcg;
 
 /// Direct 3x3 convolution, stride 1, zero padding 1, in f64, over the channel concatenation of `inputs`.
 fn direct(inputs: &[(&[f32], usize)], weight: &[f32], bias: &[f32], batch: usize, h: usize, w: usize) -> Vec<f64> {

@@ -1,10 +1,11 @@
-//! The decoder stage's CPU kernels: `CombinedUpsample`'s two 3x3 convolutions by Winograd F(4x4, 3x3)
-//! ([`uwdepth_kernels`]), reading `[x, skip, prior]` without concatenating them, LeakyReLU fused.
+//! The model's glue to the CPU inference kernels ([`uwdepth_kernels`]): the decoder stage (`CombinedUpsample`'s
+//! two 3x3 convolutions reading `[x, skip, prior]` without concatenating them, LeakyReLU fused), the head with
+//! the range attention maps folded in, and the helpers the encoder and the mViT use for theirs.
 //!
 //! Used for inference on the CPU backend (flex, no autodiff) by models loaded in inference form; training and
-//! other devices run burn's own convolutions. The filters are transformed once, when the model is loaded: a model
-//! whose decoder weights change afterwards must be loaded again (the inference form is not trainable anyway:
-//! its BatchNorm is folded).
+//! other devices run burn's own operators. The weights are packed once, when the model is loaded: a model whose
+//! weights change afterwards must be loaded again (the inference form is not trainable anyway: its BatchNorm is
+//! folded).
 
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
@@ -61,24 +62,19 @@ fn conv3x3(conv: &Conv2d) -> Result<Conv3x3> {
     if (kh, kw) != (3, 3) || conv.stride != [1, 1] || conv.groups != 1 {
         return Err(ModelError::Input(format!("not a 3x3 stride-1 convolution: {:?}", conv.weight.dims())));
     }
-    let weight = conv.weight.val().into_data();
-    let bias = match &conv.bias {
-        Some(b) => b.val().into_data().as_slice::<f32>().map_err(kernel_data)?.to_vec(),
-        None => vec![0.0; c_out],
-    };
-    let weight = weight.as_slice::<f32>().map_err(kernel_data)?;
+    let (weight, bias) = conv_values(conv)?;
     if c_in * c_out >= WINOGRAD_MAX_FILTERS {
-        GemmConv3x3::new(c_in, c_out, weight, &bias).map(Conv3x3::Gemm).map_err(kernel)
+        GemmConv3x3::new(c_in, c_out, &weight, &bias).map(Conv3x3::Gemm).map_err(kernel)
     } else {
-        WinogradConv3x3::new(c_in, c_out, weight, &bias).map(Conv3x3::Winograd).map_err(kernel)
+        WinogradConv3x3::new(c_in, c_out, &weight, &bias).map(Conv3x3::Winograd).map_err(kernel)
     }
 }
 
-fn kernel_data(e: impl std::fmt::Debug) -> ModelError {
+pub(crate) fn kernel_data(e: impl std::fmt::Debug) -> ModelError {
     ModelError::Input(format!("tensor data is not f32: {e:?}"))
 }
 
-fn kernel(e: KernelError) -> ModelError {
+pub(crate) fn kernel(e: KernelError) -> ModelError {
     ModelError::Input(e.to_string())
 }
 

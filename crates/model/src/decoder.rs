@@ -10,9 +10,9 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu};
+use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, kernel_data};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
-use crate::error::{ModelError, Result};
+use crate::error::Result;
 use crate::export::Exporter;
 use crate::layers::{ConvSpec, conv2d_from};
 use crate::state_dict::StateDict;
@@ -89,8 +89,7 @@ impl CombinedUpsample {
 fn padded_conv1x1_cpu(conv: &mobilenet::Pointwise, bias: &[f32], x: Tensor<4>) -> Result<Tensor<4>> {
     let [n, _, h, w] = x.dims();
     let device = x.device();
-    let kernel = |e: uwdepth_kernels::KernelError| ModelError::Input(e.to_string());
-    let values = x.into_data().try_into_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+    let values = x.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
     let inner = conv.forward(&values, n, h * w).map_err(kernel)?;
     let (hp, wp) = (h + 2, w + 2);
     let mut out = Vec::with_capacity(n * bias.len() * hp * wp);
@@ -157,8 +156,7 @@ impl Decoder {
             .collect::<Result<_>>()?;
         let cpu_conv1x1 = if cpu_kernels && is_plain_cpu(device) {
             let (w, b) = conv_values(&conv1x1)?;
-            let pw = mobilenet::Pointwise::new(LAST_CHANNELS, BOTTLENECK_CHANNELS, &w, &b, false)
-                .map_err(|e| ModelError::Input(e.to_string()))?;
+            let pw = mobilenet::Pointwise::new(LAST_CHANNELS, BOTTLENECK_CHANNELS, &w, &b, false).map_err(kernel)?;
             Some(Arc::new((pw, b)))
         } else {
             None

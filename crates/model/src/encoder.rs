@@ -9,7 +9,7 @@ use burn::tensor::module::{batch_norm, batch_norm_train};
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{conv_values, is_plain_cpu};
+use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, kernel_data};
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv2d_no_bias_from};
@@ -201,7 +201,6 @@ pub struct CpuEncoder {
 
 impl CpuEncoder {
     fn new(encoder: &Encoder) -> Result<Self> {
-        let kernel = |e: uwdepth_kernels::KernelError| ModelError::Input(e.to_string());
         let pointwise = |c: &ConvAct| -> Result<mobilenet::Pointwise> {
             let [c_out, c_in, _, _] = c.conv.weight.dims();
             let (w, b) = conv_values(&c.conv)?;
@@ -228,11 +227,10 @@ impl CpuEncoder {
     fn forward(&self, rgb: Tensor<4>, mut lap: impl FnMut(usize)) -> Result<EncoderFeatures> {
         let [n, _, h, w] = rgb.dims();
         let device = rgb.device();
-        let kernel = |e: uwdepth_kernels::KernelError| ModelError::Input(e.to_string());
         let to_tensor = |v: &[f32], c: usize, h: usize, w: usize| {
             Tensor::<4>::from_data(TensorData::new(v.to_vec(), [n, c, h, w]), &device)
         };
-        let rgb = rgb.into_data().try_into_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+        let rgb = rgb.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
         let mut x = self.stem.forward(&rgb, n, h, w).map_err(kernel)?;
         let (mut h, mut w) = (h.div_ceil(2), w.div_ceil(2));
         lap(0);

@@ -11,7 +11,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rayon::prelude::*;
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{conv_values, is_plain_cpu};
+use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, kernel_data};
 
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
@@ -107,8 +107,7 @@ impl MiniVit {
         ];
         let cpu_patch = if cpu_kernels && is_plain_cpu(device) {
             let (w, b) = conv_values(&embedding_conv)?;
-            let pw = mobilenet::Pointwise::new(e * PATCH_SIZE * PATCH_SIZE, e, &w, &b, false)
-                .map_err(|err| ModelError::Input(err.to_string()))?;
+            let pw = mobilenet::Pointwise::new(e * PATCH_SIZE * PATCH_SIZE, e, &w, &b, false).map_err(kernel)?;
             Some(Arc::new(pw))
         } else {
             None
@@ -187,7 +186,7 @@ fn patch_embed_cpu(pw: &mobilenet::Pointwise, x: &Tensor<4>) -> Result<Tensor<4>
     let [n, c, h, w] = x.dims();
     let (ph, pw_cols) = (h / PATCH_SIZE, w / PATCH_SIZE);
     let patches = ph * pw_cols;
-    let values = x.clone().into_data().try_into_vec::<f32>().map_err(|e| ModelError::Input(format!("{e:?}")))?;
+    let values = x.clone().into_data().try_into_vec::<f32>().map_err(kernel_data)?;
     let k = PATCH_SIZE * PATCH_SIZE;
     // cols[b][(c, ky, kx)][(py, px)] = x[b][c][16·py + ky][16·px + kx]
     let mut cols = vec![0f32; n * c * k * patches];
@@ -203,6 +202,6 @@ fn patch_embed_cpu(pw: &mobilenet::Pointwise, x: &Tensor<4>) -> Result<Tensor<4>
             }
         }
     });
-    let out = pw.forward(&cols, n, patches).map_err(|e| ModelError::Input(e.to_string()))?;
+    let out = pw.forward(&cols, n, patches).map_err(kernel)?;
     Ok(Tensor::from_data(TensorData::new(out, [n, EMBEDDING_DIM, ph, pw_cols]), &x.device()))
 }
