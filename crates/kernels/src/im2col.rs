@@ -5,18 +5,15 @@
 use rayon::prelude::*;
 
 use crate::KernelError;
-use crate::gemm::{COL_ALIGN, MR, PackedLhs, gemm_panels};
+use crate::gemm::COL_ALIGN;
+use crate::mobilenet::Pointwise;
 use crate::winograd::{Activation, Planes, check_inputs};
 
-/// Output-channel panels per thread aimed at.
-const PANELS_PER_THREAD: usize = 2;
-
-/// A 3x3 convolution with its weights packed for the GEMM (`c_out x 9·c_in`).
+/// A 3x3 convolution as a 1x1 convolution over the im2col rows (`c_out x 9·c_in`).
 #[derive(Clone, Debug, PartialEq)]
 pub struct GemmConv3x3 {
     c_in: usize,
-    weight: PackedLhs,
-    bias: Vec<f32>,
+    conv: Pointwise,
 }
 
 impl GemmConv3x3 {
@@ -30,13 +27,12 @@ impl GemmConv3x3 {
                 bias.len()
             )));
         }
-        let depth = c_in * 9;
-        Ok(Self { c_in, weight: PackedLhs::from_fn(c_out, depth, |o, k| weight[o * depth + k]), bias: bias.to_vec() })
+        Ok(Self { c_in, conv: Pointwise::new(c_in * 9, c_out, weight, bias, false)? })
     }
 
     /// Output channels.
     pub fn c_out(&self) -> usize {
-        self.weight.rows()
+        self.conv.c_out()
     }
 
     /// # Shapes
@@ -56,8 +52,6 @@ impl GemmConv3x3 {
             return Ok(output);
         }
         let np = plane.div_ceil(COL_ALIGN) * COL_ALIGN;
-        let panels = c_out.div_ceil(MR);
-        let per_task = panels.div_ceil(PANELS_PER_THREAD * rayon::current_num_threads()).max(1);
         for (image, out_image) in output.chunks_mut(c_out * plane).enumerate() {
             // im2col: row (c, ky, kx), column (y, x) = input (c, y + ky - 1, x + kx - 1), zero outside.
             let sources: Vec<&[f32]> = inputs
@@ -80,21 +74,8 @@ impl GemmConv3x3 {
                     }
                 }
             });
-            out_image.par_chunks_mut(per_task * MR * plane).enumerate().for_each_init(Vec::new, |out, (task, dst)| {
-                let p0 = task * per_task;
-                let range = p0..(p0 + per_task).min(panels);
-                let rows = range.len() * MR;
-                if out.len() < rows * np {
-                    out.resize(rows * np, 0.0);
-                }
-                gemm_panels(&self.weight, range, &cols, np, np, out, np);
-                for (o, d) in dst.chunks_exact_mut(plane).enumerate() {
-                    let b = self.bias[p0 * MR + o];
-                    for (v, &m) in d.iter_mut().zip(&out[o * np..o * np + plane]) {
-                        *v = activation.apply(m + b);
-                    }
-                }
-            });
+            // The GEMM runs over the padded width (zero columns) and keeps the image's pixels.
+            self.conv.forward_image(&cols, np, np, out_image, |v| activation.apply(v));
         }
         Ok(output)
     }

@@ -29,3 +29,10 @@ pub enum KernelError {
     #[error("shape mismatch: {0}")]
     Shape(String),
 }
+
+/// Makes `buf` at least `len` long (new values zero): scratch buffers reused across calls.
+pub(crate) fn grow(buf: &mut Vec<f32>, len: usize) {
+    if buf.len() < len {
+        buf.resize(len, 0.0);
+    }
+}

@@ -7,7 +7,8 @@
 
 use rayon::prelude::*;
 
-use crate::KernelError;
+use crate::{KernelError, grow};
+
 use crate::gemm::{COL_ALIGN, MR, PackedLhs, gemm_panels};
 
 /// ReLU6's upper bound.
@@ -38,12 +39,17 @@ impl Pointwise {
         Ok(Self { weight: PackedLhs::from_fn(c_out, c_in, |o, c| weight[o * c_in + c]), bias: bias.to_vec(), relu6 })
     }
 
-    fn c_in(&self) -> usize {
+    pub(crate) fn c_in(&self) -> usize {
         self.weight.depth()
     }
 
-    fn c_out(&self) -> usize {
+    pub(crate) fn c_out(&self) -> usize {
         self.weight.rows()
+    }
+
+    /// The bias, `[c_out]`.
+    pub fn bias(&self) -> &[f32] {
+        &self.bias
     }
 
     /// `out[o][p] = act(W·x[:, p] + b)` for `n` pixels of `x` (`[c_in][n]`, rows `ld` apart), into `out`
@@ -64,9 +70,7 @@ impl Pointwise {
     ) -> usize {
         let np = n.div_ceil(COL_ALIGN) * COL_ALIGN;
         let rows = panels.len() * MR;
-        if out.len() < rows * np {
-            out.resize(rows * np, 0.0);
-        }
+        grow(out, rows * np);
         let first = panels.start * MR;
         if np == n {
             gemm_panels(&self.weight, panels, x, ld, np, out, np);
@@ -370,8 +374,35 @@ impl Stem {
     }
 }
 
-/// A standalone 1x1 convolution over whole images (`features.18`).
+/// A standalone 1x1 convolution over whole images (`features.18`, the decoder's bottleneck, im2col products).
 impl Pointwise {
+    /// One image: `x` is `[c_in][n]` at row stride `ld` (columns past the image's pixels, if any, are padding);
+    /// `out_image` (`[c_out][pixels]`) receives `post(W·x + b)` (ReLU6 first if set) for its first `pixels`
+    /// columns. Panels of output channels run in parallel: each task's rows are contiguous.
+    pub(crate) fn forward_image(
+        &self,
+        x: &[f32],
+        ld: usize,
+        n: usize,
+        out_image: &mut [f32],
+        post: impl Fn(f32) -> f32 + Sync,
+    ) {
+        let pixels = out_image.len() / self.c_out();
+        let panels = self.c_out().div_ceil(MR);
+        let per_task = panels.div_ceil(BANDS_PER_THREAD * rayon::current_num_threads()).max(1);
+        out_image.par_chunks_mut(per_task * MR * pixels).enumerate().for_each_init(
+            || (Vec::new(), Vec::new()),
+            |(out, packed), (task, dst)| {
+                let p0 = task * per_task;
+                let range = p0..(p0 + per_task).min(panels);
+                let np = self.apply_panels(range, x, ld, n, out, packed);
+                for (row, d) in dst.chunks_exact_mut(pixels).enumerate() {
+                    d.iter_mut().zip(&out[row * np..row * np + pixels]).for_each(|(d, &v)| *d = post(v));
+                }
+            },
+        );
+    }
+
     /// # Shapes
     /// `[batch, c_in, pixels]` → `[batch, c_out, pixels]`
     pub fn forward(&self, x: &[f32], batch: usize, pixels: usize) -> Result<Vec<f32>, KernelError> {
@@ -383,21 +414,8 @@ impl Pointwise {
             )));
         }
         let mut output = vec![0f32; batch * c_out * pixels];
-        // Panels of output channels in parallel: each task's rows are contiguous in every image.
-        let panels = c_out.div_ceil(MR);
-        let per_task = panels.div_ceil(BANDS_PER_THREAD * rayon::current_num_threads()).max(1);
         output.par_chunks_mut(c_out * pixels).zip(x.par_chunks(c_in * pixels)).for_each(|(out_image, xi)| {
-            out_image.par_chunks_mut(per_task * MR * pixels).enumerate().for_each_init(
-                || (Vec::new(), Vec::new()),
-                |(out, packed), (task, dst)| {
-                    let p0 = task * per_task;
-                    let range = p0..(p0 + per_task).min(panels);
-                    let np = self.apply_panels(range, xi, pixels, pixels, out, packed);
-                    for (row, d) in dst.chunks_exact_mut(pixels).enumerate() {
-                        d.copy_from_slice(&out[row * np..row * np + pixels]);
-                    }
-                },
-            );
+            self.forward_image(xi, pixels, pixels, out_image, |v| v);
         });
         Ok(output)
     }

@@ -15,8 +15,8 @@
 
 use rayon::prelude::*;
 
-use crate::KernelError;
 use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+use crate::{KernelError, grow};
 
 /// Output tile side (F(4x4, 3x3)).
 const TILE: usize = 4;
@@ -258,13 +258,6 @@ struct ChunkScratch {
     m: Vec<f32>,
     /// The transforms' rows.
     buf: Vec<f32>,
-}
-
-/// Makes `buf` at least `len` long (new values zero).
-fn grow(buf: &mut Vec<f32>, len: usize) {
-    if buf.len() < len {
-        buf.resize(len, 0.0);
-    }
 }
 
 /// Chunks per thread below which a layer is parallelised inside its chunks.

@@ -70,7 +70,7 @@ fn conv3x3(conv: &Conv2d) -> Result<Conv3x3> {
     }
 }
 
-pub(crate) fn kernel_data(e: impl std::fmt::Debug) -> ModelError {
+fn kernel_data(e: impl std::fmt::Debug) -> ModelError {
     ModelError::Input(format!("tensor data is not f32: {e:?}"))
 }
 
@@ -79,7 +79,7 @@ pub(crate) fn kernel(e: KernelError) -> ModelError {
 }
 
 /// A tensor's values (moved out of the tensor where the backend allows).
-fn values(t: Tensor<4>) -> Result<Vec<f32>> {
+pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
     t.into_data().try_into_vec::<f32>().map_err(kernel_data)
 }
 
@@ -112,14 +112,15 @@ impl CpuHead {
         Ok(Self { weight: w.iter().map(|&v| f64::from(v)).collect(), bias, n_bins })
     }
 
+    /// `x` holds the mViT input's values, `[N, C, H, W]` with `dims`.
+    ///
     /// # Shapes
-    /// x (the mViT input) `[N, C, H, W]`, kernels `[N, C, C]`, centres `[N, n_bins]` → depth `[N, 1, H, W]`
-    pub fn forward(&self, x: Tensor<4>, kernels: Tensor<3>, centers: Tensor<2>) -> Result<Tensor<4>> {
-        let [n, c, h, w] = x.dims();
-        let device = x.device();
-        let x = values(x)?;
-        let kernels = kernels.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
-        let centers = centers.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
+    /// x `[N, C, H, W]`, kernels `[N, C, C]`, centres `[N, n_bins]` → depth `[N, 1, H, W]`
+    pub fn forward(&self, x: &[f32], dims: [usize; 4], kernels: Tensor<3>, centers: Tensor<2>) -> Result<Tensor<4>> {
+        let [n, c, h, w] = dims;
+        let device = centers.device();
+        let kernels = values(kernels)?;
+        let centers = values(centers)?;
         let nb = self.n_bins;
         let mut depth = Vec::with_capacity(n * h * w);
         let images = x.chunks_exact(c * h * w).zip(kernels.chunks_exact(c * c)).zip(centers.chunks_exact(nb));
@@ -168,9 +169,9 @@ impl CpuStage {
 /// Weight and bias of a folded convolution as plain values.
 pub fn conv_values(conv: &Conv2d) -> Result<(Vec<f32>, Vec<f32>)> {
     let c_out = conv.weight.dims()[0];
-    let weight = conv.weight.val().into_data().try_into_vec::<f32>().map_err(kernel_data)?;
+    let weight = values(conv.weight.val())?;
     let bias = match &conv.bias {
-        Some(b) => b.val().into_data().try_into_vec::<f32>().map_err(kernel_data)?,
+        Some(b) => values(b.val())?,
         None => vec![0.0; c_out],
     };
     Ok((weight, bias))

@@ -10,7 +10,7 @@ use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, kernel_data};
+use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, values};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
@@ -86,11 +86,11 @@ impl CombinedUpsample {
 ///
 /// # Shapes
 /// `[N, 1280, h, w]` → `[N, 768, h + 2, w + 2]`
-fn padded_conv1x1_cpu(conv: &mobilenet::Pointwise, bias: &[f32], x: Tensor<4>) -> Result<Tensor<4>> {
+fn padded_conv1x1_cpu(conv: &mobilenet::Pointwise, x: Tensor<4>) -> Result<Tensor<4>> {
     let [n, _, h, w] = x.dims();
     let device = x.device();
-    let values = x.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
-    let inner = conv.forward(&values, n, h * w).map_err(kernel)?;
+    let inner = conv.forward(&values(x)?, n, h * w).map_err(kernel)?;
+    let bias = conv.bias();
     let (hp, wp) = (h + 2, w + 2);
     let mut out = Vec::with_capacity(n * bias.len() * hp * wp);
     for (plane, &b) in inner.chunks_exact(h * w).zip(bias.iter().cycle()) {
@@ -122,9 +122,9 @@ pub struct Decoder {
     /// 1x1 conv **with padding 1** (spec §1.3 oddity, kept because the weights were trained with it).
     conv1x1: Conv2d,
     up: Vec<CombinedUpsample>,
-    /// `conv1x1` for the CPU kernels: the 1x1 GEMM and its bias for the padding ring.
+    /// `conv1x1` for the CPU kernels (its bias also fills the padding ring).
     #[module(skip)]
-    cpu_conv1x1: Option<Arc<(mobilenet::Pointwise, Vec<f32>)>>,
+    cpu_conv1x1: Option<Arc<mobilenet::Pointwise>>,
 }
 
 /// `(x channels, skip channels, output channels)` of up0..up5 (spec §1.3 table).
@@ -157,7 +157,7 @@ impl Decoder {
         let cpu_conv1x1 = if cpu_kernels && is_plain_cpu(device) {
             let (w, b) = conv_values(&conv1x1)?;
             let pw = mobilenet::Pointwise::new(LAST_CHANNELS, BOTTLENECK_CHANNELS, &w, &b, false).map_err(kernel)?;
-            Some(Arc::new((pw, b)))
+            Some(Arc::new(pw))
         } else {
             None
         };
@@ -177,7 +177,7 @@ impl Decoder {
         let [f2, f4, f6, f9, f15, f18, f19] = feats.skips;
         let mut clock = std::time::Instant::now();
         let mut x = match self.cpu_conv1x1.as_ref().filter(|_| is_plain_cpu(&f19.device())) {
-            Some(conv) => padded_conv1x1_cpu(&conv.0, &conv.1, f19)?,
+            Some(conv) => padded_conv1x1_cpu(conv, f19)?,
             None => self.conv1x1.forward(f19), // [N, 768, h + 2, w + 2]
         };
         if let Some(t) = trace.as_deref_mut() {

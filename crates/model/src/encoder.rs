@@ -9,7 +9,7 @@ use burn::tensor::module::{batch_norm, batch_norm_train};
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, kernel_data};
+use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, values};
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv2d_no_bias_from};
@@ -230,7 +230,7 @@ impl CpuEncoder {
         let to_tensor = |v: &[f32], c: usize, h: usize, w: usize| {
             Tensor::<4>::from_data(TensorData::new(v.to_vec(), [n, c, h, w]), &device)
         };
-        let rgb = rgb.into_data().try_into_vec::<f32>().map_err(kernel_data)?;
+        let rgb = values(rgb)?;
         let mut x = self.stem.forward(&rgb, n, h, w).map_err(kernel)?;
         let (mut h, mut w) = (h.div_ceil(2), w.div_ceil(2));
         lap(0);

@@ -11,7 +11,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use rayon::prelude::*;
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, kernel_data};
+use crate::cpu_stage::{conv_values, is_plain_cpu, kernel};
 
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
@@ -133,18 +133,20 @@ impl MiniVit {
     ///
     /// # Shapes
     /// `[N, 48, H, W]` → max_depth `[N, 1]`, widths `[N, n_bins]`, RAM `[N, 48, H, W]`
-    /// With `ram`, the range attention maps are computed too.
+    /// With `ram`, the range attention maps are computed too. `cpu_x`: `x`'s values, for the CPU patch embedding
+    /// (the caller reads them once for this and the head).
     pub fn forward(
         &self,
         x: Tensor<4>,
+        cpu_x: Option<&[f32]>,
         mut trace: Option<&mut MvitTrace>,
         dropout_p: f64,
         ram: bool,
     ) -> Result<MvitOutput> {
         let [n, c, h, w] = x.dims();
-        let emb = match self.cpu_patch.as_ref().filter(|_| is_plain_cpu(&x.device())) {
-            Some(pw) => patch_embed_cpu(pw, &x)?,
-            None => self.embedding_conv.forward(x.clone()), // [N, 48, h/16, w/16]
+        let emb = match (self.cpu_patch.as_ref().filter(|_| is_plain_cpu(&x.device())), cpu_x) {
+            (Some(pw), Some(values)) => patch_embed_cpu(pw, values, x.dims(), &x.device())?,
+            _ => self.embedding_conv.forward(x.clone()), // [N, 48, h/16, w/16]
         };
         let [_, e, ph, pw] = emb.dims();
         let s = ph * pw;
@@ -181,12 +183,11 @@ impl MiniVit {
 /// The patch embedding (16x16 conv, stride 16) as im2col + the 1x1 kernel.
 ///
 /// # Shapes
-/// `[N, 48, H, W]` → `[N, 48, H/16, W/16]`
-fn patch_embed_cpu(pw: &mobilenet::Pointwise, x: &Tensor<4>) -> Result<Tensor<4>> {
-    let [n, c, h, w] = x.dims();
+/// `values` `[N, 48, H, W]` (`dims`) → `[N, 48, H/16, W/16]`
+fn patch_embed_cpu(pw: &mobilenet::Pointwise, values: &[f32], dims: [usize; 4], device: &Device) -> Result<Tensor<4>> {
+    let [n, c, h, w] = dims;
     let (ph, pw_cols) = (h / PATCH_SIZE, w / PATCH_SIZE);
     let patches = ph * pw_cols;
-    let values = x.clone().into_data().try_into_vec::<f32>().map_err(kernel_data)?;
     let k = PATCH_SIZE * PATCH_SIZE;
     // cols[b][(c, ky, kx)][(py, px)] = x[b][c][16·py + ky][16·px + kx]
     let mut cols = vec![0f32; n * c * k * patches];
@@ -203,5 +204,5 @@ fn patch_embed_cpu(pw: &mobilenet::Pointwise, x: &Tensor<4>) -> Result<Tensor<4>
         }
     });
     let out = pw.forward(&cols, n, patches).map_err(kernel)?;
-    Ok(Tensor::from_data(TensorData::new(out, [n, EMBEDDING_DIM, ph, pw_cols]), &x.device()))
+    Ok(Tensor::from_data(TensorData::new(out, [n, EMBEDDING_DIM, ph, pw_cols]), device))
 }

@@ -8,7 +8,7 @@ use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::cpu_stage::{CpuHead, is_plain_cpu};
+use crate::cpu_stage::{CpuHead, is_plain_cpu, values};
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
@@ -270,9 +270,13 @@ impl UdfNet {
         let mut clock = std::time::Instant::now();
         let x = Tensor::cat(vec![decoder_out, prior], 1); // [N, 48, h, w]
         let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&x.device()));
+        // The CPU kernels read x's values once, for the patch embedding and the head.
+        let x_dims = x.dims();
+        let x_values = cpu_head.map(|_| values(x.clone())).transpose()?;
         // The range attention maps are only materialised for burn's head and for the trace.
         let ram = cpu_head.is_none() || trace.is_some();
-        let bins = self.mvit.forward(x.clone(), trace.as_deref_mut().map(|t| &mut t.mvit), dropout_p, ram)?;
+        let mvit_trace = trace.as_deref_mut().map(|t| &mut t.mvit);
+        let bins = self.mvit.forward(x, x_values.as_deref(), mvit_trace, dropout_p, ram)?;
         if let Some(t) = trace.as_deref_mut() {
             t.times_s.push(("mViT (with the range attention maps)".into(), clock.elapsed().as_secs_f64()));
         }
@@ -287,8 +291,8 @@ impl UdfNet {
         if let Some(t) = trace.as_deref_mut() {
             t.bins = Some((bins.clone(), centers.clone()));
         }
-        let depth = match (cpu_head, bins.range_attention_maps) {
-            (Some(head), _) => head.forward(x, bins.kernels, centers)?,
+        let depth = match (cpu_head.zip(x_values.as_deref()), bins.range_attention_maps) {
+            (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers)?,
             (None, Some(ram)) => {
                 let probs = softmax(self.conv_out.forward(ram), 1); // [N, n_bins, h, w]
                 (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1) // [N, 1, h, w]
