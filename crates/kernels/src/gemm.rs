@@ -73,6 +73,18 @@ pub fn gemm(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], l
     gemm_panels(a, 0..a.rows.div_ceil(MR), b, ldb, ncols, c, ldc);
 }
 
+/// `C += A · B`, with the operands as in [`gemm`] (the padding rows of C get nothing added).
+///
+/// # Panics
+/// As [`gemm`].
+pub fn gemm_accumulate(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
+    let panels = 0..a.rows.div_ceil(MR);
+    for k0 in (0..a.depth.max(1)).step_by(DEPTH_BLOCK) {
+        let depth = k0..(k0 + DEPTH_BLOCK).min(a.depth);
+        gemm_block(a, panels.clone(), depth, true, &b[(k0 * ldb).min(b.len())..], ldb, ncols, c, ldc);
+    }
+}
+
 /// [`gemm`] for the row panels `panels` of A only (rows `panels.start·MR ..`): `c` receives
 /// `panels.len()·MR` rows.
 pub fn gemm_panels(

@@ -1,15 +1,19 @@
-//! Framework-free CPU kernels for uwdepth's inference path.
+//! Framework-free CPU kernels for uwdepth's inference path and the decoder's convolutions in training.
 //!
 //! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
 //!   tensors without building it, with bias and activation fused.
 //! * [`im2col`]: the same convolution by im2col and the GEMM, for deep layers on small maps.
+//! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
+//! * [`depthwise_train`]: MobileNetV2's depthwise convolution and its gradients, for training.
 //! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
+pub mod conv_grad;
+pub mod depthwise_train;
 pub mod gemm;
 pub mod head;
 pub mod im2col;

@@ -14,7 +14,7 @@ use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, values};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
-use crate::layers::{ConvSpec, conv2d_from};
+use crate::layers::{ConvSpec, conv_forward, conv2d_from};
 use crate::state_dict::StateDict;
 
 /// `decoder_width = 0.6`: the bottleneck has `int(1280 · 0.6)` channels.
@@ -76,8 +76,8 @@ impl CombinedUpsample {
         let x = resize_bilinear_aligned(x, h, w); // [N, Cx, H, W]
         let prior = resize_bilinear_aligned(prior, h, w); // [N, 2, H, W]
         let cat = Tensor::cat(vec![x, skip, prior], 1); // [N, Cx + Cs + 2, H, W]
-        let y = leaky_relu(self.conv_a.forward(cat), LEAKY_SLOPE);
-        Ok(leaky_relu(self.conv_b.forward(y), LEAKY_SLOPE))
+        let y = leaky_relu(conv_forward(&self.conv_a, cat), LEAKY_SLOPE);
+        Ok(leaky_relu(conv_forward(&self.conv_b, y), LEAKY_SLOPE))
     }
 }
 

@@ -12,7 +12,9 @@ use uwdepth_kernels::mobilenet;
 use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, values};
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
-use crate::layers::{BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv2d_no_bias_from};
+use crate::layers::{
+    BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv_forward, conv2d_no_bias_from,
+};
 use crate::state_dict::StateDict;
 
 /// torchvision's inverted-residual settings `(expansion t, channels c, repeats n, first stride s)`.
@@ -70,7 +72,7 @@ impl ConvAct {
 
     /// With `stats`, BatchNorm uses the batch statistics (train mode) and records them; without, the running ones.
     fn forward(&self, x: Tensor<4>, stats: Option<&mut Vec<BatchStats>>) -> Tensor<4> {
-        let y = self.conv.forward(x);
+        let y = conv_forward(&self.conv, x);
         let y = match (&self.bn, stats) {
             (None, _) => y,
             (Some(bn), None) => {

@@ -47,6 +47,14 @@ impl ConvSpec {
     }
 }
 
+/// `conv.forward(x)`; in training on the CPU, through uwdepth's kernels where they apply ([`crate::train_conv`]).
+pub fn conv_forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    #[cfg(feature = "train")]
+    return crate::train_conv::conv2d(conv, x);
+    #[cfg(not(feature = "train"))]
+    conv.forward(x)
+}
+
 /// A burn `Conv2d` with the given weights.
 pub fn conv2d(spec: ConvSpec, weight: RawTensor, bias: RawTensor, device: &Device) -> Conv2d {
     let p = spec.padding;

@@ -23,6 +23,8 @@ pub mod io;
 pub mod layers;
 pub mod mvit;
 pub mod state_dict;
+#[cfg(feature = "train")]
+pub mod train_conv;
 pub mod transformer;
 pub mod udfnet;
 

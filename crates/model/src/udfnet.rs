@@ -13,7 +13,7 @@ use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, config_path};
-use crate::layers::{ConvSpec, conv2d_from};
+use crate::layers::{ConvSpec, conv_forward, conv2d_from};
 use crate::mvit::{MiniVit, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
@@ -294,7 +294,7 @@ impl UdfNet {
         let depth = match (cpu_head.zip(x_values.as_deref()), bins.range_attention_maps) {
             (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers)?,
             (None, Some(ram)) => {
-                let probs = softmax(self.conv_out.forward(ram), 1); // [N, n_bins, h, w]
+                let probs = softmax(conv_forward(&self.conv_out, ram), 1); // [N, n_bins, h, w]
                 (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1) // [N, 1, h, w]
             }
             (None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),

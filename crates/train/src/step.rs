@@ -34,6 +34,21 @@ pub struct StepLosses {
     pub l2: f64,
     /// The objective.
     pub total: f64,
+    /// How long the step's phases took.
+    pub times: StepTimes,
+}
+
+/// Wall time of a step's phases, in seconds.
+#[derive(Clone, Copy, Debug, Default, PartialEq)]
+pub struct StepTimes {
+    /// Train-mode forward pass.
+    pub forward_s: f64,
+    /// The objective, read back as numbers.
+    pub objective_s: f64,
+    /// The backward pass.
+    pub backward_s: f64,
+    /// AdamW and the BatchNorm running statistics.
+    pub update_s: f64,
 }
 
 /// How a step is run.
@@ -54,21 +69,33 @@ pub fn train_step(
     batch: &Batch,
     options: StepOptions,
 ) -> Result<(UdfNet, StepLosses), TrainError> {
+    let mut clock = std::time::Instant::now();
+    let mut lap = || {
+        let t = clock.elapsed().as_secs_f64();
+        clock = std::time::Instant::now();
+        t
+    };
+    let mut times = StepTimes::default();
     let (out, stats) = model.forward_train(batch.rgb.clone(), batch.prior.clone(), options.dropout_p)?;
+    times.forward_s = lap();
     let centers = bin_centers(&out.bin_edges_m);
     let obj = objective(&out.depth_m, &batch.target_m, &centers, &batch.mask, options.inf_guidance)?;
     let value = |t: &Tensor<1>| f64::from(t.clone().into_scalar::<f32>());
-    let losses = StepLosses {
+    let mut losses = StepLosses {
         silog: value(&obj.silog),
         chamfer: value(&obj.chamfer),
         l2: value(&obj.l2),
         total: value(&obj.total),
+        times,
     };
+    losses.times.objective_s = lap();
     if !losses.total.is_finite() {
         return Err(TrainError::Input { what: "train step", reason: format!("objective is {}", losses.total) });
     }
     let grads = GradientsParams::from_grads(obj.total.backward(), &model);
+    losses.times.backward_s = lap();
     let mut model = optim.step(options.lr, model, grads);
     model.update_running_stats(&stats, BN_MOMENTUM);
+    losses.times.update_s = lap();
     Ok((model, losses))
 }

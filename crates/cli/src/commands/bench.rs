@@ -17,7 +17,7 @@ use uwdepth_model::io::batch_inputs;
 use uwdepth_model::transformer::TRAIN_DROPOUT;
 use uwdepth_train::batch::training_batch;
 use uwdepth_train::optim::{LEARNING_RATE, reference_adamw};
-use uwdepth_train::step::{StepOptions, train_step};
+use uwdepth_train::step::{StepOptions, StepTimes, train_step};
 
 use crate::compute::{ComputeArgs, load_model};
 
@@ -275,6 +275,7 @@ fn bench_train_step(weights: &Path, device: &Device, iters: usize, batch_size: u
     let mut optim = reference_adamw();
     let options = StepOptions { lr: LEARNING_RATE, inf_guidance: true, dropout_p: TRAIN_DROPOUT };
     let mut times = Vec::new();
+    let mut phases = Vec::new();
     let mut last = None;
     for i in 0..=iters {
         let t = Instant::now();
@@ -282,17 +283,28 @@ fn bench_train_step(weights: &Path, device: &Device, iters: usize, batch_size: u
         model = next;
         if i > 0 {
             times.push(t.elapsed().as_secs_f64());
+            phases.push(losses.times);
         }
         last = Some(losses.total);
     }
-    times.sort_by(f64::total_cmp);
-    println!("| batch | threads | step median | min | objective after the steps |");
-    println!("|---|---|---|---|---|");
+    let median = |mut v: Vec<f64>| {
+        v.sort_by(f64::total_cmp);
+        v[v.len() / 2]
+    };
+    let phase = |f: fn(&StepTimes) -> f64| median(phases.iter().map(f).collect());
     println!(
-        "| {batch_size} | {} | {:.2} s | {:.2} s | {:.4} |",
+        "| batch | threads | step median | min | forward | objective | backward | update | objective after the steps |"
+    );
+    println!("|---|---|---|---|---|---|---|---|---|");
+    println!(
+        "| {batch_size} | {} | {:.2} s | {:.2} s | {:.2} s | {:.2} s | {:.2} s | {:.2} s | {:.4} |",
         rayon::current_num_threads(),
-        times[times.len() / 2],
-        times[0],
+        median(times.clone()),
+        times.iter().copied().fold(f64::INFINITY, f64::min),
+        phase(|t| t.forward_s),
+        phase(|t| t.objective_s),
+        phase(|t| t.backward_s),
+        phase(|t| t.update_s),
         last.unwrap_or(f64::NAN)
     );
     Ok(())

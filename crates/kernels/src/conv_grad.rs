@@ -1,0 +1,142 @@
+//! The gradients of the 3x3 convolution (stride 1, zero padding 1) for training, by the packed GEMM.
+//!
+//! * Input gradient: the convolution of the output gradient with the filters transposed (`c_in` ↔ `c_out`) and
+//!   rotated by 180°, again a 3x3 stride-1 convolution with padding 1, so [`crate::WinogradConv3x3`] or
+//!   [`crate::GemmConv3x3`] computes it from [`input_grad_weights`].
+//! * Weight gradient ([`conv3x3_weight_grad`]): `dW[o][c][ky][kx] = Σ_n Σ_(y,x) dY[n][o][y][x] ·
+//!   X[n][c][y + ky - 1][x + kx - 1]`. Per block of image rows, the input is transposed once to channels-last
+//!   with a zero border, and the output gradient is packed with two zero columns per row; the border makes
+//!   every tap `(ky, kx)` one uniform shift of the pixel index, so each tap is one GEMM
+//!   (`c_out x pixels` times `pixels x c_in`) over the same packed operand, without an im2col buffer 9x the input.
+
+use rayon::prelude::*;
+
+use crate::KernelError;
+use crate::gemm::{COL_ALIGN, MR, PackedLhs, gemm_accumulate};
+use crate::winograd::{Planes, check_inputs};
+
+/// Taps of a 3x3 filter.
+const TAPS: usize = 9;
+/// Padded pixels (rows x (width + 2)) per block of the weight gradient: the GEMMs' shared dimension.
+const BLOCK_PIXELS: usize = 1024;
+
+/// The filters `[c_in, c_out, 3, 3]` of the convolution that maps the output gradient to the input gradient:
+/// `w'[c][o][ky][kx] = w[o][c][2 - ky][2 - kx]`, from PyTorch's layout `weight` `[c_out, c_in, 3, 3]`.
+pub fn input_grad_weights(weight: &[f32], c_in: usize, c_out: usize) -> Result<Vec<f32>, KernelError> {
+    if weight.len() != c_out * c_in * TAPS {
+        return Err(KernelError::Shape(format!(
+            "conv3x3 {c_in} -> {c_out}: weight has {} values (expected {})",
+            weight.len(),
+            c_out * c_in * TAPS
+        )));
+    }
+    let mut flipped = vec![0f32; weight.len()];
+    for (index, filter) in weight.chunks_exact(TAPS).enumerate() {
+        let (o, c) = (index / c_in, index % c_in);
+        let dst = &mut flipped[(c * c_out + o) * TAPS..][..TAPS];
+        for (t, v) in dst.iter_mut().enumerate() {
+            *v = filter[TAPS - 1 - t];
+        }
+    }
+    Ok(flipped)
+}
+
+/// The bias gradient: `db[o] = Σ_n Σ_p dY[n][o][p]`, from `grad` `[batch, c_out, plane]`.
+pub fn bias_grad(grad: &[f32], c_out: usize, batch: usize, plane: usize) -> Result<Vec<f32>, KernelError> {
+    if grad.len() != batch * c_out * plane {
+        return Err(KernelError::Shape(format!(
+            "bias gradient: {} values, expected {batch}x{c_out}x{plane}",
+            grad.len()
+        )));
+    }
+    let mut out = vec![0f64; c_out];
+    for (index, values) in grad.chunks_exact(plane.max(1)).enumerate().take(batch * c_out) {
+        out[index % c_out] += values.iter().map(|&v| f64::from(v)).sum::<f64>();
+    }
+    Ok(out.into_iter().map(|v| v as f32).collect())
+}
+
+/// The weight gradient `[c_out, c_in, 3, 3]` of a 3x3 convolution (stride 1, zero padding 1) whose input is the
+/// channel concatenation of `inputs` and whose output gradient is `grad`.
+///
+/// # Shapes
+/// `inputs` `[batch, c_i, height, width]` with `Σ c_i = c_in`, `grad` `[batch, c_out, height, width]` →
+/// `[c_out, c_in, 3, 3]`
+pub fn conv3x3_weight_grad(
+    inputs: &[Planes<'_>],
+    grad: &[f32],
+    c_out: usize,
+    batch: usize,
+    height: usize,
+    width: usize,
+) -> Result<Vec<f32>, KernelError> {
+    let c_in: usize = inputs.iter().map(|p| p.channels).sum();
+    check_inputs(inputs, c_in, batch, height, width)?;
+    let plane = height * width;
+    if grad.len() != batch * c_out * plane || c_out == 0 || c_in == 0 {
+        return Err(KernelError::Shape(format!(
+            "weight gradient: output gradient has {} values, expected {batch}x{c_out}x{height}x{width} \
+             ({c_in} input channels)",
+            grad.len()
+        )));
+    }
+    if plane == 0 || batch == 0 {
+        return Ok(vec![0.0; c_out * c_in * TAPS]);
+    }
+    let padded_width = width + 2;
+    let rows_per_block = (BLOCK_PIXELS / padded_width).clamp(1, height);
+    let blocks_per_image = height.div_ceil(rows_per_block);
+    let ncols = c_in.div_ceil(COL_ALIGN) * COL_ALIGN;
+    let kp = c_out.div_ceil(MR) * MR;
+    let tap_size = kp * ncols;
+    let block = |(mut acc, mut xt): (Vec<f32>, Vec<f32>), index: usize| {
+        let (image, y0) = (index / blocks_per_image, (index % blocks_per_image) * rows_per_block);
+        let rows = rows_per_block.min(height - y0);
+        let depth = rows * padded_width;
+        // dY of the block with two zero columns per row: depth index (y - y0)·(width + 2) + x + 1.
+        let g = &grad[image * c_out * plane + y0 * width..];
+        let a = PackedLhs::from_fn(c_out, depth, |o, d| {
+            let (r, col) = (d / padded_width, d % padded_width);
+            if col == 0 || col > width { 0.0 } else { g[o * plane + r * width + col - 1] }
+        });
+        // X channels-last over rows y0 - 1 ..= y0 + rows with a zero border, shifted by one pixel: input pixel
+        // (y, x) is row 1 + (y - y0 + 1)·(width + 2) + x + 1, so tap (ky, kx) of depth index d reads row
+        // d + ky·(width + 2) + kx.
+        let xt_rows = (rows + 2) * padded_width + 2;
+        xt.clear();
+        xt.resize(xt_rows * ncols, 0.0);
+        let mut c0 = 0;
+        for p in inputs {
+            for c in 0..p.channels {
+                let src = &p.data[(image * p.channels + c) * plane..][..plane];
+                for r in 0..rows + 2 {
+                    let Some(y) = (y0 + r).checked_sub(1).filter(|&y| y < height) else { continue };
+                    let base = 1 + r * padded_width + 1;
+                    for (x, &v) in src[y * width..(y + 1) * width].iter().enumerate() {
+                        xt[(base + x) * ncols + c0 + c] = v;
+                    }
+                }
+            }
+            c0 += p.channels;
+        }
+        for (tap, c) in acc.chunks_exact_mut(tap_size).enumerate() {
+            let shift = (tap / 3) * padded_width + tap % 3;
+            gemm_accumulate(&a, &xt[shift * ncols..], ncols, ncols, c, ncols);
+        }
+        (acc, xt)
+    };
+    let zero = || (vec![0f32; TAPS * tap_size], Vec::new());
+    let sums: Vec<f32> = (0..batch * blocks_per_image).into_par_iter().fold(zero, block).map(|(acc, _)| acc).reduce(
+        || vec![0f32; TAPS * tap_size],
+        |mut a, b| {
+            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+            a
+        },
+    );
+    let mut out = vec![0f32; c_out * c_in * TAPS];
+    for (index, v) in out.iter_mut().enumerate() {
+        let (o, c, tap) = (index / (c_in * TAPS), (index / TAPS) % c_in, index % TAPS);
+        *v = sums[tap * tap_size + o * ncols + c];
+    }
+    Ok(out)
+}

@@ -1,0 +1,97 @@
+//! The training convolutions on the CPU kernels (`train_conv`) against burn's own `Conv2d` on the autodiff CPU
+//! device: outputs and the gradients of the input, weights and bias, for the decoder's 3x3 convolutions, the
+//! depthwise convolutions (stride 1 and 2) and 1x1 convolutions, on odd sizes with batch > 1.
+#![cfg(feature = "train")]
+#![allow(clippy::unwrap_used)]
+
+use burn::module::Param;
+use burn::nn::PaddingConfig2d;
+use burn::nn::conv::Conv2d;
+use burn::tensor::{Device, Tensor, TensorData};
+use uwdepth_model::train_conv::conv2d;
+
+/// Values in [-1, 1) from a linear congruential generator.
+fn values(seed: &mut u64, n: usize) -> Vec<f32> {
+    (0..n)
+        .map(|_| {
+            *seed = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            ((*seed >> 40) as f32 / (1u64 << 24) as f32) * 2.0 - 1.0
+        })
+        .collect()
+}
+
+fn tensor<const D: usize>(seed: &mut u64, dims: [usize; D], device: &Device) -> Tensor<D> {
+    let n = dims.iter().product();
+    Tensor::from_data(TensorData::new(values(seed, n), dims), device)
+}
+
+fn flat<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_into_vec::<f32>().unwrap()
+}
+
+/// Largest |a - b| relative to max(1, max |b|); NaN if any value is NaN or the lengths differ.
+fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
+    if a.len() != b.len() {
+        return f32::NAN;
+    }
+    let scale = b.iter().fold(1.0f32, |m, v| m.max(v.abs()));
+    a.iter().zip(b).fold(0.0f32, |m, (x, y)| {
+        let d = (x - y).abs();
+        if d.is_nan() || m.is_nan() { f32::NAN } else { m.max(d) }
+    }) / scale
+}
+
+/// `(c_in, c_out, kernel, stride, padding, groups, bias)`.
+type Spec = (usize, usize, usize, usize, usize, usize, bool);
+
+fn conv(spec: Spec, seed: &mut u64, device: &Device) -> Conv2d {
+    let (c_in, c_out, k, stride, p, groups, bias) = spec;
+    Conv2d {
+        weight: Param::from_tensor(tensor(seed, [c_out, c_in / groups, k, k], device)),
+        bias: bias.then(|| Param::from_tensor(tensor(seed, [c_out], device))),
+        stride: [stride; 2],
+        kernel_size: [k; 2],
+        dilation: [1, 1],
+        groups,
+        padding: PaddingConfig2d::Explicit(p, p, p, p),
+    }
+}
+
+#[test]
+fn kernel_convolutions_match_burns_in_value_and_gradients() {
+    let device = Device::flex().autodiff();
+    let mut seed = 17;
+    let specs: [(Spec, [usize; 3]); 6] = [
+        ((7, 5, 3, 1, 1, 1, true), [2, 9, 13]),  // decoder conv, Winograd
+        ((5, 3, 3, 1, 1, 1, true), [3, 1, 2]),   // below one Winograd tile
+        ((6, 6, 3, 1, 1, 6, false), [2, 11, 7]), // depthwise, stride 1
+        ((4, 4, 3, 2, 1, 4, false), [2, 9, 10]), // depthwise, stride 2, odd height
+        ((6, 9, 1, 1, 0, 1, false), [2, 5, 7]),  // pointwise
+        ((3, 4, 1, 1, 0, 1, true), [1, 4, 3]),   // pointwise with bias
+    ];
+    for (spec, [n, h, w]) in specs {
+        let layer = conv(spec, &mut seed, &device);
+        let x = tensor(&mut seed, [n, spec.0, h, w], &device).require_grad();
+        let y_ref = layer.forward(x.clone());
+        let y = conv2d(&layer, x.clone());
+        assert_eq!(y.dims(), y_ref.dims(), "{spec:?}");
+        // A loss that weights every output differently, so that every gradient term is checked.
+        let weights = tensor(&mut seed, y.dims(), &device);
+        let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
+        let grads = (y.clone() * weights).sum().backward();
+        let d = rel_diff(&flat(y), &flat(y_ref));
+        assert!(d <= 1e-5, "{spec:?}: output differs by {d:e}");
+        let pairs = [
+            ("input", x.grad(&grads), x.grad(&grads_ref)),
+            ("weight", layer.weight.val().grad(&grads), layer.weight.val().grad(&grads_ref)),
+        ];
+        for (what, got, want) in pairs {
+            let d = rel_diff(&flat(got.unwrap()), &flat(want.unwrap()));
+            assert!(d <= 1e-5, "{spec:?}: {what} gradient differs by {d:e}");
+        }
+        if let Some(bias) = layer.bias.as_ref() {
+            let d = rel_diff(&flat(bias.val().grad(&grads).unwrap()), &flat(bias.val().grad(&grads_ref).unwrap()));
+            assert!(d <= 1e-5, "{spec:?}: bias gradient differs by {d:e}");
+        }
+    }
+}
