@@ -61,8 +61,8 @@ fn columns(kx: usize, stride: usize, width: usize, wo: usize) -> std::ops::Range
     first..end.min(wo).max(first)
 }
 
-/// One tap's overlap with an output row: output columns `cols` read input row `row` from column `start` on, one
-/// column in `stride`.
+/// One tap's overlap with an output row: output columns `cols` read the input row `row` of the plane's
+/// [`layout`] from index `start` on, contiguously.
 struct Tap {
     /// `ky·3 + kx`.
     index: usize,
@@ -75,12 +75,63 @@ impl DepthwiseShape {
     /// The taps of output row `oy` that fall inside the input.
     fn taps(&self, oy: usize) -> impl Iterator<Item = Tap> + '_ {
         let (_, wo) = self.output();
+        let half = self.width.div_ceil(2);
         (0..TAPS).filter_map(move |index| {
             let (ky, kx) = (index / 3, index % 3);
             let row = (self.stride * oy + ky).checked_sub(1).filter(|&r| r < self.height)?;
             let cols = columns(kx, self.stride, self.width, wo);
-            (!cols.is_empty()).then(|| Tap { index, row, start: self.stride * cols.start + kx - 1, cols })
+            // Stride 1: column ox + kx - 1. Stride 2 (rows stored as [even columns | odd columns]): column 2·ox is
+            // even[ox], 2·ox - 1 is odd[ox - 1], 2·ox + 1 is odd[ox].
+            let start = match (self.stride, kx) {
+                (1, _) => cols.start + kx - 1,
+                (_, 0) => half + cols.start - 1,
+                (_, 1) => cols.start,
+                _ => half + cols.start,
+            };
+            (!cols.is_empty()).then_some(Tap { index, row, cols, start })
         })
+    }
+}
+
+/// Rows of `src` (`width` wide) as `[even columns | odd columns]` in `dst`: the layout the taps read at stride 2.
+fn deinterleave(src: &[f32], width: usize, dst: &mut Vec<f32>) {
+    dst.clear();
+    for row in src.chunks_exact(width) {
+        dst.extend(row.iter().step_by(2));
+        dst.extend(row.iter().skip(1).step_by(2));
+    }
+}
+
+/// The inverse of [`deinterleave`].
+fn interleave(src: &[f32], width: usize, dst: &mut [f32]) {
+    let half = width.div_ceil(2);
+    for (s, d) in src.chunks_exact(width).zip(dst.chunks_exact_mut(width)) {
+        for (x, v) in d.iter_mut().enumerate() {
+            *v = if x % 2 == 0 { s[x / 2] } else { s[half + x / 2] };
+        }
+    }
+}
+
+/// `Σ a_i b_i` with eight partial sums, so that it vectorises.
+fn dot(a: &[f32], b: &[f32]) -> f32 {
+    let mut sums = [0f32; 8];
+    let (ca, cb) = (a.chunks_exact(8), b.chunks_exact(8));
+    let tail: f32 = ca.remainder().iter().zip(cb.remainder()).map(|(x, y)| x * y).sum();
+    for (x, y) in ca.zip(cb) {
+        for i in 0..8 {
+            sums[i] += x[i] * y[i];
+        }
+    }
+    sums.iter().sum::<f32>() + tail
+}
+
+/// A plane in the layout the taps read: itself at stride 1, de-interleaved at stride 2.
+fn layout<'a>(plane: &'a [f32], shape: DepthwiseShape, scratch: &'a mut Vec<f32>) -> &'a [f32] {
+    if shape.stride == 1 {
+        plane
+    } else {
+        deinterleave(plane, shape.width, scratch);
+        scratch
     }
 }
 
@@ -89,17 +140,19 @@ pub fn depthwise_forward(x: &[f32], weight: &[f32], shape: DepthwiseShape) -> Re
     let (ho, wo) = shape.output();
     let planes = shape.batch * shape.channels;
     shape.check(x.len(), Some(weight.len()), planes * ho * wo)?;
-    let (h, w, s) = (shape.height, shape.width, shape.stride);
+    let (h, w) = (shape.height, shape.width);
     let mut y = vec![0f32; planes * ho * wo];
     if ho * wo == 0 {
         return Ok(y);
     }
-    y.par_chunks_mut(ho * wo).enumerate().for_each(|(p, out)| {
-        let (src, k) = (&x[p * h * w..][..h * w], &weight[(p % shape.channels) * TAPS..][..TAPS]);
+    y.par_chunks_mut(ho * wo).enumerate().for_each_init(Vec::new, |scratch, (p, out)| {
+        let src = layout(&x[p * h * w..][..h * w], shape, scratch);
+        let k = &weight[(p % shape.channels) * TAPS..][..TAPS];
         for (oy, out_row) in out.chunks_exact_mut(wo).enumerate() {
             for tap in shape.taps(oy) {
-                let (kv, row) = (k[tap.index], &src[tap.row * w..][..w]);
-                for (o, &v) in out_row[tap.cols].iter_mut().zip(row[tap.start..].iter().step_by(s)) {
+                let (kv, n) = (k[tap.index], tap.cols.len());
+                let row = &src[tap.row * w + tap.start..][..n];
+                for (o, &v) in out_row[tap.cols].iter_mut().zip(row) {
                     *o += kv * v;
                 }
             }
@@ -111,21 +164,34 @@ pub fn depthwise_forward(x: &[f32], weight: &[f32], shape: DepthwiseShape) -> Re
 /// The input gradient `[N, C, H, W]` from the output gradient `grad` `[N, C, Ho, Wo]`.
 pub fn depthwise_input_grad(grad: &[f32], weight: &[f32], shape: DepthwiseShape) -> Result<Vec<f32>, KernelError> {
     let (ho, wo) = shape.output();
-    let (h, w, s) = (shape.height, shape.width, shape.stride);
+    let (h, w) = (shape.height, shape.width);
     shape.check(shape.batch * shape.channels * h * w, Some(weight.len()), grad.len())?;
     let mut dx = vec![0f32; shape.batch * shape.channels * h * w];
     if ho * wo == 0 {
         return Ok(dx);
     }
-    dx.par_chunks_mut(h * w).enumerate().for_each(|(p, out)| {
-        let (g, k) = (&grad[p * ho * wo..][..ho * wo], &weight[(p % shape.channels) * TAPS..][..TAPS]);
+    dx.par_chunks_mut(h * w).enumerate().for_each_init(Vec::new, |scratch, (p, out)| {
+        let g = &grad[p * ho * wo..][..ho * wo];
+        let k = &weight[(p % shape.channels) * TAPS..][..TAPS];
+        // At stride 2 the sums go to a de-interleaved plane first.
+        let acc: &mut [f32] = if shape.stride == 1 {
+            out
+        } else {
+            scratch.clear();
+            scratch.resize(h * w, 0.0);
+            scratch
+        };
         for (oy, g_row) in g.chunks_exact(wo).enumerate() {
             for tap in shape.taps(oy) {
-                let (kv, row) = (k[tap.index], &mut out[tap.row * w..][..w]);
-                for (o, &v) in row[tap.start..].iter_mut().step_by(s).zip(&g_row[tap.cols]) {
+                let (kv, n) = (k[tap.index], tap.cols.len());
+                let row = &mut acc[tap.row * w + tap.start..][..n];
+                for (o, &v) in row.iter_mut().zip(&g_row[tap.cols]) {
                     *o += kv * v;
                 }
             }
+        }
+        if shape.stride != 1 {
+            interleave(scratch, w, out);
         }
     });
     Ok(dx)
@@ -134,23 +200,22 @@ pub fn depthwise_input_grad(grad: &[f32], weight: &[f32], shape: DepthwiseShape)
 /// The weight gradient `[C, 1, 3, 3]` from the input `x` `[N, C, H, W]` and the output gradient `grad`.
 pub fn depthwise_weight_grad(x: &[f32], grad: &[f32], shape: DepthwiseShape) -> Result<Vec<f32>, KernelError> {
     let (ho, wo) = shape.output();
-    let (h, w, s) = (shape.height, shape.width, shape.stride);
+    let (h, w) = (shape.height, shape.width);
     shape.check(x.len(), None, grad.len())?;
     let mut dw = vec![0f32; shape.channels * TAPS];
     if ho * wo == 0 {
         return Ok(dw);
     }
-    dw.par_chunks_mut(TAPS).enumerate().for_each(|(c, k)| {
+    dw.par_chunks_mut(TAPS).enumerate().for_each_init(Vec::new, |scratch, (c, k)| {
         let mut acc = [0f64; TAPS];
         for n in 0..shape.batch {
             let p = n * shape.channels + c;
-            let (src, g) = (&x[p * h * w..][..h * w], &grad[p * ho * wo..][..ho * wo]);
+            let src = layout(&x[p * h * w..][..h * w], shape, scratch);
+            let g = &grad[p * ho * wo..][..ho * wo];
             for (oy, g_row) in g.chunks_exact(wo).enumerate() {
                 for tap in shape.taps(oy) {
-                    let row = &src[tap.row * w..][..w];
-                    let dot: f32 =
-                        g_row[tap.cols].iter().zip(row[tap.start..].iter().step_by(s)).map(|(a, b)| a * b).sum();
-                    acc[tap.index] += f64::from(dot);
+                    let row = &src[tap.row * w + tap.start..][..tap.cols.len()];
+                    acc[tap.index] += f64::from(dot(&g_row[tap.cols], row));
                 }
             }
         }

@@ -6,12 +6,14 @@
 //! * [`im2col`]: the same convolution by im2col and the GEMM, for deep layers on small maps.
 //! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
+//! * [`batch_norm`]: train-mode BatchNorm (+ ReLU6) and its backward pass.
 //! * [`depthwise_train`]: MobileNetV2's depthwise convolution and its gradients, for training.
 //! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
+pub mod batch_norm;
 pub mod conv_grad;
 pub mod depthwise_train;
 pub mod gemm;

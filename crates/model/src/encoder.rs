@@ -5,7 +5,7 @@ use std::sync::Arc;
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::relu6;
-use burn::tensor::module::{batch_norm, batch_norm_train};
+use burn::tensor::module::batch_norm;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
@@ -13,7 +13,8 @@ use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, values};
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{
-    BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, conv_bn_folded, conv_forward, conv2d_no_bias_from,
+    BN_EPS, BatchNorm2d, ConvSpec, batch_norm_from, batch_norm_train_act, conv_bn_folded, conv_forward,
+    conv2d_no_bias_from,
 };
 use crate::state_dict::StateDict;
 
@@ -79,10 +80,11 @@ impl ConvAct {
                 batch_norm(y, bn.weight.val(), bn.bias.val(), bn.running_mean.val(), bn.running_var.val(), BN_EPS)
             }
             (Some(bn), Some(stats)) => {
+                // The ReLU6 is fused into the train-mode BatchNorm.
                 let [n, _, h, w] = y.dims();
-                let out = batch_norm_train(y, bn.weight.val(), bn.bias.val(), BN_EPS);
-                stats.push(BatchStats { mean: out.mean, variance: out.variance, count: n * h * w });
-                out.output
+                let (out, mean, variance) = batch_norm_train_act(y, bn.weight.val(), bn.bias.val(), BN_EPS, self.relu6);
+                stats.push(BatchStats { mean, variance, count: n * h * w });
+                return out;
             }
         };
         if self.relu6 { relu6(y) } else { y }

@@ -47,10 +47,41 @@ impl ConvSpec {
     }
 }
 
-/// `conv.forward(x)`; in training on the CPU, through uwdepth's kernels where they apply ([`crate::train_conv`]).
+/// Train-mode BatchNorm (batch statistics), then ReLU6 if `relu6_after`, with the batch mean and biased variance
+/// (detached); on the CPU through uwdepth's kernels ([`crate::train_ops`]).
+///
+/// # Shapes
+/// x `[N, C, H, W]`, gamma and beta `[C]` → (`[N, C, H, W]`, mean `[C]`, variance `[C]`)
+pub fn batch_norm_train_act(
+    x: Tensor<4>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    eps: f64,
+    relu6_after: bool,
+) -> (Tensor<4>, Tensor<1>, Tensor<1>) {
+    #[cfg(feature = "train")]
+    return crate::train_ops::batch_norm_train(x, gamma, beta, eps, relu6_after);
+    #[cfg(not(feature = "train"))]
+    burn_batch_norm_train_act(x, gamma, beta, eps, relu6_after)
+}
+
+/// [`batch_norm_train_act`] by burn's `batch_norm_train` and `relu6`.
+pub(crate) fn burn_batch_norm_train_act(
+    x: Tensor<4>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    eps: f64,
+    relu6_after: bool,
+) -> (Tensor<4>, Tensor<1>, Tensor<1>) {
+    let out = burn::tensor::module::batch_norm_train(x, gamma, beta, eps);
+    let y = if relu6_after { burn::tensor::activation::relu6(out.output) } else { out.output };
+    (y, out.mean, out.variance)
+}
+
+/// `conv.forward(x)`; in training on the CPU, through uwdepth's kernels where they apply ([`crate::train_ops`]).
 pub fn conv_forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     #[cfg(feature = "train")]
-    return crate::train_conv::conv2d(conv, x);
+    return crate::train_ops::conv2d(conv, x);
     #[cfg(not(feature = "train"))]
     conv.forward(x)
 }

@@ -24,7 +24,7 @@ pub mod layers;
 pub mod mvit;
 pub mod state_dict;
 #[cfg(feature = "train")]
-pub mod train_conv;
+pub mod train_ops;
 pub mod transformer;
 pub mod udfnet;
 

@@ -1,5 +1,5 @@
-//! Convolutions in training on the CPU: differentiable operations whose forward and backward run on
-//! [`uwdepth_kernels`] instead of burn-flex's generic convolution.
+//! Training on the CPU: differentiable operations whose forward and backward run on [`uwdepth_kernels`] instead
+//! of burn-flex's generic convolution and BatchNorm.
 //!
 //! * The decoder's 3x3 convolutions (spec §11.1: 84 % of the network's arithmetic; the backward costs twice the
 //!   forward). Forward: Winograd F(4x4, 3x3), or im2col + GEMM for the deepest layers (as [`crate::cpu_stage`]);
@@ -8,22 +8,26 @@
 //!   the output gradient.
 //! * MobileNetV2's depthwise 3x3 convolutions ([`uwdepth_kernels::depthwise_train`]), whose weight gradient burn
 //!   computes as one convolution per channel.
+//! * MobileNetV2's train-mode BatchNorm with its ReLU6 ([`uwdepth_kernels::batch_norm`]): two passes each way
+//!   instead of burn's chain of reductions and element-wise tensors.
 //!
 //! They are a burn backend extension routed to burn-flex and to autodiff over burn-flex, with the backward written
-//! by hand. [`conv2d`] uses them on the autodiff CPU device only and burn's `Conv2d` everywhere else, and they fall
+//! by hand. [`conv2d`] and [`batch_norm_train`] use them on the autodiff CPU device only and burn's `Conv2d` everywhere else, and they fall
 //! back to burn's operators if the kernels refuse their inputs (a dtype other than f32, say).
 
+use crate::layers::burn_batch_norm_train_act;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
 use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
-use burn::backend::ops::{ConvOptions, ModuleOps};
+use burn::backend::ops::{ConvOptions, FloatTensorOps, ModuleOps};
 use burn::backend::tensor::FloatTensor;
-use burn::backend::{Autodiff, Backend, Dispatch, Flex, backend_extension};
+use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
+use uwdepth_kernels::batch_norm::{ChannelShape, batch_norm_backward, batch_norm_forward, channel_stats};
 use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
 use uwdepth_kernels::depthwise_train::{
     DepthwiseShape, depthwise_forward, depthwise_input_grad, depthwise_weight_grad,
@@ -36,7 +40,7 @@ const WINOGRAD_MAX_FILTERS: usize = 100_000;
 
 /// A 3x3 convolution (stride 1, zero padding 1) with bias, differentiable, on the CPU kernels.
 #[backend_extension(Flex, Autodiff)]
-pub trait Conv3x3Backend: Backend {
+pub trait TrainOps: Backend {
     /// # Shapes
     /// x `[N, c_in, H, W]`, weight `[c_out, c_in, 3, 3]`, bias `[c_out]` → `[N, c_out, H, W]`
     fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self>;
@@ -46,6 +50,50 @@ pub trait Conv3x3Backend: Backend {
     /// # Shapes
     /// x `[N, C, H, W]`, weight `[C, 1, 3, 3]` → `[N, C, (H - 1) / stride + 1, (W - 1) / stride + 1]`
     fn depthwise3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: usize) -> FloatTensor<Self>;
+
+    /// Train-mode BatchNorm (batch statistics, biased variance), followed by ReLU6 if `relu6`.
+    ///
+    /// # Shapes
+    /// x `[N, C, H, W]`, gamma and beta `[C]` → `[N, C, H, W]`
+    fn batch_norm_act(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f64,
+        relu6: bool,
+    ) -> FloatTensor<Self>;
+
+    /// Per channel, the batch mean and the biased variance; not differentiated.
+    ///
+    /// # Shapes
+    /// x `[N, C, H, W]` → `[2, C]`
+    fn channel_stats(x: FloatTensor<Self>) -> FloatTensor<Self>;
+}
+
+/// [`crate::layers::batch_norm_train_act`] on the autodiff CPU device through the kernels, elsewhere by burn's
+/// `batch_norm_train` and `relu6`.
+pub fn batch_norm_train(
+    x: Tensor<4>,
+    gamma: Tensor<1>,
+    beta: Tensor<1>,
+    eps: f64,
+    relu6_after: bool,
+) -> (Tensor<4>, Tensor<1>, Tensor<1>) {
+    if !on_cpu_autodiff(&x.device()) {
+        return burn_batch_norm_train_act(x, gamma, beta, eps, relu6_after);
+    }
+    let c = x.dims()[1];
+    let stats: Tensor<2> = Tensor::from_dispatch(<Dispatch as TrainOps>::channel_stats(x.clone().into_dispatch()));
+    let y = <Dispatch as TrainOps>::batch_norm_act(
+        x.into_dispatch(),
+        gamma.into_dispatch(),
+        beta.into_dispatch(),
+        eps,
+        relu6_after,
+    );
+    let mean = stats.clone().narrow(0, 0, 1).reshape([c]);
+    let variance = stats.narrow(0, 1, 1).reshape([c]);
+    (Tensor::from_dispatch(y), mean, variance)
 }
 
 /// `conv` applied to `x`: on the autodiff CPU device through the kernels where they apply (a 3x3, stride-1
@@ -70,13 +118,13 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     }
     let depthwise = c_per_group == 1 && conv.groups == c_out && x.dims()[1] == c_out;
     let out = match (conv.bias.as_ref(), conv.stride) {
-        (Some(bias), [1, 1]) if conv.groups == 1 => <Dispatch as Conv3x3Backend>::conv3x3(
+        (Some(bias), [1, 1]) if conv.groups == 1 => <Dispatch as TrainOps>::conv3x3(
             x.into_dispatch(),
             conv.weight.val().into_dispatch(),
             bias.val().into_dispatch(),
         ),
         (None, [s, t]) if depthwise && s == t && (1..=2).contains(&s) => {
-            <Dispatch as Conv3x3Backend>::depthwise3x3(x.into_dispatch(), conv.weight.val().into_dispatch(), s)
+            <Dispatch as TrainOps>::depthwise3x3(x.into_dispatch(), conv.weight.val().into_dispatch(), s)
         }
         _ => return conv.forward(x),
     };
@@ -192,7 +240,7 @@ fn bias_gradient(grad: &FlexTensor) -> Option<FlexTensor> {
     Some(tensor(bias_grad(slice(&g), c_out, n, h * w).ok()?, &[c_out]))
 }
 
-impl Conv3x3Backend for Flex {
+impl TrainOps for Flex {
     fn conv3x3(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
         match forward_kernels(&x, &weight, &bias) {
             Some(y) => y,
@@ -215,7 +263,74 @@ impl Conv3x3Backend for Flex {
             }
         }
     }
+
+    fn batch_norm_act(x: FlexTensor, gamma: FlexTensor, beta: FlexTensor, eps: f64, relu6: bool) -> FlexTensor {
+        let out = batch_stats(&x).and_then(|(m, v)| batch_norm_kernel(&x, (&gamma, &beta), (&m, &v), eps, relu6));
+        out.unwrap_or_else(|| batch_norm_fallback(x, gamma, beta, eps, relu6))
+    }
+
+    fn channel_stats(x: FlexTensor) -> FlexTensor {
+        match batch_stats(&x) {
+            Some((mean, var)) => {
+                let c = mean.len();
+                tensor([mean, var].concat(), &[2, c])
+            }
+            None => {
+                let out = Flex::batch_norm_train(
+                    x.clone(),
+                    Flex::float_ones(
+                        x.layout().shape()[1..2].into(),
+                        &Default::default(),
+                        burn::tensor::FloatDType::F32,
+                    ),
+                    Flex::float_zeros(
+                        x.layout().shape()[1..2].into(),
+                        &Default::default(),
+                        burn::tensor::FloatDType::F32,
+                    ),
+                    0.0,
+                );
+                Flex::float_cat(vec![out.mean, out.variance], 0)
+            }
+        }
+    }
 }
+
+/// The layout of a BatchNorm input `[N, C, H, W]`, and it contiguous.
+fn channel_shape(x: &FlexTensor) -> Option<(ChannelShape, FlexTensor)> {
+    let (xc, dims) = contiguous(x)?;
+    let [batch, channels, h, w] = <[usize; 4]>::try_from(dims).ok()?;
+    Some((ChannelShape { batch, channels, plane: h * w }, xc))
+}
+
+/// The batch statistics `(mean, variance)` of `x`.
+fn batch_stats(x: &FlexTensor) -> Option<(Vec<f32>, Vec<f32>)> {
+    let (shape, xc) = channel_shape(x)?;
+    channel_stats(slice(&xc), shape).ok()
+}
+
+/// BatchNorm (+ ReLU6) of `x` with its batch statistics `stats`.
+fn batch_norm_kernel(
+    x: &FlexTensor,
+    (gamma, beta): (&FlexTensor, &FlexTensor),
+    stats: (&[f32], &[f32]),
+    eps: f64,
+    relu6: bool,
+) -> Option<FlexTensor> {
+    let (shape, xc) = channel_shape(x)?;
+    let ((g, _), (b, _)) = (contiguous(gamma)?, contiguous(beta)?);
+    let y = batch_norm_forward(slice(&xc), shape, slice(&g), slice(&b), stats, eps, relu6).ok()?;
+    Some(tensor(y, xc.layout().shape()))
+}
+
+/// burn's train-mode BatchNorm (+ ReLU6) on flex, for inputs the kernels refuse.
+fn batch_norm_fallback(x: FlexTensor, gamma: FlexTensor, beta: FlexTensor, eps: f64, relu6: bool) -> FlexTensor {
+    let y = Flex::batch_norm_train(x, gamma, beta, eps).output;
+    if relu6 { Flex::float_clamp(y, 0.0.into(), RELU6_MAX.into()) } else { y }
+}
+
+/// ReLU6's upper clamp.
+const RELU6_MAX: f64 = 6.0;
 
 /// The geometry of a depthwise convolution of `x` `[N, C, H, W]`, and `x` contiguous.
 fn depthwise_shape(x: &FlexTensor, stride: usize) -> Option<(DepthwiseShape, FlexTensor)> {
@@ -224,7 +339,69 @@ fn depthwise_shape(x: &FlexTensor, stride: usize) -> Option<(DepthwiseShape, Fle
     Some((DepthwiseShape { batch, channels, height, width, stride }, xc))
 }
 
-/// The backward of [`Conv3x3Backend::depthwise3x3`]: state (input, weights, stride).
+/// The backward of [`TrainOps::batch_norm_act`]: state (input, γ, β, batch mean and variance, eps, ReLU6).
+#[derive(Debug)]
+struct BatchNormGrad;
+
+/// [`BatchNormGrad`]'s state.
+type BatchNormState = (NodeId, NodeId, NodeId, (Vec<f32>, Vec<f32>), f64, bool);
+
+impl Backward<Flex, 3> for BatchNormGrad {
+    type State = BatchNormState;
+
+    fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let [node_x, node_gamma, node_beta] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x_state, gamma_state, beta_state, (mean, var), eps, relu6) = ops.state;
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let gamma: FlexTensor = checkpointer.retrieve_node_output(gamma_state);
+        let beta: FlexTensor = checkpointer.retrieve_node_output(beta_state);
+        let kernels = || {
+            let (shape, xc) = channel_shape(&x)?;
+            let ((g, _), (b, _), (dy, _)) = (contiguous(&gamma)?, contiguous(&beta)?, contiguous(&grad)?);
+            let stats = (mean.as_slice(), var.as_slice());
+            let (dx, dg, db) =
+                batch_norm_backward(slice(&xc), slice(&dy), shape, slice(&g), slice(&b), stats, eps, relu6).ok()?;
+            let c = [shape.channels];
+            Some((tensor(dx, xc.layout().shape()), tensor(dg, &c), tensor(db, &c)))
+        };
+        let (dx, dg, db) = kernels().unwrap_or_else(|| batch_norm_grad_fallback(&x, &gamma, &beta, &grad, eps, relu6));
+        for (node, g) in [(node_x, dx), (node_gamma, dg), (node_beta, db)] {
+            if let Some(node) = node {
+                grads.register::<Flex>(node.id, g);
+            }
+        }
+    }
+}
+
+/// The BatchNorm (+ ReLU6) gradients by burn's autodiff on flex, for inputs the kernels refuse.
+fn batch_norm_grad_fallback(
+    x: &FlexTensor,
+    gamma: &FlexTensor,
+    beta: &FlexTensor,
+    grad: &FlexTensor,
+    eps: f64,
+    relu6_after: bool,
+) -> (FlexTensor, FlexTensor, FlexTensor) {
+    type Ad = Autodiff<Flex>;
+    let [x, gamma, beta] = [x, gamma, beta].map(|t| <Ad as AutodiffBackend>::from_inner(t.clone()).require_grad());
+    let y = <Ad as ModuleOps<Ad>>::batch_norm_train(x.clone(), gamma.clone(), beta.clone(), eps).output;
+    let y = if relu6_after { Ad::float_clamp(y, 0.0.into(), RELU6_MAX.into()) } else { y };
+    let loss = Ad::float_sum(Ad::float_mul(y, <Ad as AutodiffBackend>::from_inner(grad.clone())));
+    let grads = Ad::backward(loss);
+    let get = |t: &FloatTensor<Ad>| {
+        Ad::grad(t, &grads).unwrap_or_else(|| {
+            Flex::float_zeros(
+                t.primitive().layout().shape().clone(),
+                &Default::default(),
+                burn::tensor::FloatDType::F32,
+            )
+        })
+    };
+    (get(&x), get(&gamma), get(&beta))
+}
+
+/// The backward of [`TrainOps::depthwise3x3`]: state (input, weights, stride).
 #[derive(Debug)]
 struct DepthwiseGrad;
 
@@ -267,7 +444,7 @@ impl Backward<Flex, 2> for DepthwiseGrad {
     }
 }
 
-/// The backward of [`Conv3x3Backend::conv3x3`]; its state holds the checkpointed input and weights.
+/// The backward of [`TrainOps::conv3x3`]; its state holds the checkpointed input and weights.
 #[derive(Debug)]
 struct Conv3x3Grad;
 
@@ -300,7 +477,7 @@ impl Backward<Flex, 3> for Conv3x3Grad {
     }
 }
 
-impl<C: CheckpointStrategy> Conv3x3Backend for Autodiff<Flex, C> {
+impl<C: CheckpointStrategy> TrainOps for Autodiff<Flex, C> {
     fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
         match Conv3x3Grad.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
             OpsKind::Tracked(mut prep) => {
@@ -324,5 +501,44 @@ impl<C: CheckpointStrategy> Conv3x3Backend for Autodiff<Flex, C> {
                 prep.finish(Flex::depthwise3x3(x.into_primitive(), weight.into_primitive(), stride))
             }
         }
+    }
+
+    fn batch_norm_act(
+        x: FloatTensor<Self>,
+        gamma: FloatTensor<Self>,
+        beta: FloatTensor<Self>,
+        eps: f64,
+        relu6: bool,
+    ) -> FloatTensor<Self> {
+        match BatchNormGrad.prepare::<C>([x.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(mut prep) => {
+                let ids = (prep.checkpoint(&x), prep.checkpoint(&gamma), prep.checkpoint(&beta));
+                let (x, gamma, beta) = (x.into_primitive(), gamma.into_primitive(), beta.into_primitive());
+                match batch_stats(&x) {
+                    Some((mean, var)) => match batch_norm_kernel(&x, (&gamma, &beta), (&mean, &var), eps, relu6) {
+                        Some(y) => prep.finish((ids.0, ids.1, ids.2, (mean, var), eps, relu6), y),
+                        None => {
+                            let y = batch_norm_fallback(x, gamma, beta, eps, relu6);
+                            prep.finish((ids.0, ids.1, ids.2, (Vec::new(), Vec::new()), eps, relu6), y)
+                        }
+                    },
+                    None => {
+                        let y = batch_norm_fallback(x, gamma, beta, eps, relu6);
+                        prep.finish((ids.0, ids.1, ids.2, (Vec::new(), Vec::new()), eps, relu6), y)
+                    }
+                }
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::batch_norm_act(
+                x.into_primitive(),
+                gamma.into_primitive(),
+                beta.into_primitive(),
+                eps,
+                relu6,
+            )),
+        }
+    }
+
+    fn channel_stats(x: FloatTensor<Self>) -> FloatTensor<Self> {
+        <Self as AutodiffBackend>::from_inner(Flex::channel_stats(x.into_primitive()))
     }
 }

@@ -1,14 +1,14 @@
-//! The training convolutions on the CPU kernels (`train_conv`) against burn's own `Conv2d` on the autodiff CPU
+//! The training convolutions on the CPU kernels (`train_ops`) against burn's own `Conv2d` on the autodiff CPU
 //! device: outputs and the gradients of the input, weights and bias, for the decoder's 3x3 convolutions, the
-//! depthwise convolutions (stride 1 and 2) and 1x1 convolutions, on odd sizes with batch > 1.
-#![cfg(feature = "train")]
+//! depthwise convolutions (stride 1 and 2) and 1x1 convolutions, on odd sizes with batch > 1; the train-mode
+//! BatchNorm (+ ReLU6) against burn's `batch_norm_train` and `relu6`.
 #![allow(clippy::unwrap_used)]
 
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
-use uwdepth_model::train_conv::conv2d;
+use uwdepth_model::train_ops::conv2d;
 
 /// Values in [-1, 1) from a linear congruential generator.
 fn values(seed: &mut u64, n: usize) -> Vec<f32> {
@@ -92,6 +92,42 @@ fn kernel_convolutions_match_burns_in_value_and_gradients() {
         if let Some(bias) = layer.bias.as_ref() {
             let d = rel_diff(&flat(bias.val().grad(&grads).unwrap()), &flat(bias.val().grad(&grads_ref).unwrap()));
             assert!(d <= 1e-5, "{spec:?}: bias gradient differs by {d:e}");
+        }
+    }
+}
+
+#[test]
+fn kernel_batch_norm_matches_burns_in_value_statistics_and_gradients() {
+    use burn::tensor::activation::relu6;
+    use burn::tensor::module::batch_norm_train as burn_batch_norm_train;
+    use uwdepth_model::train_ops::batch_norm_train;
+
+    let device = Device::flex().autodiff();
+    let mut seed = 29;
+    for (dims, relu6_after) in [([2, 3, 5, 7], true), ([3, 4, 1, 9], false), ([1, 2, 16, 16], true)] {
+        let c = dims[1];
+        // Offset and scaled so that ReLU6 clamps at both ends.
+        let x = (tensor(&mut seed, dims, &device).mul_scalar(3.0).add_scalar(1.0)).require_grad();
+        let gamma = tensor(&mut seed, [c], &device).mul_scalar(4.0).require_grad();
+        let beta = tensor(&mut seed, [c], &device).add_scalar(3.0).require_grad();
+        let reference = burn_batch_norm_train(x.clone(), gamma.clone(), beta.clone(), 1e-5);
+        let y_ref = if relu6_after { relu6(reference.output) } else { reference.output };
+        let (y, mean, variance) = batch_norm_train(x.clone(), gamma.clone(), beta.clone(), 1e-5, relu6_after);
+        let weights = tensor(&mut seed, dims, &device);
+        let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
+        let grads = (y.clone() * weights).sum().backward();
+        let case = format!("{dims:?} relu6 {relu6_after}");
+        let checks = [
+            ("output", flat(y), flat(y_ref)),
+            ("mean", flat(mean), flat(reference.mean)),
+            ("variance", flat(variance), flat(reference.variance)),
+            ("input gradient", flat(x.grad(&grads).unwrap()), flat(x.grad(&grads_ref).unwrap())),
+            ("gamma gradient", flat(gamma.grad(&grads).unwrap()), flat(gamma.grad(&grads_ref).unwrap())),
+            ("beta gradient", flat(beta.grad(&grads).unwrap()), flat(beta.grad(&grads_ref).unwrap())),
+        ];
+        for (what, got, want) in checks {
+            let d = rel_diff(&got, &want);
+            assert!(d <= 1e-5, "{case}: {what} differs by {d:e}");
         }
     }
 }
