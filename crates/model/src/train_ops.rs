@@ -12,8 +12,9 @@
 //!   instead of burn's chain of reductions and element-wise tensors.
 //!
 //! They are a burn backend extension routed to burn-flex and to autodiff over burn-flex, with the backward written
-//! by hand. [`conv2d`] and [`batch_norm_train`] use them on the autodiff CPU device only and burn's `Conv2d` everywhere else, and they fall
-//! back to burn's operators if the kernels refuse their inputs (a dtype other than f32, say).
+//! by hand. [`conv2d`] and [`batch_norm_train`] use them on the autodiff CPU device only and burn's operators
+//! everywhere else, and they fall back to burn's operators if the kernels refuse their inputs (a dtype other than
+//! f32, say).
 
 use crate::layers::burn_batch_norm_train_act;
 use burn::backend::autodiff::NodeId;
@@ -38,9 +39,11 @@ use uwdepth_kernels::{Activation, GemmConv3x3, KernelError, Planes, WinogradConv
 /// transformed filters are rebuilt at every step in training, 4x the weights).
 const WINOGRAD_MAX_FILTERS: usize = 100_000;
 
-/// A 3x3 convolution (stride 1, zero padding 1) with bias, differentiable, on the CPU kernels.
+/// The differentiable training operations on the CPU kernels.
 #[backend_extension(Flex, Autodiff)]
 pub trait TrainOps: Backend {
+    /// A 3x3 convolution (stride 1, zero padding 1) with bias.
+    ///
     /// # Shapes
     /// x `[N, c_in, H, W]`, weight `[c_out, c_in, 3, 3]`, bias `[c_out]` → `[N, c_out, H, W]`
     fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self>;
