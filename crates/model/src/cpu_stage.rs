@@ -20,14 +20,24 @@ use crate::error::{ModelError, Result};
 /// gain from them (20 tiles), and streaming them made the layer memory-bound anyway.
 const WINOGRAD_MAX_FILTERS: usize = 100_000;
 
-/// One 3x3 convolution on the CPU.
+/// One 3x3 convolution on the CPU (also used by training, [`crate::train_ops`]).
 #[derive(Clone, Debug)]
-enum Conv3x3 {
+pub(crate) enum Conv3x3 {
     Winograd(WinogradConv3x3),
     Gemm(GemmConv3x3),
 }
 
 impl Conv3x3 {
+    /// From PyTorch's layout (`weight` `[c_out, c_in, 3, 3]`, `bias` `[c_out]`): Winograd, or im2col + GEMM for
+    /// layers with at least [`WINOGRAD_MAX_FILTERS`] filter pairs.
+    pub(crate) fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self> {
+        if c_in * c_out >= WINOGRAD_MAX_FILTERS {
+            GemmConv3x3::new(c_in, c_out, weight, bias).map(Self::Gemm).map_err(kernel)
+        } else {
+            WinogradConv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd).map_err(kernel)
+        }
+    }
+
     fn c_out(&self) -> usize {
         match self {
             Self::Winograd(c) => c.c_out(),
@@ -35,7 +45,14 @@ impl Conv3x3 {
         }
     }
 
-    fn forward(&self, inputs: &[Planes<'_>], n: usize, h: usize, w: usize, act: Activation) -> Result<Vec<f32>> {
+    pub(crate) fn forward(
+        &self,
+        inputs: &[Planes<'_>],
+        n: usize,
+        h: usize,
+        w: usize,
+        act: Activation,
+    ) -> Result<Vec<f32>> {
         match self {
             Self::Winograd(c) => c.forward(inputs, n, h, w, act),
             Self::Gemm(c) => c.forward(inputs, n, h, w, act),
@@ -63,11 +80,7 @@ fn conv3x3(conv: &Conv2d) -> Result<Conv3x3> {
         return Err(ModelError::Input(format!("not a 3x3 stride-1 convolution: {:?}", conv.weight.dims())));
     }
     let (weight, bias) = conv_values(conv)?;
-    if c_in * c_out >= WINOGRAD_MAX_FILTERS {
-        GemmConv3x3::new(c_in, c_out, &weight, &bias).map(Conv3x3::Gemm).map_err(kernel)
-    } else {
-        WinogradConv3x3::new(c_in, c_out, &weight, &bias).map(Conv3x3::Winograd).map_err(kernel)
-    }
+    Conv3x3::new(c_in, c_out, &weight, &bias)
 }
 
 fn kernel_data(e: impl std::fmt::Debug) -> ModelError {

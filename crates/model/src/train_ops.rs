@@ -2,7 +2,7 @@
 //! of burn-flex's generic convolution and BatchNorm.
 //!
 //! * The decoder's 3x3 convolutions (spec §11.1: 84 % of the network's arithmetic; the backward costs twice the
-//!   forward). Forward: Winograd F(4x4, 3x3), or im2col + GEMM for the deepest layers (as [`crate::cpu_stage`]);
+//!   forward). Forward: Winograd F(4x4, 3x3), or im2col + GEMM for the deepest layers ([`crate::cpu_stage`]'s);
 //!   input gradient: the same kernels with the filters transposed and rotated by 180°; weight gradient: one GEMM
 //!   per tap over a channels-last copy of the input ([`uwdepth_kernels::conv_grad`]); bias gradient: the sum of
 //!   the output gradient.
@@ -16,6 +16,7 @@
 //! everywhere else, and they fall back to burn's operators if the kernels refuse their inputs (a dtype other than
 //! f32, say).
 
+use crate::cpu_stage::Conv3x3;
 use crate::layers::burn_batch_norm_train_act;
 use burn::backend::autodiff::NodeId;
 use burn::backend::autodiff::checkpoint::base::Checkpointer;
@@ -27,17 +28,13 @@ use burn::backend::ops::{ConvOptions, FloatTensorOps, ModuleOps};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::conv::Conv2d;
-use burn::tensor::{Device, Tensor, TensorData};
+use burn::tensor::{Device, FloatDType, Shape, Tensor, TensorData};
 use uwdepth_kernels::batch_norm::{ChannelShape, batch_norm_backward, batch_norm_forward, channel_stats};
 use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
 use uwdepth_kernels::depthwise_train::{
     DepthwiseShape, depthwise_forward, depthwise_input_grad, depthwise_weight_grad,
 };
-use uwdepth_kernels::{Activation, GemmConv3x3, KernelError, Planes, WinogradConv3x3};
-
-/// Layers with at least this many `c_in x c_out` filter pairs use im2col + GEMM instead of Winograd (the
-/// transformed filters are rebuilt at every step in training, 4x the weights).
-const WINOGRAD_MAX_FILTERS: usize = 100_000;
+use uwdepth_kernels::{Activation, Planes};
 
 /// The differentiable training operations on the CPU kernels.
 #[backend_extension(Flex, Autodiff)]
@@ -54,14 +51,16 @@ pub trait TrainOps: Backend {
     /// x `[N, C, H, W]`, weight `[C, 1, 3, 3]` → `[N, C, (H - 1) / stride + 1, (W - 1) / stride + 1]`
     fn depthwise3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, stride: usize) -> FloatTensor<Self>;
 
-    /// Train-mode BatchNorm (batch statistics, biased variance), followed by ReLU6 if `relu6`.
+    /// Train-mode BatchNorm with `x`'s batch statistics `stats` (from [`TrainOps::channel_stats`]: mean and
+    /// biased variance; the gradient flows through them as through PyTorch's), followed by ReLU6 if `relu6`.
     ///
     /// # Shapes
-    /// x `[N, C, H, W]`, gamma and beta `[C]` → `[N, C, H, W]`
+    /// x `[N, C, H, W]`, gamma and beta `[C]`, stats `[2, C]` → `[N, C, H, W]`
     fn batch_norm_act(
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
         beta: FloatTensor<Self>,
+        stats: FloatTensor<Self>,
         eps: f64,
         relu6: bool,
     ) -> FloatTensor<Self>;
@@ -91,6 +90,7 @@ pub fn batch_norm_train(
         x.into_dispatch(),
         gamma.into_dispatch(),
         beta.into_dispatch(),
+        stats.clone().into_dispatch(),
         eps,
         relu6_after,
     );
@@ -192,7 +192,9 @@ fn forward_kernels(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor) -> Op
     Some(tensor(y, &[n, *c_out, h, wi]))
 }
 
-/// The 3x3 convolution of `inputs` (`c_in` channels in all) with `weight` `[c_out, c_in, 3, 3]` and `bias`.
+/// The 3x3 convolution (no activation) of `inputs` (`c_in` channels in all) with `weight` `[c_out, c_in, 3, 3]`
+/// and `bias`, on the inference kernels ([`Conv3x3`]: Winograd, or im2col + GEMM for the deepest layers; the
+/// filters are transformed again at every call, as the weights change at every step).
 #[allow(clippy::too_many_arguments)]
 fn conv_kernel(
     c_in: usize,
@@ -203,12 +205,8 @@ fn conv_kernel(
     n: usize,
     h: usize,
     w: usize,
-) -> Result<Vec<f32>, KernelError> {
-    if c_in * c_out >= WINOGRAD_MAX_FILTERS {
-        GemmConv3x3::new(c_in, c_out, weight, bias)?.forward(inputs, n, h, w, Activation::Identity)
-    } else {
-        WinogradConv3x3::new(c_in, c_out, weight, bias)?.forward(inputs, n, h, w, Activation::Identity)
-    }
+) -> crate::Result<Vec<f32>> {
+    Conv3x3::new(c_in, c_out, weight, bias)?.forward(inputs, n, h, w, Activation::Identity)
 }
 
 /// The input gradient `[N, c_in, H, W]` from the output gradient and the weights.
@@ -267,9 +265,17 @@ impl TrainOps for Flex {
         }
     }
 
-    fn batch_norm_act(x: FlexTensor, gamma: FlexTensor, beta: FlexTensor, eps: f64, relu6: bool) -> FlexTensor {
-        let out = batch_stats(&x).and_then(|(m, v)| batch_norm_kernel(&x, (&gamma, &beta), (&m, &v), eps, relu6));
-        out.unwrap_or_else(|| batch_norm_fallback(x, gamma, beta, eps, relu6))
+    fn batch_norm_act(
+        x: FlexTensor,
+        gamma: FlexTensor,
+        beta: FlexTensor,
+        stats: FlexTensor,
+        eps: f64,
+        relu6: bool,
+    ) -> FlexTensor {
+        let (mean, var) = stats_values(&stats);
+        batch_norm_kernel(&x, (&gamma, &beta), (&mean, &var), eps, relu6)
+            .unwrap_or_else(|| batch_norm_fallback(x, gamma, beta, eps, relu6))
     }
 
     fn channel_stats(x: FlexTensor) -> FlexTensor {
@@ -279,20 +285,10 @@ impl TrainOps for Flex {
                 tensor([mean, var].concat(), &[2, c])
             }
             None => {
-                let out = Flex::batch_norm_train(
-                    x.clone(),
-                    Flex::float_ones(
-                        x.layout().shape()[1..2].into(),
-                        &Default::default(),
-                        burn::tensor::FloatDType::F32,
-                    ),
-                    Flex::float_zeros(
-                        x.layout().shape()[1..2].into(),
-                        &Default::default(),
-                        burn::tensor::FloatDType::F32,
-                    ),
-                    0.0,
-                );
+                let channels = Shape::new([x.layout().shape().get(1).copied().unwrap_or(1)]);
+                let ones = Flex::float_ones(channels.clone(), &Default::default(), FloatDType::F32);
+                let zeros = Flex::float_zeros(channels, &Default::default(), FloatDType::F32);
+                let out = Flex::batch_norm_train(x, ones, zeros, 0.0);
                 Flex::float_cat(vec![out.mean, out.variance], 0)
             }
         }
@@ -310,6 +306,17 @@ fn channel_shape(x: &FlexTensor) -> Option<(ChannelShape, FlexTensor)> {
 fn batch_stats(x: &FlexTensor) -> Option<(Vec<f32>, Vec<f32>)> {
     let (shape, xc) = channel_shape(x)?;
     channel_stats(slice(&xc), shape).ok()
+}
+
+/// The rows of a `[2, C]` statistics tensor; empty (so that the kernels refuse them) if it is not one.
+fn stats_values(stats: &FlexTensor) -> (Vec<f32>, Vec<f32>) {
+    match contiguous(stats) {
+        Some((t, dims)) if dims.len() == 2 && dims[0] == 2 => {
+            let (mean, var) = slice(&t).split_at(dims[1]);
+            (mean.to_vec(), var.to_vec())
+        }
+        _ => (Vec::new(), Vec::new()),
+    }
 }
 
 /// BatchNorm (+ ReLU6) of `x` with its batch statistics `stats`.
@@ -394,11 +401,7 @@ fn batch_norm_grad_fallback(
     let grads = Ad::backward(loss);
     let get = |t: &FloatTensor<Ad>| {
         Ad::grad(t, &grads).unwrap_or_else(|| {
-            Flex::float_zeros(
-                t.primitive().layout().shape().clone(),
-                &Default::default(),
-                burn::tensor::FloatDType::F32,
-            )
+            Flex::float_zeros(t.primitive().layout().shape().clone(), &Default::default(), FloatDType::F32)
         })
     };
     (get(&x), get(&gamma), get(&beta))
@@ -510,31 +513,29 @@ impl<C: CheckpointStrategy> TrainOps for Autodiff<Flex, C> {
         x: FloatTensor<Self>,
         gamma: FloatTensor<Self>,
         beta: FloatTensor<Self>,
+        stats: FloatTensor<Self>,
         eps: f64,
         relu6: bool,
     ) -> FloatTensor<Self> {
+        let stats = stats.into_primitive();
         match BatchNormGrad.prepare::<C>([x.node(), gamma.node(), beta.node()]).compute_bound().stateful() {
             OpsKind::Tracked(mut prep) => {
-                let ids = (prep.checkpoint(&x), prep.checkpoint(&gamma), prep.checkpoint(&beta));
+                let state = (
+                    prep.checkpoint(&x),
+                    prep.checkpoint(&gamma),
+                    prep.checkpoint(&beta),
+                    stats_values(&stats),
+                    eps,
+                    relu6,
+                );
                 let (x, gamma, beta) = (x.into_primitive(), gamma.into_primitive(), beta.into_primitive());
-                match batch_stats(&x) {
-                    Some((mean, var)) => match batch_norm_kernel(&x, (&gamma, &beta), (&mean, &var), eps, relu6) {
-                        Some(y) => prep.finish((ids.0, ids.1, ids.2, (mean, var), eps, relu6), y),
-                        None => {
-                            let y = batch_norm_fallback(x, gamma, beta, eps, relu6);
-                            prep.finish((ids.0, ids.1, ids.2, (Vec::new(), Vec::new()), eps, relu6), y)
-                        }
-                    },
-                    None => {
-                        let y = batch_norm_fallback(x, gamma, beta, eps, relu6);
-                        prep.finish((ids.0, ids.1, ids.2, (Vec::new(), Vec::new()), eps, relu6), y)
-                    }
-                }
+                prep.finish(state, Flex::batch_norm_act(x, gamma, beta, stats, eps, relu6))
             }
             OpsKind::UnTracked(prep) => prep.finish(Flex::batch_norm_act(
                 x.into_primitive(),
                 gamma.into_primitive(),
                 beta.into_primitive(),
+                stats,
                 eps,
                 relu6,
             )),
