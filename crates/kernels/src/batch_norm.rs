@@ -13,6 +13,10 @@ use crate::KernelError;
 
 /// ReLU6's upper clamp.
 const RELU6_MAX: f32 = 6.0;
+/// Values summed in f32 before the sum goes into f64.
+const SUM_BLOCK: usize = 1024;
+/// Independent f32 accumulators in a block (four AVX2 or two AVX-512 registers).
+const SUM_LANES: usize = 32;
 
 /// `N` images of `C` channel planes of `plane` values (NCHW).
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -70,18 +74,25 @@ pub fn channel_stats(x: &[f32], shape: ChannelShape) -> Result<(Vec<f32>, Vec<f3
     Ok(stats.into_iter().unzip())
 }
 
-/// `(Σ u_i, Σ v_i)` with `(u_i, v_i) = f(a_i, b_i)`, in f64 over chunks summed in f32 (eight lanes, so that it
-/// vectorises).
+/// `(Σ u_i, Σ v_i)` with `(u_i, v_i) = f(a_i, b_i)` (`a` and `b` of one length): blocks of [`SUM_BLOCK`] values
+/// summed in f32 over [`SUM_LANES`] independent lanes (so that it vectorises), the blocks' sums added in f64.
 fn sums(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> (f32, f32)) -> (f64, f64) {
-    const LANES: usize = 8;
-    const CHUNK: usize = 256;
     let (mut total_u, mut total_v) = (0f64, 0f64);
-    for (ca, cb) in a.chunks(CHUNK).zip(b.chunks(CHUNK)) {
-        let (mut su, mut sv) = ([0f32; LANES], [0f32; LANES]);
-        for (i, (&x, &y)) in ca.iter().zip(cb).enumerate() {
+    for (ca, cb) in a.chunks(SUM_BLOCK).zip(b.chunks(SUM_BLOCK)) {
+        let (lanes_a, rest_a) = ca.as_chunks::<SUM_LANES>();
+        let (lanes_b, rest_b) = cb.as_chunks::<SUM_LANES>();
+        let (mut su, mut sv) = ([0f32; SUM_LANES], [0f32; SUM_LANES]);
+        for (xa, xb) in lanes_a.iter().zip(lanes_b) {
+            for l in 0..SUM_LANES {
+                let (u, v) = f(xa[l], xb[l]);
+                su[l] += u;
+                sv[l] += v;
+            }
+        }
+        for (&x, &y) in rest_a.iter().zip(rest_b) {
             let (u, v) = f(x, y);
-            su[i % LANES] += u;
-            sv[i % LANES] += v;
+            su[0] += u;
+            sv[0] += v;
         }
         total_u += su.iter().map(|&v| f64::from(v)).sum::<f64>();
         total_v += sv.iter().map(|&v| f64::from(v)).sum::<f64>();
@@ -92,6 +103,33 @@ fn sums(a: &[f32], b: &[f32], f: impl Fn(f32, f32) -> (f32, f32)) -> (f64, f64) 
 /// `1 / sqrt(var + eps)` per channel.
 fn inv_std(var: &[f32], eps: f64) -> Vec<f32> {
     var.iter().map(|&v| (1.0 / (f64::from(v) + eps).sqrt()) as f32).collect()
+}
+
+/// A channel's normalisation as one multiply-add, `z = x·scale + shift` (`scale = γ·invstd`,
+/// `shift = β - mean·scale`), the same in the forward pass and in the backward's ReLU6 mask.
+#[derive(Clone, Copy)]
+struct Affine {
+    scale: f32,
+    shift: f32,
+}
+
+impl Affine {
+    fn per_channel(gamma: &[f32], beta: &[f32], mean: &[f32], var: &[f32], eps: f64) -> Vec<Self> {
+        let invstd = inv_std(var, eps);
+        (0..gamma.len())
+            .map(|c| {
+                let scale = gamma[c] * invstd[c];
+                Affine { scale, shift: beta[c] - mean[c] * scale }
+            })
+            .collect()
+    }
+
+    /// `dz` from `dy` at input `v`: ReLU6 passes the gradient where `0 < z < 6`.
+    #[inline(always)]
+    fn relu6_grad(self, v: f32, g: f32) -> f32 {
+        let z = v * self.scale + self.shift;
+        if z > 0.0 && z < RELU6_MAX { g } else { 0.0 }
+    }
 }
 
 /// The train-mode BatchNorm (+ ReLU6) output for the batch statistics `mean`, `var`.
@@ -106,12 +144,10 @@ pub fn batch_norm_forward(
     relu6: bool,
 ) -> Result<Vec<f32>, KernelError> {
     shape.check("forward", x.len(), &[gamma.len(), beta.len(), mean.len(), var.len()])?;
-    let invstd = inv_std(var, eps);
+    let affine = Affine::per_channel(gamma, beta, mean, var, eps);
     let mut y = vec![0f32; x.len()];
     y.par_chunks_mut(shape.plane).zip(x.par_chunks(shape.plane)).enumerate().for_each(|(p, (out, src))| {
-        let c = p % shape.channels;
-        let scale = gamma[c] * invstd[c];
-        let shift = beta[c] - mean[c] * scale;
+        let Affine { scale, shift } = affine[p % shape.channels];
         for (o, &v) in out.iter_mut().zip(src) {
             let z = v * scale + shift;
             *o = if relu6 { z.clamp(0.0, RELU6_MAX) } else { z };
@@ -138,25 +174,22 @@ pub fn batch_norm_backward(
     shape.check("backward", x.len(), &[gamma.len(), beta.len(), mean.len(), var.len()])?;
     shape.check("backward (output gradient)", dy.len(), &[])?;
     let invstd = inv_std(var, eps);
-    // dz where ReLU6 passes the gradient (0 < z < 6), with z recomputed from x.
-    let dz = |c: usize, v: f32, g: f32| {
-        if relu6 {
-            let z = (v - mean[c]) * invstd[c] * gamma[c] + beta[c];
-            if z > 0.0 && z < RELU6_MAX { g } else { 0.0 }
-        } else {
-            g
-        }
-    };
-    // Pass 1, per channel: Σdz and Σdz·(x - mean).
+    let affine = Affine::per_channel(gamma, beta, mean, var, eps);
+    // Pass 1, per channel: Σdz and Σdz·(x - mean), with dz = dy where ReLU6 passes it (z recomputed from x).
     let reductions: Vec<(f64, f64)> = (0..shape.channels)
         .into_par_iter()
         .map(|c| {
             let (mut sum, mut sum_dev) = (0f64, 0f64);
+            let (af, m) = (affine[c], mean[c]);
             for (xp, gp) in shape.planes(x, c).zip(shape.planes(dy, c)) {
-                let (s, q) = sums(gp, xp, |g, v| {
-                    let d = dz(c, v, g);
-                    (d, d * (v - mean[c]))
-                });
+                let (s, q) = if relu6 {
+                    sums(gp, xp, |g, v| {
+                        let d = af.relu6_grad(v, g);
+                        (d, d * (v - m))
+                    })
+                } else {
+                    sums(gp, xp, |g, v| (g, g * (v - m)))
+                };
                 sum += s;
                 sum_dev += q;
             }
@@ -179,10 +212,13 @@ pub fn batch_norm_backward(
     let mut dx = vec![0f32; x.len()];
     dx.par_chunks_mut(shape.plane).enumerate().for_each(|(p, out)| {
         let c = p % shape.channels;
-        let (a, b, k) = coefficients[c];
+        let ((a, b, k), af, m) = (coefficients[c], affine[c], mean[c]);
         let (xp, gp) = (&x[p * shape.plane..][..shape.plane], &dy[p * shape.plane..][..shape.plane]);
-        for ((o, &v), &g) in out.iter_mut().zip(xp).zip(gp) {
-            *o = a * dz(c, v, g) - b - k * (v - mean[c]);
+        let values = out.iter_mut().zip(xp).zip(gp);
+        if relu6 {
+            values.for_each(|((o, &v), &g)| *o = a * af.relu6_grad(v, g) - b - k * (v - m));
+        } else {
+            values.for_each(|((o, &v), &g)| *o = a * g - b - k * (v - m));
         }
     });
     Ok((dx, d_gamma, d_beta))
