@@ -1,5 +1,6 @@
 //! Bilinear resize with `align_corners=True` (PyTorch's `F.interpolate(..., mode="bilinear", align_corners=True)`),
-//! with PyTorch's CPU arithmetic in f32: source index `i·(in-1)/(out-1)`, two taps per axis.
+//! with PyTorch's CPU arithmetic in f32: source index `i·(in-1)/(out-1)`, two taps per axis; and its backward
+//! pass (the transposed map: each output gradient value spread over its four source pixels).
 
 use rayon::prelude::*;
 
@@ -52,6 +53,53 @@ pub fn resize_bilinear_aligned(
         }
     });
     Ok(out)
+}
+
+/// The input gradient of [`resize_bilinear_aligned`]: `grad` `[planes, out_h, out_w]` spread back over the
+/// `in_h x in_w` source planes with the forward's weights (rows first summed along x into a row buffer, then
+/// added to the two source rows).
+///
+/// # Shapes
+/// `[planes, out_h, out_w]` → `[planes, in_h, in_w]`
+pub fn resize_bilinear_aligned_backward(
+    grad: &[f32],
+    planes: usize,
+    (in_h, in_w): (usize, usize),
+    (out_h, out_w): (usize, usize),
+) -> Result<Vec<f32>, KernelError> {
+    if grad.len() != planes * out_h * out_w || (in_h * in_w == 0 && out_h * out_w > 0) {
+        return Err(KernelError::Shape(format!(
+            "resize backward to {planes} planes of {in_h}x{in_w}: gradient has {} values, expected \
+             {planes}x{out_h}x{out_w}",
+            grad.len()
+        )));
+    }
+    if (in_h, in_w) == (out_h, out_w) {
+        return Ok(grad.to_vec());
+    }
+    let mut dx = vec![0f32; planes * in_h * in_w];
+    if dx.is_empty() || grad.is_empty() {
+        return Ok(dx);
+    }
+    let rows = taps(in_h, out_h);
+    let cols = taps(in_w, out_w);
+    dx.par_chunks_mut(in_h * in_w).zip(grad.par_chunks(out_h * out_w)).for_each(|(dst, g)| {
+        let mut row = vec![0f32; in_w];
+        for (g_row, &(r0, r1, ly)) in g.chunks_exact(out_w).zip(&rows) {
+            row.iter_mut().for_each(|v| *v = 0.0);
+            for (&v, &(c0, c1, lx)) in g_row.iter().zip(&cols) {
+                row[c0] += (1.0 - lx) * v;
+                row[c1] += lx * v;
+            }
+            for (d, &v) in dst[r0 * in_w..][..in_w].iter_mut().zip(&row) {
+                *d += (1.0 - ly) * v;
+            }
+            for (d, &v) in dst[r1 * in_w..][..in_w].iter_mut().zip(&row) {
+                *d += ly * v;
+            }
+        }
+    });
+    Ok(dx)
 }
 
 #[cfg(test)]

@@ -1,5 +1,6 @@
 //! The bin head and the resize against plain implementations in f64, on random shapes.
 
+use uwdepth_kernels::resize::resize_bilinear_aligned_backward;
 use uwdepth_kernels::{BinHead, resize_bilinear_aligned};
 
 mod common;
@@ -78,4 +79,52 @@ fn resize_matches_align_corners_bilinear() {
             }
         }
     }
+}
+
+#[test]
+fn resize_backward_is_the_transposed_map() {
+    let mut rng = Lcg(10);
+    let axis = |i: usize, n_in: usize, n_out: usize| {
+        let s = if n_out > 1 { i as f64 * (n_in - 1) as f64 / (n_out - 1) as f64 } else { 0.0 };
+        let i0 = (s.floor() as usize).min(n_in - 1);
+        (i0, (i0 + 1).min(n_in - 1), s - i0 as f64)
+    };
+    for (planes, ih, iw, oh, ow) in [
+        (1, 1, 1, 4, 5),
+        (2, 17, 22, 15, 20),
+        (3, 15, 20, 30, 40),
+        (1, 5, 7, 5, 7),
+        (4, 9, 4, 3, 11),
+        (2, 60, 80, 120, 160),
+    ] {
+        let grad = rng.scaled(planes * oh * ow, 2.0);
+        let got = resize_bilinear_aligned_backward(&grad, planes, (ih, iw), (oh, ow)).unwrap();
+        // Each output gradient value scattered to its four source pixels, in f64.
+        let mut want = vec![0f64; planes * ih * iw];
+        for p in 0..planes {
+            for y in 0..oh {
+                let (r0, r1, ly) = axis(y, ih, oh);
+                for x in 0..ow {
+                    let (c0, c1, lx) = axis(x, iw, ow);
+                    let g = f64::from(grad[(p * oh + y) * ow + x]);
+                    want[(p * ih + r0) * iw + c0] += (1.0 - ly) * (1.0 - lx) * g;
+                    want[(p * ih + r0) * iw + c1] += (1.0 - ly) * lx * g;
+                    want[(p * ih + r1) * iw + c0] += ly * (1.0 - lx) * g;
+                    want[(p * ih + r1) * iw + c1] += ly * lx * g;
+                }
+            }
+        }
+        // The kernel's weights are PyTorch's f32 ones (source positions up to ~4e-6 off at 60 rows).
+        assert_eq!(got.len(), want.len());
+        for (i, (&g, &w)) in got.iter().zip(&want).enumerate() {
+            assert!((f64::from(g) - w).abs() <= 1e-4 * (1.0 + w.abs()), "{ih}x{iw} <- {oh}x{ow} [{i}]: {g} vs {w}");
+        }
+        // The adjoint identity <R x, g> = <x, R^T g> with the forward kernel.
+        let x = rng.vec(planes * ih * iw);
+        let rx = resize_bilinear_aligned(&x, planes, (ih, iw), (oh, ow)).unwrap();
+        let lhs: f64 = rx.iter().zip(&grad).map(|(&a, &b)| f64::from(a) * f64::from(b)).sum();
+        let rhs: f64 = x.iter().zip(&got).map(|(&a, &b)| f64::from(a) * f64::from(b)).sum();
+        assert!((lhs - rhs).abs() <= 1e-4 * (1.0 + lhs.abs()), "adjoint {lhs} vs {rhs}");
+    }
+    assert!(resize_bilinear_aligned_backward(&[0.0; 5], 1, (2, 2), (2, 3)).is_err());
 }

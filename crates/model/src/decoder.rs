@@ -4,9 +4,6 @@ use std::sync::Arc;
 
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
-use burn::tensor::activation::leaky_relu;
-use burn::tensor::module::interpolate;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
@@ -14,7 +11,7 @@ use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, values};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
-use crate::layers::{ConvSpec, conv_forward, conv2d_from};
+use crate::layers::{ConvSpec, conv_leaky_forward, conv2d_from};
 use crate::state_dict::StateDict;
 
 /// `decoder_width = 0.6`: the bottleneck has `int(1280 · 0.6)` channels.
@@ -32,9 +29,14 @@ pub fn resize_bilinear_aligned(x: Tensor<4>, height: usize, width: usize) -> Ten
     if (h, w) == (height, width) {
         return x;
     }
-    interpolate(
+    #[cfg(feature = "train")]
+    return crate::train_ops::resize_bilinear(x, height, width);
+    #[cfg(not(feature = "train"))]
+    burn::tensor::module::interpolate(
         x,
-        InterpolateOptions::new(InterpolateMode::Bilinear).with_align_corners(true).with_output_size([height, width]),
+        burn::tensor::ops::InterpolateOptions::new(burn::tensor::ops::InterpolateMode::Bilinear)
+            .with_align_corners(true)
+            .with_output_size([height, width]),
     )
 }
 
@@ -76,8 +78,8 @@ impl CombinedUpsample {
         let x = resize_bilinear_aligned(x, h, w); // [N, Cx, H, W]
         let prior = resize_bilinear_aligned(prior, h, w); // [N, 2, H, W]
         let cat = Tensor::cat(vec![x, skip, prior], 1); // [N, Cx + Cs + 2, H, W]
-        let y = leaky_relu(conv_forward(&self.conv_a, cat), LEAKY_SLOPE);
-        Ok(leaky_relu(conv_forward(&self.conv_b, y), LEAKY_SLOPE))
+        let y = conv_leaky_forward(&self.conv_a, cat, LEAKY_SLOPE);
+        Ok(conv_leaky_forward(&self.conv_b, y, LEAKY_SLOPE))
     }
 }
 

@@ -86,6 +86,14 @@ pub fn conv_forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     conv.forward(x)
 }
 
+/// [`conv_forward`] followed by LeakyReLU with `slope` (fused into the 3x3 convolution on the training kernels).
+pub fn conv_leaky_forward(conv: &Conv2d, x: Tensor<4>, slope: f64) -> Tensor<4> {
+    #[cfg(feature = "train")]
+    return crate::train_ops::conv2d_leaky(conv, x, slope);
+    #[cfg(not(feature = "train"))]
+    burn::tensor::activation::leaky_relu(conv.forward(x), slope)
+}
+
 /// A burn `Conv2d` with the given weights.
 pub fn conv2d(spec: ConvSpec, weight: RawTensor, bias: RawTensor, device: &Device) -> Conv2d {
     let p = spec.padding;

@@ -24,26 +24,44 @@ use burn::backend::autodiff::checkpoint::strategy::CheckpointStrategy;
 use burn::backend::autodiff::grads::Gradients;
 use burn::backend::autodiff::ops::{Backward, Ops, OpsKind};
 use burn::backend::flex::FlexTensor;
-use burn::backend::ops::{ConvOptions, FloatTensorOps, ModuleOps};
+use burn::backend::ops::{ActivationOps, ConvOptions, FloatTensorOps, ModuleOps};
 use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::conv::Conv2d;
-use burn::tensor::{Device, FloatDType, Shape, Tensor, TensorData};
+use burn::tensor::activation::leaky_relu;
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use burn::tensor::{BoolDType, Device, FloatDType, Shape, Tensor, TensorData};
 use uwdepth_kernels::batch_norm::{ChannelShape, batch_norm_backward, batch_norm_forward, channel_stats};
 use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
 use uwdepth_kernels::depthwise_train::{
     DepthwiseShape, depthwise_forward, depthwise_input_grad, depthwise_weight_grad,
 };
-use uwdepth_kernels::{Activation, Planes};
+use uwdepth_kernels::resize::resize_bilinear_aligned_backward;
+use uwdepth_kernels::{Activation, Planes, resize_bilinear_aligned};
+
+/// The LeakyReLU slope of [`TrainOps::conv3x3`] that means no activation (`max(x, 1·x) = x`).
+pub const NO_ACTIVATION: f64 = 1.0;
 
 /// The differentiable training operations on the CPU kernels.
 #[backend_extension(Flex, Autodiff)]
 pub trait TrainOps: Backend {
-    /// A 3x3 convolution (stride 1, zero padding 1) with bias.
+    /// A 3x3 convolution (stride 1, zero padding 1) with bias, followed by LeakyReLU with `leaky_slope`
+    /// ([`NO_ACTIVATION`], 1, is none).
     ///
     /// # Shapes
     /// x `[N, c_in, H, W]`, weight `[c_out, c_in, 3, 3]`, bias `[c_out]` → `[N, c_out, H, W]`
-    fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self>;
+    fn conv3x3(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        leaky_slope: f64,
+    ) -> FloatTensor<Self>;
+
+    /// Bilinear resize with `align_corners=True` (PyTorch's `F.interpolate`).
+    ///
+    /// # Shapes
+    /// x `[N, C, h, w]` → `[N, C, height, width]`
+    fn resize_bilinear(x: FloatTensor<Self>, height: usize, width: usize) -> FloatTensor<Self>;
 
     /// A depthwise 3x3 convolution (zero padding 1, stride 1 or 2), without bias.
     ///
@@ -106,18 +124,28 @@ pub fn batch_norm_train(
 /// # Shapes
 /// `[N, c_in, H, W]` → `[N, c_out, H / stride, W / stride]`
 pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    conv2d_leaky(conv, x, NO_ACTIVATION)
+}
+
+/// [`conv2d`] followed by LeakyReLU with `leaky_slope` ([`NO_ACTIVATION`]: none), fused into the 3x3
+/// convolution on the kernels.
+///
+/// # Shapes
+/// `[N, c_in, H, W]` → `[N, c_out, H / stride, W / stride]`
+pub fn conv2d_leaky(conv: &Conv2d, x: Tensor<4>, leaky_slope: f64) -> Tensor<4> {
+    let activation = |y: Tensor<4>| if leaky_slope == NO_ACTIVATION { y } else { leaky_relu(y, leaky_slope) };
     let [c_out, c_per_group, kh, kw] = conv.weight.dims();
     if !on_cpu_autodiff(&x.device()) {
-        return conv.forward(x);
+        return activation(conv.forward(x));
     }
     let unpadded = matches!(conv.padding, burn::nn::PaddingConfig2d::Explicit(0, 0, 0, 0));
     if (kh, kw) == (1, 1) && unpadded && conv.stride == [1, 1] && conv.groups == 1 {
-        return pointwise(conv, x);
+        return activation(pointwise(conv, x));
     }
     let three_by_three = (kh, kw) == (3, 3) && conv.dilation == [1, 1];
     let padding_one = matches!(conv.padding, burn::nn::PaddingConfig2d::Explicit(1, 1, 1, 1));
     if !(three_by_three && padding_one) {
-        return conv.forward(x);
+        return activation(conv.forward(x));
     }
     let depthwise = c_per_group == 1 && conv.groups == c_out && x.dims()[1] == c_out;
     let out = match (conv.bias.as_ref(), conv.stride) {
@@ -125,13 +153,32 @@ pub fn conv2d(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
             x.into_dispatch(),
             conv.weight.val().into_dispatch(),
             bias.val().into_dispatch(),
+            leaky_slope,
         ),
         (None, [s, t]) if depthwise && s == t && (1..=2).contains(&s) => {
-            <Dispatch as TrainOps>::depthwise3x3(x.into_dispatch(), conv.weight.val().into_dispatch(), s)
+            let y = <Dispatch as TrainOps>::depthwise3x3(x.into_dispatch(), conv.weight.val().into_dispatch(), s);
+            return activation(Tensor::from_dispatch(y));
         }
-        _ => return conv.forward(x),
+        _ => return activation(conv.forward(x)),
     };
     Tensor::from_dispatch(out)
+}
+
+/// Bilinear resize with `align_corners=True` to `height x width`: on the autodiff CPU device by the kernels
+/// (forward and backward), elsewhere by burn's `interpolate`.
+///
+/// # Shapes
+/// `[N, C, h, w]` → `[N, C, height, width]`
+pub fn resize_bilinear(x: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
+    if !on_cpu_autodiff(&x.device()) {
+        return burn::tensor::module::interpolate(x, resize_options(height, width));
+    }
+    Tensor::from_dispatch(<Dispatch as TrainOps>::resize_bilinear(x.into_dispatch(), height, width))
+}
+
+/// burn's options for the reference's resize.
+fn resize_options(height: usize, width: usize) -> InterpolateOptions {
+    InterpolateOptions::new(InterpolateMode::Bilinear).with_align_corners(true).with_output_size([height, width])
 }
 
 /// A 1x1 convolution as a batched matrix product, `W · x_n (+ b)`: burn-flex's convolution backward computes its
@@ -181,14 +228,14 @@ fn tensor(values: Vec<f32>, dims: &[usize]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, dims.to_vec()))
 }
 
-/// `y = conv(x, weight) + bias` on the kernels.
-fn forward_kernels(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor) -> Option<FlexTensor> {
+/// `y = act(conv(x, weight) + bias)` on the kernels.
+fn forward_kernels(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor, act: Activation) -> Option<FlexTensor> {
     let (x, xd) = contiguous(x)?;
     let (w, wd) = contiguous(weight)?;
     let (b, _) = contiguous(bias)?;
     let ([n, c_in, h, wi], [c_out, ..]) = (<[usize; 4]>::try_from(xd).ok()?, wd.as_slice()) else { return None };
-    let y = conv_kernel(c_in, *c_out, slice(&w), slice(&b), &[Planes { data: slice(&x), channels: c_in }], n, h, wi)
-        .ok()?;
+    let inputs = [Planes { data: slice(&x), channels: c_in }];
+    let y = conv_kernel(c_in, *c_out, slice(&w), slice(&b), &inputs, n, h, wi, act).ok()?;
     Some(tensor(y, &[n, *c_out, h, wi]))
 }
 
@@ -205,8 +252,9 @@ fn conv_kernel(
     n: usize,
     h: usize,
     w: usize,
+    act: Activation,
 ) -> crate::Result<Vec<f32>> {
-    Conv3x3::new(c_in, c_out, weight, bias)?.forward(inputs, n, h, w, Activation::Identity)
+    Conv3x3::new(c_in, c_out, weight, bias)?.forward(inputs, n, h, w, act)
 }
 
 /// The input gradient `[N, c_in, H, W]` from the output gradient and the weights.
@@ -218,8 +266,8 @@ fn input_grad(grad: &FlexTensor, weight: &FlexTensor) -> Option<FlexTensor> {
     };
     let flipped = input_grad_weights(slice(&w), *c_in, c_out).ok()?;
     let zero = vec![0f32; *c_in];
-    let dx =
-        conv_kernel(c_out, *c_in, &flipped, &zero, &[Planes { data: slice(&g), channels: c_out }], n, h, wi).ok()?;
+    let inputs = [Planes { data: slice(&g), channels: c_out }];
+    let dx = conv_kernel(c_out, *c_in, &flipped, &zero, &inputs, n, h, wi, Activation::Identity).ok()?;
     Some(tensor(dx, &[n, *c_in, h, wi]))
 }
 
@@ -242,11 +290,25 @@ fn bias_gradient(grad: &FlexTensor) -> Option<FlexTensor> {
 }
 
 impl TrainOps for Flex {
-    fn conv3x3(x: FlexTensor, weight: FlexTensor, bias: FlexTensor) -> FlexTensor {
-        match forward_kernels(&x, &weight, &bias) {
+    fn conv3x3(x: FlexTensor, weight: FlexTensor, bias: FlexTensor, leaky_slope: f64) -> FlexTensor {
+        let act =
+            if leaky_slope == NO_ACTIVATION { Activation::Identity } else { Activation::LeakyRelu(leaky_slope as f32) };
+        match forward_kernels(&x, &weight, &bias, act) {
             Some(y) => y,
-            None => Flex::conv2d(x, weight, Some(bias), options()),
+            None => {
+                let y = Flex::conv2d(x, weight, Some(bias), options());
+                if leaky_slope == NO_ACTIVATION { y } else { Flex::leaky_relu(y, leaky_slope.into()) }
+            }
         }
+    }
+
+    fn resize_bilinear(x: FlexTensor, height: usize, width: usize) -> FlexTensor {
+        let resized = contiguous(&x).and_then(|(xc, dims)| {
+            let [n, c, h, w] = <[usize; 4]>::try_from(dims).ok()?;
+            let y = resize_bilinear_aligned(slice(&xc), n * c, (h, w), (height, width)).ok()?;
+            Some(tensor(y, &[n, c, height, width]))
+        });
+        resized.unwrap_or_else(|| Flex::interpolate(x, [height, width], resize_options(height, width)))
     }
 
     fn depthwise3x3(x: FlexTensor, weight: FlexTensor, stride: usize) -> FlexTensor {
@@ -450,17 +512,68 @@ impl Backward<Flex, 2> for DepthwiseGrad {
     }
 }
 
+/// The gradient before a LeakyReLU with `slope` from the one after it and its output `y`: `grad` where `y > 0`,
+/// `slope·grad` elsewhere (PyTorch's, which tests the input: the same sign for a positive slope).
+fn leaky_relu_grad(grad: FlexTensor, y: FlexTensor, slope: f64) -> FlexTensor {
+    let kernel = contiguous(&grad).zip(contiguous(&y)).and_then(|((g, dims), (y, _))| {
+        let (g, y) = (slice(&g), slice(&y));
+        if g.len() != y.len() || g.is_empty() {
+            return None;
+        }
+        let slope = slope as f32;
+        Some(tensor(g.iter().zip(y).map(|(&g, &y)| if y > 0.0 { g } else { slope * g }).collect(), &dims))
+    });
+    kernel.unwrap_or_else(|| {
+        let negative = Flex::float_lower_equal_elem(y, 0.0.into(), BoolDType::Native);
+        let scaled = Flex::float_mul_scalar(grad.clone(), slope.into());
+        Flex::float_mask_where(grad, negative, scaled)
+    })
+}
+
+/// The backward of [`TrainOps::resize_bilinear`]: state (the checkpointed input, the output size).
+#[derive(Debug)]
+struct ResizeGrad;
+
+impl Backward<Flex, 1> for ResizeGrad {
+    type State = (NodeId, [usize; 2]);
+
+    fn backward(self, ops: Ops<Self::State, 1>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let [node_x] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let (x_state, [height, width]) = ops.state;
+        let Some(node) = node_x else { return };
+        let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
+        let dims = x.layout().shape().to_vec();
+        let kernel = contiguous(&grad).and_then(|(g, _)| {
+            let [n, c, h, w] = <[usize; 4]>::try_from(dims.as_slice()).ok()?;
+            let dx = resize_bilinear_aligned_backward(slice(&g), n * c, (h, w), (height, width)).ok()?;
+            Some(tensor(dx, &dims))
+        });
+        let dx = kernel
+            .unwrap_or_else(|| Flex::interpolate_backward(x, grad, [height, width], resize_options(height, width)));
+        grads.register::<Flex>(node.id, dx);
+    }
+}
+
 /// The backward of [`TrainOps::conv3x3`]; its state holds the checkpointed input and weights.
 #[derive(Debug)]
 struct Conv3x3Grad;
 
+/// [`Conv3x3Grad`]'s state: the checkpointed input, weights and bias, and with a LeakyReLU its slope and the
+/// output (whose sign is the pre-activation's).
+type Conv3x3State = (NodeId, NodeId, NodeId, Option<(f64, FlexTensor)>);
+
 impl Backward<Flex, 3> for Conv3x3Grad {
-    type State = (NodeId, NodeId, NodeId);
+    type State = Conv3x3State;
 
     fn backward(self, ops: Ops<Self::State, 3>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
         let [node_x, node_weight, node_bias] = ops.parents;
         let grad = grads.consume::<Flex>(&ops.node);
-        let (x_state, weight_state, bias_state) = ops.state;
+        let (x_state, weight_state, bias_state, leaky) = ops.state;
+        let grad = match leaky {
+            Some((slope, y)) => leaky_relu_grad(grad, y, slope),
+            None => grad,
+        };
         let x: FlexTensor = checkpointer.retrieve_node_output(x_state);
         let weight: FlexTensor = checkpointer.retrieve_node_output(weight_state);
         if let Some(node) = node_x {
@@ -484,16 +597,35 @@ impl Backward<Flex, 3> for Conv3x3Grad {
 }
 
 impl<C: CheckpointStrategy> TrainOps for Autodiff<Flex, C> {
-    fn conv3x3(x: FloatTensor<Self>, weight: FloatTensor<Self>, bias: FloatTensor<Self>) -> FloatTensor<Self> {
+    fn conv3x3(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        leaky_slope: f64,
+    ) -> FloatTensor<Self> {
         match Conv3x3Grad.prepare::<C>([x.node(), weight.node(), bias.node()]).compute_bound().stateful() {
             OpsKind::Tracked(mut prep) => {
-                let state = (prep.checkpoint(&x), prep.checkpoint(&weight), prep.checkpoint(&bias));
-                let y = Flex::conv3x3(x.into_primitive(), weight.into_primitive(), bias.into_primitive());
-                prep.finish(state, y)
+                let (xs, ws, bs) = (prep.checkpoint(&x), prep.checkpoint(&weight), prep.checkpoint(&bias));
+                let y = Flex::conv3x3(x.into_primitive(), weight.into_primitive(), bias.into_primitive(), leaky_slope);
+                let leaky = (leaky_slope != NO_ACTIVATION).then(|| (leaky_slope, y.clone()));
+                prep.finish((xs, ws, bs, leaky), y)
             }
-            OpsKind::UnTracked(prep) => {
-                prep.finish(Flex::conv3x3(x.into_primitive(), weight.into_primitive(), bias.into_primitive()))
+            OpsKind::UnTracked(prep) => prep.finish(Flex::conv3x3(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                leaky_slope,
+            )),
+        }
+    }
+
+    fn resize_bilinear(x: FloatTensor<Self>, height: usize, width: usize) -> FloatTensor<Self> {
+        match ResizeGrad.prepare::<C>([x.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(mut prep) => {
+                let state = (prep.checkpoint(&x), [height, width]);
+                prep.finish(state, Flex::resize_bilinear(x.into_primitive(), height, width))
             }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::resize_bilinear(x.into_primitive(), height, width)),
         }
     }
 

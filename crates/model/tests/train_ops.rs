@@ -1,14 +1,15 @@
 //! The training convolutions on the CPU kernels (`train_ops`) against burn's own `Conv2d` on the autodiff CPU
 //! device: outputs and the gradients of the input, weights and bias, for the decoder's 3x3 convolutions, the
 //! depthwise convolutions (stride 1 and 2) and 1x1 convolutions, on odd sizes with batch > 1; the train-mode
-//! BatchNorm (+ ReLU6) against burn's `batch_norm_train` and `relu6`.
+//! BatchNorm (+ ReLU6) against burn's `batch_norm_train` and `relu6`; the 3x3 convolution with its fused
+//! LeakyReLU against burn's `leaky_relu`; the bilinear resize against burn's `interpolate`.
 #![allow(clippy::unwrap_used)]
 
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
-use uwdepth_model::train_ops::conv2d;
+use uwdepth_model::train_ops::{conv2d, conv2d_leaky, resize_bilinear};
 
 /// Values in [-1, 1) from a linear congruential generator.
 fn values(seed: &mut u64, n: usize) -> Vec<f32> {
@@ -59,6 +60,8 @@ fn conv(spec: Spec, seed: &mut u64, device: &Device) -> Conv2d {
 
 #[test]
 fn kernel_convolutions_match_burns_in_value_and_gradients() {
+    use burn::tensor::activation::leaky_relu;
+
     let device = Device::flex().autodiff();
     let mut seed = 17;
     let specs: [(Spec, [usize; 3]); 6] = [
@@ -69,11 +72,15 @@ fn kernel_convolutions_match_burns_in_value_and_gradients() {
         ((6, 9, 1, 1, 0, 1, false), [2, 5, 7]),  // pointwise
         ((3, 4, 1, 1, 0, 1, true), [1, 4, 3]),   // pointwise with bias
     ];
-    for (spec, [n, h, w]) in specs {
+    // Each without an activation and with the decoder's fused LeakyReLU(0.2).
+    for ((spec, [n, h, w]), slope) in specs.into_iter().flat_map(|c| [(c, None), (c, Some(0.2))]) {
         let layer = conv(spec, &mut seed, &device);
         let x = tensor(&mut seed, [n, spec.0, h, w], &device).require_grad();
-        let y_ref = layer.forward(x.clone());
-        let y = conv2d(&layer, x.clone());
+        let (y_ref, y) = match slope {
+            None => (layer.forward(x.clone()), conv2d(&layer, x.clone())),
+            Some(s) => (leaky_relu(layer.forward(x.clone()), s), conv2d_leaky(&layer, x.clone(), s)),
+        };
+        let spec = (spec, slope);
         assert_eq!(y.dims(), y_ref.dims(), "{spec:?}");
         // A loss that weights every output differently, so that every gradient term is checked.
         let weights = tensor(&mut seed, y.dims(), &device);
@@ -93,6 +100,31 @@ fn kernel_convolutions_match_burns_in_value_and_gradients() {
             let d = rel_diff(&flat(bias.val().grad(&grads).unwrap()), &flat(bias.val().grad(&grads_ref).unwrap()));
             assert!(d <= 1e-5, "{spec:?}: bias gradient differs by {d:e}");
         }
+    }
+}
+
+#[test]
+fn kernel_resize_matches_burns_in_value_and_gradient() {
+    use burn::tensor::module::interpolate;
+    use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+
+    let device = Device::flex().autodiff();
+    let mut seed = 41;
+    // Up (the decoder's x2), down (the prior to a stage) and to one pixel, batch > 1, odd sizes.
+    for ([n, c, h, w], [ho, wo]) in [([2, 3, 5, 7], [10, 14]), ([3, 2, 24, 32], [7, 9]), ([2, 1, 4, 3], [1, 1])] {
+        let x = tensor(&mut seed, [n, c, h, w], &device).require_grad();
+        let options =
+            InterpolateOptions::new(InterpolateMode::Bilinear).with_align_corners(true).with_output_size([ho, wo]);
+        let (y, y_ref) = (resize_bilinear(x.clone(), ho, wo), interpolate(x.clone(), options));
+        assert_eq!(y.dims(), y_ref.dims());
+        let weights = tensor(&mut seed, y.dims(), &device);
+        let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
+        let grads = (y.clone() * weights).sum().backward();
+        let case = format!("{n}x{c}x{h}x{w} -> {ho}x{wo}");
+        let d = rel_diff(&flat(y), &flat(y_ref));
+        assert!(d <= 1e-5, "{case}: output differs by {d:e}");
+        let d = rel_diff(&flat(x.grad(&grads).unwrap()), &flat(x.grad(&grads_ref).unwrap()));
+        assert!(d <= 1e-5, "{case}: input gradient differs by {d:e}");
     }
 }
 
