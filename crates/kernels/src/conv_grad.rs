@@ -56,6 +56,37 @@ pub fn bias_grad(grad: &[f32], c_out: usize, batch: usize, plane: usize) -> Resu
     Ok(out.into_iter().map(|v| v as f32).collect())
 }
 
+/// Pixels and channels per tile of [`transpose_row`].
+const TILE: usize = 16;
+
+/// Writes image row `offset .. offset + width` of `channels` planes (of `plane` values each) into `dst`
+/// channels-last: pixel `x`, channel `c` at `dst[x·ncols + c0 + c]`. Tiles of [`TILE`] channels x [`TILE`]
+/// pixels, so that reads and writes both go along cache lines.
+#[allow(clippy::too_many_arguments)]
+fn transpose_row(
+    planes: &[f32],
+    channels: usize,
+    plane: usize,
+    offset: usize,
+    width: usize,
+    dst: &mut [f32],
+    ncols: usize,
+    c0: usize,
+) {
+    for cb in (0..channels).step_by(TILE) {
+        let cn = TILE.min(channels - cb);
+        for xb in (0..width).step_by(TILE) {
+            let xn = TILE.min(width - xb);
+            for c in cb..cb + cn {
+                let src = &planes[c * plane + offset + xb..][..xn];
+                for (x, &v) in src.iter().enumerate() {
+                    dst[(xb + x) * ncols + c0 + c] = v;
+                }
+            }
+        }
+    }
+}
+
 /// The weight gradient `[c_out, c_in, 3, 3]` of a 3x3 convolution (stride 1, zero padding 1) whose input is the
 /// channel concatenation of `inputs` and whose output gradient is `grad`.
 ///
@@ -94,11 +125,13 @@ pub fn conv3x3_weight_grad(
         let rows = rows_per_block.min(height - y0);
         let depth = rows * padded_width;
         // dY of the block with two zero columns per row: depth index (y - y0)·(width + 2) + x + 1.
-        let g = &grad[image * c_out * plane + y0 * width..];
-        let a = PackedLhs::from_fn(c_out, depth, |o, d| {
-            let (r, col) = (d / padded_width, d % padded_width);
-            if col == 0 || col > width { 0.0 } else { g[o * plane + r * width + col - 1] }
-        });
+        let mut a = PackedLhs::zeros(c_out, depth);
+        for o in 0..c_out {
+            let rows_of_o = &grad[(image * c_out + o) * plane + y0 * width..][..rows * width];
+            for (r, row) in rows_of_o.chunks_exact(width).enumerate() {
+                a.fill_row(o, r * padded_width + 1, row);
+            }
+        }
         // X channels-last over rows y0 - 1 ..= y0 + rows with a zero border, shifted by one pixel: input pixel
         // (y, x) is row 1 + (y - y0 + 1)·(width + 2) + x + 1, so tap (ky, kx) of depth index d reads row
         // d + ky·(width + 2) + kx.
@@ -107,15 +140,11 @@ pub fn conv3x3_weight_grad(
         xt.resize(xt_rows * ncols, 0.0);
         let mut c0 = 0;
         for p in inputs {
-            for c in 0..p.channels {
-                let src = &p.data[(image * p.channels + c) * plane..][..plane];
-                for r in 0..rows + 2 {
-                    let Some(y) = (y0 + r).checked_sub(1).filter(|&y| y < height) else { continue };
-                    let base = 1 + r * padded_width + 1;
-                    for (x, &v) in src[y * width..(y + 1) * width].iter().enumerate() {
-                        xt[(base + x) * ncols + c0 + c] = v;
-                    }
-                }
+            let planes = &p.data[image * p.channels * plane..][..p.channels * plane];
+            for r in 0..rows + 2 {
+                let Some(y) = (y0 + r).checked_sub(1).filter(|&y| y < height) else { continue };
+                let dst = &mut xt[(1 + r * padded_width + 1) * ncols..][..width * ncols];
+                transpose_row(planes, p.channels, plane, y * width, width, dst, ncols, c0);
             }
             c0 += p.channels;
         }

@@ -39,6 +39,23 @@ impl PackedLhs {
         Self { rows, depth, data }
     }
 
+    /// A zero `rows x depth` operand, to be filled with [`PackedLhs::fill_row`] or [`PackedLhs::set`].
+    pub fn zeros(rows: usize, depth: usize) -> Self {
+        Self { rows, depth, data: vec![0f32; rows.div_ceil(MR) * depth * MR] }
+    }
+
+    /// Sets `A[row][k0 + j] = values[j]`.
+    ///
+    /// # Panics
+    /// If the row or the range is out of range (a programming error).
+    pub fn fill_row(&mut self, row: usize, k0: usize, values: &[f32]) {
+        assert!(row < self.rows && k0 + values.len() <= self.depth, "PackedLhs::fill_row out of range");
+        let start = ((row / MR) * self.depth + k0) * MR + row % MR;
+        for (dst, &v) in self.data[start..].iter_mut().step_by(MR).zip(values) {
+            *dst = v;
+        }
+    }
+
     /// Sets `A[row][k]`.
     ///
     /// # Panics
@@ -156,10 +173,12 @@ impl WithSimd for GemmOp<'_> {
         let nr = 2 * lanes;
         let depth = k_range.len();
         let size = (a.depth * MR).max(1);
-        for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
-            let panel = &full_panel[k_range.start * MR..k_range.end * MR];
-            let c_panel = &mut c[p * MR * ldc..];
-            for j0 in (0..ncols).step_by(nr) {
+        // Column strips outside, row panels inside: a strip of B (`depth x 2·lanes`, 32 KB for a 256-deep block
+        // with AVX-512) stays in L1 while every panel of A passes over it.
+        for j0 in (0..ncols).step_by(nr) {
+            for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
+                let panel = &full_panel[k_range.start * MR..k_range.end * MR];
+                let c_panel = &mut c[p * MR * ldc..];
                 let mut acc = [[simd.splat_f32s(0.0); 2]; MR];
                 if accumulate {
                     for (i, pair) in acc.iter_mut().enumerate() {

@@ -11,7 +11,7 @@ use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, values};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
-use crate::layers::{ConvSpec, conv_leaky_forward, conv2d_from};
+use crate::layers::{ConvSpec, conv_forward, conv_leaky_forward, conv2d_from};
 use crate::state_dict::StateDict;
 
 /// `decoder_width = 0.6`: the bottleneck has `int(1280 · 0.6)` channels.
@@ -180,7 +180,7 @@ impl Decoder {
         let mut clock = std::time::Instant::now();
         let mut x = match self.cpu_conv1x1.as_ref().filter(|_| is_plain_cpu(&f19.device())) {
             Some(conv) => padded_conv1x1_cpu(conv, f19)?,
-            None => self.conv1x1.forward(f19), // [N, 768, h + 2, w + 2]
+            None => conv_forward(&self.conv1x1, f19), // [N, 768, h + 2, w + 2]
         };
         if let Some(t) = trace.as_deref_mut() {
             t.conv1x1 = Some(x.clone());

@@ -15,7 +15,7 @@ use crate::cpu_stage::{conv_values, is_plain_cpu, kernel};
 
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
-use crate::layers::{ConvSpec, conv2d_from, linear_from, to_tensor};
+use crate::layers::{ConvSpec, conv_forward, conv2d_from, linear_from, to_tensor};
 use crate::state_dict::StateDict;
 use crate::transformer::{EMBEDDING_DIM, TransformerEncoderLayer};
 
@@ -146,7 +146,7 @@ impl MiniVit {
         let [n, c, h, w] = x.dims();
         let emb = match (self.cpu_patch.as_ref().filter(|_| is_plain_cpu(&x.device())), cpu_x) {
             (Some(pw), Some(values)) => patch_embed_cpu(pw, values, x.dims(), &x.device())?,
-            _ => self.embedding_conv.forward(x.clone()), // [N, 48, h/16, w/16]
+            _ => conv_forward(&self.embedding_conv, x.clone()), // [N, 48, h/16, w/16]
         };
         let [_, e, ph, pw] = emb.dims();
         let s = ph * pw;

@@ -29,7 +29,7 @@ use burn::backend::tensor::FloatTensor;
 use burn::backend::{Autodiff, AutodiffBackend, Backend, Dispatch, Flex, backend_extension};
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::leaky_relu;
-use burn::tensor::ops::{InterpolateMode, InterpolateOptions};
+use burn::tensor::ops::{InterpolateMode, InterpolateOptions, PadMode};
 use burn::tensor::{BoolDType, Device, FloatDType, Shape, Tensor, TensorData};
 use uwdepth_kernels::batch_norm::{ChannelShape, batch_norm_backward, batch_norm_forward, channel_stats};
 use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
@@ -118,8 +118,9 @@ pub fn batch_norm_train(
 }
 
 /// `conv` applied to `x`: on the autodiff CPU device through the kernels where they apply (a 3x3, stride-1
-/// convolution with padding 1 and a bias; a depthwise 3x3 convolution with padding 1, stride 1 or 2, no bias) and
-/// 1x1 convolutions as matrix products, elsewhere burn's `Conv2d::forward`.
+/// convolution with padding 1 and a bias; a depthwise 3x3 convolution with padding 1, stride 1 or 2, no bias),
+/// 1x1 convolutions (padded or not) and `k x k` convolutions with stride `k` (patch embeddings) as matrix
+/// products, elsewhere burn's `Conv2d::forward`.
 ///
 /// # Shapes
 /// `[N, c_in, H, W]` → `[N, c_out, H / stride, W / stride]`
@@ -139,8 +140,20 @@ pub fn conv2d_leaky(conv: &Conv2d, x: Tensor<4>, leaky_slope: f64) -> Tensor<4> 
         return activation(conv.forward(x));
     }
     let unpadded = matches!(conv.padding, burn::nn::PaddingConfig2d::Explicit(0, 0, 0, 0));
-    if (kh, kw) == (1, 1) && unpadded && conv.stride == [1, 1] && conv.groups == 1 {
-        return activation(pointwise(conv, x));
+    let plain = conv.groups == 1 && conv.dilation == [1, 1];
+    if (kh, kw) == (1, 1) && conv.stride == [1, 1] && plain {
+        if unpadded {
+            return activation(pointwise(conv, x));
+        }
+        if let burn::nn::PaddingConfig2d::Explicit(p, q, r, s) = conv.padding
+            && [q, r, s] == [p; 3]
+        {
+            // The decoder's padded bottleneck: the 1x1 convolution of the zero-padded input.
+            return activation(pointwise(conv, x.pad((p, p, p, p), PadMode::Constant(0.0))));
+        }
+    }
+    if kh == kw && conv.stride == [kh, kw] && unpadded && plain {
+        return activation(patch_conv(conv, x));
     }
     let three_by_three = (kh, kw) == (3, 3) && conv.dilation == [1, 1];
     let padding_one = matches!(conv.padding, burn::nn::PaddingConfig2d::Explicit(1, 1, 1, 1));
@@ -197,6 +210,28 @@ fn pointwise(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
         None => y,
     };
     y.reshape([n, c_out, h, w])
+}
+
+/// A `k x k` convolution with stride `k` and no padding (the mViT's patch embedding) as one matrix product over
+/// the non-overlapping patches, whose backward is two products and a permutation, where burn-flex's convolution
+/// backward runs a convolution with a kernel of the output's size. Rows and columns past the last whole patch
+/// are dropped, as the strided convolution drops them.
+///
+/// # Shapes
+/// `[N, c_in, H, W]` → `[N, c_out, H / k, W / k]`
+fn patch_conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
+    let [n, c_in, h, w] = x.dims();
+    let [c_out, _, k, _] = conv.weight.dims();
+    let (ph, pw) = (h / k, w / k);
+    let x = x.narrow(2, 0, ph * k).narrow(3, 0, pw * k);
+    let patches = x.reshape([n, c_in, ph, k, pw, k]).permute([0, 2, 4, 1, 3, 5]).reshape([n, ph * pw, c_in * k * k]);
+    let weight = conv.weight.val().reshape([1, c_out, c_in * k * k]).swap_dims(1, 2); // [1, c_in·k·k, c_out]
+    let y = patches.matmul(weight); // [N, patches, c_out]
+    let y = match conv.bias.as_ref() {
+        Some(bias) => y + bias.val().reshape([1, 1, c_out]),
+        None => y,
+    };
+    y.swap_dims(1, 2).reshape([n, c_out, ph, pw])
 }
 
 /// Whether `device` is the CPU backend with autodiff (without gradient checkpointing).

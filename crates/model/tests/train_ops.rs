@@ -1,6 +1,7 @@
 //! The training convolutions on the CPU kernels (`train_ops`) against burn's own `Conv2d` on the autodiff CPU
 //! device: outputs and the gradients of the input, weights and bias, for the decoder's 3x3 convolutions, the
-//! depthwise convolutions (stride 1 and 2) and 1x1 convolutions, on odd sizes with batch > 1; the train-mode
+//! depthwise convolutions (stride 1 and 2), 1x1 convolutions (padded or not) and patch embeddings, on odd sizes
+//! with batch > 1; the train-mode
 //! BatchNorm (+ ReLU6) against burn's `batch_norm_train` and `relu6`; the 3x3 convolution with its fused
 //! LeakyReLU against burn's `leaky_relu`; the bilinear resize against burn's `interpolate`.
 #![allow(clippy::unwrap_used)]
@@ -64,13 +65,15 @@ fn kernel_convolutions_match_burns_in_value_and_gradients() {
 
     let device = Device::flex().autodiff();
     let mut seed = 17;
-    let specs: [(Spec, [usize; 3]); 6] = [
+    let specs: [(Spec, [usize; 3]); 8] = [
         ((7, 5, 3, 1, 1, 1, true), [2, 9, 13]),  // decoder conv, Winograd
         ((5, 3, 3, 1, 1, 1, true), [3, 1, 2]),   // below one Winograd tile
         ((6, 6, 3, 1, 1, 6, false), [2, 11, 7]), // depthwise, stride 1
         ((4, 4, 3, 2, 1, 4, false), [2, 9, 10]), // depthwise, stride 2, odd height
         ((6, 9, 1, 1, 0, 1, false), [2, 5, 7]),  // pointwise
         ((3, 4, 1, 1, 0, 1, true), [1, 4, 3]),   // pointwise with bias
+        ((5, 6, 1, 1, 1, 1, true), [2, 3, 4]),   // the decoder's padded 1x1 bottleneck
+        ((3, 5, 4, 4, 0, 1, true), [2, 9, 13]),  // patch embedding (4x4, stride 4), remainder rows dropped
     ];
     // Each without an activation and with the decoder's fused LeakyReLU(0.2).
     for ((spec, [n, h, w]), slope) in specs.into_iter().flat_map(|c| [(c, None), (c, Some(0.2))]) {
