@@ -8,7 +8,7 @@ use crate::KernelError;
 use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
 
 /// Pixels per block: a multiple of [`COL_ALIGN`]; the block's logits (`n_bins x PIXELS`) stay in L1/L2.
-const PIXELS: usize = 8 * COL_ALIGN;
+pub(crate) const PIXELS: usize = 8 * COL_ALIGN;
 
 /// `exp(x)` in f32 (Cephes' `expf`: range reduction by ln 2, degree-6 polynomial, about 1 ulp), written without
 /// calls or branches so that loops over it vectorise. Inputs below -87.3 give about 1e-38 (the softmax's
@@ -33,8 +33,8 @@ pub fn exp_f32(x: f32) -> f32 {
 /// The head's weights: `conv_out` (`n_bins x channels`, packed) and its bias.
 #[derive(Clone, Debug, PartialEq)]
 pub struct BinHead {
-    weight: PackedLhs,
-    bias: Vec<f32>,
+    pub(crate) weight: PackedLhs,
+    pub(crate) bias: Vec<f32>,
 }
 
 impl BinHead {

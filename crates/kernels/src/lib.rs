@@ -8,7 +8,8 @@
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
 //! * [`batch_norm`]: train-mode BatchNorm (+ ReLU6) and its backward pass.
 //! * [`depthwise_train`]: MobileNetV2's depthwise convolution and its gradients, for training.
-//! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass.
+//! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass; [`head_train`]: its
+//!   backward pass, for training.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
@@ -18,6 +19,7 @@ pub mod conv_grad;
 pub mod depthwise_train;
 pub mod gemm;
 pub mod head;
+pub mod head_train;
 pub mod im2col;
 pub mod mobilenet;
 pub mod resize;

@@ -1,5 +1,7 @@
-//! The bin head and the resize against plain implementations in f64, on random shapes.
+//! The bin head (forward and backward) and the resize (forward and backward) against plain implementations in
+//! f64, on random shapes.
 
+use uwdepth_kernels::head_train::BinHeadTrain;
 use uwdepth_kernels::resize::resize_bilinear_aligned_backward;
 use uwdepth_kernels::{BinHead, resize_bilinear_aligned};
 
@@ -127,4 +129,58 @@ fn resize_backward_is_the_transposed_map() {
         assert!((lhs - rhs).abs() <= 1e-4 * (1.0 + lhs.abs()), "adjoint {lhs} vs {rhs}");
     }
     assert!(resize_bilinear_aligned_backward(&[0.0; 5], 1, (2, 2), (2, 3)).is_err());
+}
+
+#[test]
+fn head_backward_matches_the_analytic_gradients() {
+    let mut rng = Lcg(6);
+    for (bins, channels, pixels) in [(1, 1, 1), (3, 5, 37), (80, 48, 2 * 256 + 31), (17, 40, 256)] {
+        let weight = rng.scaled(bins * channels, 1.0);
+        let bias = rng.scaled(bins, 1.0);
+        let features = rng.scaled(channels * pixels, 2.0);
+        let centers: Vec<f32> = (0..bins).map(|b| 0.1 + b as f32 * 0.05).collect();
+        let grad = rng.vec(pixels);
+        let head = BinHeadTrain::new(bins, channels, &weight, &bias).unwrap();
+        let got = head.backward(&features, pixels, &centers, &grad).unwrap();
+        let (mut d_feat, mut d_w) = (vec![0f64; channels * pixels], vec![0f64; bins * channels]);
+        let (mut d_b, mut d_c) = (vec![0f64; bins], vec![0f64; bins]);
+        for p in 0..pixels {
+            let f = |c: usize| f64::from(features[c * pixels + p]);
+            let logits: Vec<f64> = (0..bins)
+                .map(|b| {
+                    f64::from(bias[b]) + (0..channels).map(|c| f64::from(weight[b * channels + c]) * f(c)).sum::<f64>()
+                })
+                .collect();
+            let max = logits.iter().cloned().fold(f64::NEG_INFINITY, f64::max);
+            let e: Vec<f64> = logits.iter().map(|l| (l - max).exp()).collect();
+            let s: f64 = e.iter().sum();
+            let depth: f64 = e.iter().zip(&centers).map(|(e, &c)| e / s * f64::from(c)).sum();
+            let g = f64::from(grad[p]);
+            for b in 0..bins {
+                let prob = e[b] / s;
+                let dl = g * prob * (f64::from(centers[b]) - depth);
+                d_c[b] += g * prob;
+                d_b[b] += dl;
+                for c in 0..channels {
+                    d_w[b * channels + c] += dl * f(c);
+                    d_feat[c * pixels + p] += dl * f64::from(weight[b * channels + c]);
+                }
+            }
+        }
+        let case = format!("{bins}x{channels}x{pixels}");
+        for (what, got, want) in [
+            ("features", &got.features, &d_feat),
+            ("weight", &got.weight, &d_w),
+            ("bias", &got.bias, &d_b),
+            ("centres", &got.centers, &d_c),
+        ] {
+            assert_eq!(got.len(), want.len(), "{case} {what}");
+            let scale = want.iter().fold(1e-3f64, |m, v| m.max(v.abs()));
+            for (i, (&g, &w)) in got.iter().zip(want.iter()).enumerate() {
+                assert!((f64::from(g) - w).abs() <= 1e-5 * scale, "{case} {what}[{i}]: {g} vs {w}");
+            }
+        }
+    }
+    let head = BinHeadTrain::new(2, 3, &[0.0; 6], &[0.0; 2]).unwrap();
+    assert!(head.backward(&[0.0; 6], 2, &[0.0; 2], &[0.0; 3]).is_err());
 }

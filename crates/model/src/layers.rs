@@ -86,6 +86,22 @@ pub fn conv_forward(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     conv.forward(x)
 }
 
+/// UDFNet's head over the range attention maps `x`: per pixel `Σ_b softmax_b(conv_out(x)) · centers_b`, fused
+/// forward and backward on the training kernels.
+///
+/// # Shapes
+/// x `[N, C, H, W]`, centers `[N, n_bins]` → `[N, 1, H, W]`
+pub fn bin_head(conv_out: &Conv2d, x: Tensor<4>, centers: Tensor<2>) -> Tensor<4> {
+    #[cfg(feature = "train")]
+    return crate::train_ops::bin_head(conv_out, x, centers);
+    #[cfg(not(feature = "train"))]
+    {
+        let [n, n_bins] = centers.dims();
+        let probs = burn::tensor::activation::softmax(conv_out.forward(x), 1); // [N, n_bins, H, W]
+        (probs * centers.reshape([n, n_bins, 1, 1])).sum_dim(1)
+    }
+}
+
 /// [`conv_forward`] followed by LeakyReLU with `slope` (fused into the 3x3 convolution on the training kernels).
 pub fn conv_leaky_forward(conv: &Conv2d, x: Tensor<4>, slope: f64) -> Tensor<4> {
     #[cfg(feature = "train")]

@@ -36,6 +36,7 @@ use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weig
 use uwdepth_kernels::depthwise_train::{
     DepthwiseShape, depthwise_forward, depthwise_input_grad, depthwise_weight_grad,
 };
+use uwdepth_kernels::head_train::BinHeadTrain;
 use uwdepth_kernels::resize::resize_bilinear_aligned_backward;
 use uwdepth_kernels::{Activation, Planes, resize_bilinear_aligned};
 
@@ -55,6 +56,18 @@ pub trait TrainOps: Backend {
         weight: FloatTensor<Self>,
         bias: FloatTensor<Self>,
         leaky_slope: f64,
+    ) -> FloatTensor<Self>;
+
+    /// UDFNet's head: per pixel, `Σ_b softmax_b(W·x + bias) · centers_b` (the 1x1 `conv_out` over the range
+    /// attention maps, the softmax over bins and the bin mixture), without the probability tensor.
+    ///
+    /// # Shapes
+    /// x `[N, C, H, W]`, weight `[n_bins, C, 1, 1]`, bias `[n_bins]`, centers `[N, n_bins]` → `[N, 1, H, W]`
+    fn bin_head(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        centers: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
 
     /// Bilinear resize with `align_corners=True` (PyTorch's `F.interpolate`).
@@ -187,6 +200,27 @@ pub fn resize_bilinear(x: Tensor<4>, height: usize, width: usize) -> Tensor<4> {
         return burn::tensor::module::interpolate(x, resize_options(height, width));
     }
     Tensor::from_dispatch(<Dispatch as TrainOps>::resize_bilinear(x.into_dispatch(), height, width))
+}
+
+/// [`TrainOps::bin_head`] on the autodiff CPU device, elsewhere burn's `conv_out`, softmax over the bins and
+/// the mixture.
+///
+/// # Shapes
+/// x `[N, C, H, W]`, centers `[N, n_bins]` → `[N, 1, H, W]`
+pub fn bin_head(conv_out: &Conv2d, x: Tensor<4>, centers: Tensor<2>) -> Tensor<4> {
+    let [n, n_bins] = centers.dims();
+    match conv_out.bias.as_ref().filter(|_| on_cpu_autodiff(&x.device())) {
+        Some(bias) => Tensor::from_dispatch(<Dispatch as TrainOps>::bin_head(
+            x.into_dispatch(),
+            conv_out.weight.val().into_dispatch(),
+            bias.val().into_dispatch(),
+            centers.into_dispatch(),
+        )),
+        None => {
+            let probs = burn::tensor::activation::softmax(conv2d(conv_out, x), 1); // [N, n_bins, H, W]
+            (probs * centers.reshape([n, n_bins, 1, 1])).sum_dim(1)
+        }
+    }
 }
 
 /// burn's options for the reference's resize.
@@ -335,6 +369,19 @@ impl TrainOps for Flex {
                 if leaky_slope == NO_ACTIVATION { y } else { Flex::leaky_relu(y, leaky_slope.into()) }
             }
         }
+    }
+
+    fn bin_head(x: FlexTensor, weight: FlexTensor, bias: FlexTensor, centers: FlexTensor) -> FlexTensor {
+        let kernel = head_inputs(&x, &weight, &bias, &centers).and_then(|h| {
+            let mut depth = Vec::with_capacity(h.batch * h.plane);
+            for (n, feat) in slice(&h.x).chunks_exact(h.channels * h.plane).enumerate() {
+                depth
+                    .extend(h.head.head().forward(feat, h.plane, &slice(&h.centers)[n * h.n_bins..][..h.n_bins]).ok()?);
+            }
+            let [_, _, height, width] = <[usize; 4]>::try_from(h.x.layout().shape().to_vec()).ok()?;
+            Some(tensor(depth, &[h.batch, 1, height, width]))
+        });
+        kernel.unwrap_or_else(|| head_composed::<Flex>(x, weight, bias, centers))
     }
 
     fn resize_bilinear(x: FlexTensor, height: usize, width: usize) -> FlexTensor {
@@ -565,6 +612,109 @@ fn leaky_relu_grad(grad: FlexTensor, y: FlexTensor, slope: f64) -> FlexTensor {
     })
 }
 
+/// The head's inputs on the kernels: `x` and the centres contiguous, the weights packed.
+struct HeadInputs {
+    x: FlexTensor,
+    centers: FlexTensor,
+    head: BinHeadTrain,
+    batch: usize,
+    channels: usize,
+    n_bins: usize,
+    plane: usize,
+}
+
+fn head_inputs(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor, centers: &FlexTensor) -> Option<HeadInputs> {
+    let (x, xd) = contiguous(x)?;
+    let ((w, wd), (b, _), (centers, cd)) = (contiguous(weight)?, contiguous(bias)?, contiguous(centers)?);
+    let [batch, channels, h, wi] = <[usize; 4]>::try_from(xd).ok()?;
+    let n_bins = *wd.first()?;
+    if cd != [batch, n_bins] || wd != [n_bins, channels, 1, 1] {
+        return None;
+    }
+    let head = BinHeadTrain::new(n_bins, channels, slice(&w), slice(&b)).ok()?;
+    Some(HeadInputs { x, centers, head, batch, channels, n_bins, plane: h * wi })
+}
+
+/// [`TrainOps::bin_head`] by `B`'s tensor operations: for inputs the kernels refuse, and for their gradients
+/// through `B = Autodiff<Flex>`.
+fn head_composed<B: Backend>(
+    x: FloatTensor<B>,
+    weight: FloatTensor<B>,
+    bias: FloatTensor<B>,
+    centers: FloatTensor<B>,
+) -> FloatTensor<B> {
+    use burn::backend::TensorMetadata;
+    let xd = x.shape().to_vec();
+    let (n, c, h, w) = (xd[0], xd[1], xd[2], xd[3]);
+    let nb = weight.shape().to_vec()[0];
+    let w_mat = B::float_reshape(weight, Shape::new([1, nb, c]));
+    let logits = B::float_matmul(w_mat, B::float_reshape(x, Shape::new([n, c, h * w]))); // [N, nb, HW]
+    let logits = B::float_add(logits, B::float_reshape(bias, Shape::new([1, nb, 1])));
+    let max = B::float_detach(B::float_max_dim(logits.clone(), 1)); // [N, 1, HW]
+    let e = B::float_exp(B::float_sub(logits, max));
+    let sum = B::float_sum_dim(e.clone(), 1);
+    let weighted = B::float_sum_dim(B::float_mul(e, B::float_reshape(centers, Shape::new([n, nb, 1]))), 1);
+    B::float_reshape(B::float_div(weighted, sum), Shape::new([n, 1, h, w]))
+}
+
+/// The backward of [`TrainOps::bin_head`]: state (the checkpointed features, weights, bias and centres).
+#[derive(Debug)]
+struct HeadGrad;
+
+impl Backward<Flex, 4> for HeadGrad {
+    type State = [NodeId; 4];
+
+    fn backward(self, ops: Ops<Self::State, 4>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let [x, weight, bias, centers]: [FlexTensor; 4] = ops.state.map(|id| checkpointer.retrieve_node_output(id));
+        let kernel = || {
+            let h = head_inputs(&x, &weight, &bias, &centers)?;
+            let (g, _) = contiguous(&grad)?;
+            let (g, cs) = (slice(&g), slice(&h.centers));
+            if g.len() != h.batch * h.plane {
+                return None;
+            }
+            let mut dx = Vec::with_capacity(h.batch * h.channels * h.plane);
+            let (mut dw, mut db) = (vec![0f32; h.n_bins * h.channels], vec![0f32; h.n_bins]);
+            let mut dc = Vec::with_capacity(h.batch * h.n_bins);
+            for (n, feat) in slice(&h.x).chunks_exact(h.channels * h.plane).enumerate() {
+                let centres = &cs[n * h.n_bins..][..h.n_bins];
+                let image = h.head.backward(feat, h.plane, centres, &g[n * h.plane..][..h.plane]).ok()?;
+                dx.extend(image.features);
+                dw.iter_mut().zip(&image.weight).for_each(|(a, b)| *a += b);
+                db.iter_mut().zip(&image.bias).for_each(|(a, b)| *a += b);
+                dc.extend(image.centers);
+            }
+            Some([
+                tensor(dx, x.layout().shape()),
+                tensor(dw, weight.layout().shape()),
+                tensor(db, bias.layout().shape()),
+                tensor(dc, centers.layout().shape()),
+            ])
+        };
+        let computed = kernel().unwrap_or_else(|| head_grad_fallback([&x, &weight, &bias, &centers], &grad));
+        for (node, g) in ops.parents.into_iter().zip(computed) {
+            if let Some(node) = node {
+                grads.register::<Flex>(node.id, g);
+            }
+        }
+    }
+}
+
+/// The head's gradients by burn's autodiff on flex, for inputs the kernels refuse.
+fn head_grad_fallback(inputs: [&FlexTensor; 4], grad: &FlexTensor) -> [FlexTensor; 4] {
+    type Ad = Autodiff<Flex>;
+    let [x, w, b, c] = inputs.map(|t| <Ad as AutodiffBackend>::from_inner(t.clone()).require_grad());
+    let y = head_composed::<Ad>(x.clone(), w.clone(), b.clone(), c.clone());
+    let loss = Ad::float_sum(Ad::float_mul(y, <Ad as AutodiffBackend>::from_inner(grad.clone())));
+    let grads = Ad::backward(loss);
+    [x, w, b, c].map(|t| {
+        Ad::grad(&t, &grads).unwrap_or_else(|| {
+            Flex::float_zeros(t.primitive().layout().shape().clone(), &Default::default(), FloatDType::F32)
+        })
+    })
+}
+
 /// The backward of [`TrainOps::resize_bilinear`]: state (the checkpointed input, the output size).
 #[derive(Debug)]
 struct ResizeGrad;
@@ -650,6 +800,33 @@ impl<C: CheckpointStrategy> TrainOps for Autodiff<Flex, C> {
                 weight.into_primitive(),
                 bias.into_primitive(),
                 leaky_slope,
+            )),
+        }
+    }
+
+    fn bin_head(
+        x: FloatTensor<Self>,
+        weight: FloatTensor<Self>,
+        bias: FloatTensor<Self>,
+        centers: FloatTensor<Self>,
+    ) -> FloatTensor<Self> {
+        match HeadGrad.prepare::<C>([x.node(), weight.node(), bias.node(), centers.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(mut prep) => {
+                let state =
+                    [prep.checkpoint(&x), prep.checkpoint(&weight), prep.checkpoint(&bias), prep.checkpoint(&centers)];
+                let y = Flex::bin_head(
+                    x.into_primitive(),
+                    weight.into_primitive(),
+                    bias.into_primitive(),
+                    centers.into_primitive(),
+                );
+                prep.finish(state, y)
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::bin_head(
+                x.into_primitive(),
+                weight.into_primitive(),
+                bias.into_primitive(),
+                centers.into_primitive(),
             )),
         }
     }

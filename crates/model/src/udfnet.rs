@@ -4,7 +4,6 @@ use std::sync::Arc;
 
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
-use burn::tensor::activation::softmax;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
@@ -13,7 +12,7 @@ use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, config_path};
-use crate::layers::{ConvSpec, conv_forward, conv2d_from};
+use crate::layers::{ConvSpec, bin_head, conv2d_from};
 use crate::mvit::{MiniVit, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
@@ -293,10 +292,7 @@ impl UdfNet {
         }
         let depth = match (cpu_head.zip(x_values.as_deref()), bins.range_attention_maps) {
             (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers)?,
-            (None, Some(ram)) => {
-                let probs = softmax(conv_forward(&self.conv_out, ram), 1); // [N, n_bins, h, w]
-                (probs * centers.reshape([n, nb, 1, 1])).sum_dim(1) // [N, 1, h, w]
-            }
+            (None, Some(ram)) => bin_head(&self.conv_out, ram, centers), // [N, 1, h, w]
             (None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),
         };
         if let Some(t) = trace {

@@ -3,14 +3,15 @@
 //! depthwise convolutions (stride 1 and 2), 1x1 convolutions (padded or not) and patch embeddings, on odd sizes
 //! with batch > 1; the train-mode
 //! BatchNorm (+ ReLU6) against burn's `batch_norm_train` and `relu6`; the 3x3 convolution with its fused
-//! LeakyReLU against burn's `leaky_relu`; the bilinear resize against burn's `interpolate`.
+//! LeakyReLU against burn's `leaky_relu`; the bilinear resize against burn's `interpolate`; the fused head
+//! against burn's `conv_out`, softmax and mixture.
 #![allow(clippy::unwrap_used)]
 
 use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
-use uwdepth_model::train_ops::{conv2d, conv2d_leaky, resize_bilinear};
+use uwdepth_model::train_ops::{bin_head, conv2d, conv2d_leaky, resize_bilinear};
 
 /// Values in [-1, 1) from a linear congruential generator.
 fn values(seed: &mut u64, n: usize) -> Vec<f32> {
@@ -128,6 +129,41 @@ fn kernel_resize_matches_burns_in_value_and_gradient() {
         assert!(d <= 1e-5, "{case}: output differs by {d:e}");
         let d = rel_diff(&flat(x.grad(&grads).unwrap()), &flat(x.grad(&grads_ref).unwrap()));
         assert!(d <= 1e-5, "{case}: input gradient differs by {d:e}");
+    }
+}
+
+#[test]
+fn fused_head_matches_burns_in_value_and_gradients() {
+    use burn::tensor::activation::softmax;
+
+    let device = Device::flex().autodiff();
+    let mut seed = 43;
+    // (batch, channels, bins, height, width): partial pixel blocks, more than one block, one pixel.
+    for (n, c, bins, h, w) in [(2, 5, 7, 9, 13), (1, 48, 80, 20, 30), (3, 2, 3, 1, 1)] {
+        let conv_out = conv((c, bins, 1, 1, 0, 1, true), &mut seed, &device);
+        let x = tensor(&mut seed, [n, c, h, w], &device).mul_scalar(2.0).require_grad();
+        let centers = tensor(&mut seed, [n, bins], &device).add_scalar(2.0).require_grad();
+        let y = bin_head(&conv_out, x.clone(), centers.clone());
+        let probs = softmax(conv_out.forward(x.clone()), 1);
+        let y_ref = (probs * centers.clone().reshape([n, bins, 1, 1])).sum_dim(1);
+        assert_eq!(y.dims(), [n, 1, h, w]);
+        let weights = tensor(&mut seed, [n, 1, h, w], &device);
+        let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
+        let grads = (y.clone() * weights).sum().backward();
+        let case = format!("{n}x{c}x{h}x{w}, {bins} bins");
+        let d = rel_diff(&flat(y), &flat(y_ref));
+        assert!(d <= 1e-5, "{case}: output differs by {d:e}");
+        let (weight, bias) = (conv_out.weight.val(), conv_out.bias.as_ref().unwrap().val());
+        let pairs = [
+            ("input", flat(x.grad(&grads).unwrap()), flat(x.grad(&grads_ref).unwrap())),
+            ("centres", flat(centers.grad(&grads).unwrap()), flat(centers.grad(&grads_ref).unwrap())),
+            ("weight", flat(weight.grad(&grads).unwrap()), flat(weight.grad(&grads_ref).unwrap())),
+            ("bias", flat(bias.grad(&grads).unwrap()), flat(bias.grad(&grads_ref).unwrap())),
+        ];
+        for (what, got, want) in pairs {
+            let d = rel_diff(&got, &want);
+            assert!(d <= 1e-5, "{case}: {what} gradient differs by {d:e}");
+        }
     }
 }
 
