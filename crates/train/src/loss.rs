@@ -22,8 +22,6 @@ pub const INF_GUIDANCE_WEIGHT: f64 = 0.02;
 pub const OBJECTIVE_WEIGHTS: (f64, f64, f64) = (0.6, 0.1, 0.3);
 /// "L2 close" (a logged extra) covers targets below this depth, metres.
 pub const CLOSE_RANGE_M: f64 = 5.0;
-/// Stands in for +∞ where invalid pixels must never be the nearest target in Chamfer.
-const FAR_AWAY: f32 = 1e30;
 
 /// A pixel mask as 0/1 weights of the prediction's shape `[N, 1, H, W]`, with its count.
 #[derive(Clone, Debug)]
@@ -102,36 +100,95 @@ pub fn mare(pred: &Tensor<4>, target: &Tensor<4>, mask: &PixelMask) -> Option<Te
 /// by the image's largest valid target (a constant), `D(c, t) + D(t, c)` with `D(a, b)` the mean over `a` of the
 /// squared distance to the nearest `b`; `10 ·` the mean over images. Gradients flow to the centres only.
 ///
+/// The nearest neighbours, the value and the centres' gradient are computed from the values (f32 distances as
+/// the reference's, sums in f64), without the reference's `n_bins x H x W` distance tensors; the result is
+/// `value + Σ g · (c - c.detach())`, whose value is the loss and whose gradient is `g`.
+///
 /// # Shapes
 /// target `[N, 1, H, W]`, bin_centers `[N, B]` → `[1]`
 pub fn chamfer(target: &Tensor<4>, bin_centers: &Tensor<2>, mask: &PixelMask) -> Result<Tensor<1>, TrainError> {
     let [n, _, h, w] = target.dims();
     let bins = bin_centers.dims()[1];
     let pixels = h * w;
-    let mut total: Option<Tensor<1>> = None;
+    let values = |t: TensorData| {
+        t.try_into_vec::<f32>().map_err(|e| TrainError::Input { what: "chamfer", reason: format!("{e:?}") })
+    };
+    let (targets, weights) = (values(target.clone().into_data())?, values(mask.weight.clone().into_data())?);
+    let centers = values(bin_centers.clone().into_data())?;
+    let scale = CHAMFER_SCALE / n as f64;
+    let (mut value, mut grad) = (0f64, vec![0f32; n * bins]);
     for i in 0..n {
         let valid = mask.count_per_image[i];
         if valid == 0 {
             return Err(TrainError::Input { what: "chamfer", reason: format!("image {i} has no valid target pixel") });
         }
-        let t = target.clone().detach().narrow(0, i, 1).reshape([1, pixels]); // [1, P]
-        let weight = mask.weight.clone().narrow(0, i, 1).reshape([1, pixels]); // [1, P]
-        let excluded = mask.excluded.clone().narrow(0, i, 1).reshape([1, pixels]); // [1, P]
-        let t_max = (t.clone() * weight.clone()).max().into_scalar::<f32>();
-        let t_norm = t.div_scalar(t_max); // [1, P]
-        let c_norm = bin_centers.clone().narrow(0, i, 1).reshape([bins, 1]).div_scalar(t_max); // [B, 1]
-        let sq = (c_norm - t_norm).powi_scalar(2); // [B, P]
-        let centre_to_target = sq.clone().mask_fill(excluded.expand([bins, pixels]), FAR_AWAY).min_dim(1).mean(); // [1]
-        let target_to_centre = (sq.min_dim(0) * weight).sum().div_scalar(valid as f64); // [1]
-        let image = centre_to_target + target_to_centre;
-        total = Some(match total {
-            Some(t) => t + image,
-            None => image,
-        });
+        let (t, wt) = (&targets[i * pixels..][..pixels], &weights[i * pixels..][..pixels]);
+        let c = &centers[i * bins..][..bins];
+        let (image, g) = chamfer_image(t, wt, c, valid);
+        value += scale * image;
+        grad[i * bins..][..bins].iter_mut().zip(g).for_each(|(o, v)| *o = (scale * v) as f32);
     }
-    let total = total.ok_or(TrainError::Input { what: "chamfer", reason: "empty batch".into() })?;
-    Ok(total.mul_scalar(CHAMFER_SCALE / n as f64))
+    let device = bin_centers.device();
+    let g = Tensor::<2>::from_data(TensorData::new(grad, [n, bins]), &device);
+    let delta = bin_centers.clone() - bin_centers.clone().detach(); // zero, with the centres' gradient
+    Ok((delta * g).sum().add_scalar(value))
 }
+
+/// One image's Chamfer term and its gradient with respect to the (unnormalised) centres `c`.
+fn chamfer_image(t: &[f32], weight: &[f32], c: &[f32], valid: usize) -> (f64, Vec<f64>) {
+    use rayon::prelude::*;
+    let t_max = t.iter().zip(weight).map(|(&v, &w)| v * w).fold(f32::NEG_INFINITY, f32::max);
+    let t_norm: Vec<f32> = t.iter().map(|&v| v / t_max).collect();
+    let c_norm: Vec<f32> = c.iter().map(|&v| v / t_max).collect();
+    // Per centre, the nearest valid target: the term (1/B)·Σ_b d_b and its gradient 2·(c_b - t*_b)/(B·t_max).
+    let nearest: Vec<(f32, f32)> = c_norm
+        .par_iter()
+        .map(|&cb| {
+            let mut best = (f32::INFINITY, 0.0);
+            for (&tp, &wp) in t_norm.iter().zip(weight) {
+                let d = (cb - tp) * (cb - tp);
+                if wp > 0.0 && d < best.0 {
+                    best = (d, tp);
+                }
+            }
+            best
+        })
+        .collect();
+    let bins = c.len() as f64;
+    let mut value: f64 = nearest.iter().map(|&(d, _)| f64::from(d)).sum::<f64>() / bins;
+    let inv_scale = 1.0 / f64::from(t_max);
+    let mut grad: Vec<f64> =
+        c_norm.iter().zip(&nearest).map(|(&cb, &(_, tb))| 2.0 * f64::from(cb - tb) * inv_scale / bins).collect();
+    // Per valid pixel, the nearest centre: the term Σ_p w_p·d_p / valid and its gradient on that centre.
+    let zeros = || (0f64, vec![0f64; c.len()]);
+    let (sum, pixel_grad) = t_norm
+        .par_chunks(PIXEL_CHUNK)
+        .zip(weight.par_chunks(PIXEL_CHUNK))
+        .fold(zeros, |(mut sum, mut g), (tc, wc)| {
+            for (&tp, &wp) in tc.iter().zip(wc).filter(|&(_, &wp)| wp > 0.0) {
+                let (mut best, mut at) = (f32::INFINITY, 0);
+                for (b, &cb) in c_norm.iter().enumerate() {
+                    let d = (cb - tp) * (cb - tp);
+                    if d < best {
+                        (best, at) = (d, b);
+                    }
+                }
+                sum += f64::from(wp * best);
+                g[at] += 2.0 * f64::from(wp) * f64::from(c_norm[at] - tp) * inv_scale;
+            }
+            (sum, g)
+        })
+        .reduce(zeros, |(s1, mut g1), (s2, g2)| {
+            g1.iter_mut().zip(&g2).for_each(|(a, b)| *a += b);
+            (s1 + s2, g1)
+        });
+    value += sum / valid as f64;
+    grad.iter_mut().zip(&pixel_grad).for_each(|(g, p)| *g += p / valid as f64);
+    (value, grad)
+}
+
+/// Pixels per parallel task of the Chamfer term.
+const PIXEL_CHUNK: usize = 4096;
 
 /// Bin centres from bin edges: `0.5 · (e[:, :-1] + e[:, 1:])` (spec §1.5).
 ///
