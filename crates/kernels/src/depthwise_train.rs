@@ -106,8 +106,15 @@ fn deinterleave(src: &[f32], width: usize, dst: &mut Vec<f32>) {
 fn interleave(src: &[f32], width: usize, dst: &mut [f32]) {
     let half = width.div_ceil(2);
     for (s, d) in src.chunks_exact(width).zip(dst.chunks_exact_mut(width)) {
-        for (x, v) in d.iter_mut().enumerate() {
-            *v = if x % 2 == 0 { s[x / 2] } else { s[half + x / 2] };
+        let (even, odd) = s.split_at(half);
+        let mut pairs = d.chunks_exact_mut(2);
+        for (pair, (&e, &o)) in (&mut pairs).zip(even.iter().zip(odd)) {
+            pair[0] = e;
+            pair[1] = o;
+        }
+        // An odd width ends on an even column.
+        if let (Some(last), Some(&e)) = (pairs.into_remainder().first_mut(), even.last()) {
+            *last = e;
         }
     }
 }
