@@ -81,3 +81,51 @@ fn jpeg_decodes_close_to_opencv() {
         Ok(img) => assert_eq!((img.width(), img.height()), (64, 48)),
     }
 }
+
+#[test]
+fn headers_that_claim_huge_images_are_refused_before_allocating() {
+    // A few hundred bytes of header claiming 100000x100000 pixels: an error naming the file, not an abort of the
+    // process on a 30 GB allocation.
+    let huge = 100_000;
+    let png = |name: &str, colour: png::ColorType, depth: png::BitDepth| {
+        let path = scratch(name);
+        let mut encoder = png::Encoder::new(std::fs::File::create(&path).unwrap(), huge, huge);
+        encoder.set_color(colour);
+        encoder.set_depth(depth);
+        let mut writer = encoder.write_header().unwrap();
+        // One short image-data chunk (an empty zlib stream), so that the header is read to its end.
+        writer.write_chunk(png::chunk::IDAT, &[0x78, 0x9C, 0x03, 0x00, 0x00, 0x00, 0x00, 0x01]).unwrap();
+        drop(writer);
+        path
+    };
+    let rgb = png("huge_rgb.png", png::ColorType::Rgb, png::BitDepth::Eight);
+    let err = read_rgb(&rgb).unwrap_err();
+    assert_names_file(&err, &rgb);
+    assert!(err.to_string().contains("declares 100000x100000"), "{err}");
+    let depth = png("huge_depth.png", png::ColorType::Grayscale, png::BitDepth::Sixteen);
+    let err = read_depth(&depth).unwrap_err();
+    assert!(err.to_string().contains("declares 100000x100000"), "{err}");
+    // A baseline JPEG whose frame header claims 65000x65000 with three components, and no scan.
+    let mut jpeg = vec![0xFF, 0xD8, 0xFF, 0xC0, 0x00, 0x11, 0x08, 0xFD, 0xE8, 0xFD, 0xE8, 0x03];
+    jpeg.extend([0x01, 0x11, 0x00, 0x02, 0x11, 0x00, 0x03, 0x11, 0x00, 0xFF, 0xD9]);
+    let path = scratch("huge.jpg");
+    std::fs::write(&path, &jpeg).unwrap();
+    let err = read_rgb(&path).unwrap_err();
+    assert_names_file(&err, &path);
+    assert!(err.to_string().contains("declares 65000x65000"), "{err}");
+}
+
+#[test]
+fn npy_shapes_whose_size_overflows_are_refused() {
+    // (2^40, 2^40) float32: rows·cols·4 wraps to 0 in 64 bits, which an empty payload would match.
+    let header = "{'descr': '<f4', 'fortran_order': False, 'shape': (1099511627776, 1099511627776), }";
+    let mut bytes = b"\x93NUMPY\x01\x00".to_vec();
+    let padded = format!("{header:<width$}\n", width = (header.len() + 11).div_ceil(64) * 64 - 11);
+    bytes.extend((padded.len() as u16).to_le_bytes());
+    bytes.extend(padded.as_bytes());
+    let path = scratch("overflow_depth.npy");
+    std::fs::write(&path, &bytes).unwrap();
+    let err = read_depth(&path).unwrap_err();
+    assert_names_file(&err, &path);
+    assert!(err.to_string().contains("too large"), "{err}");
+}

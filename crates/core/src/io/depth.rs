@@ -13,7 +13,7 @@ use crate::io::TiffCompression;
 use crate::io::atomic::write_atomic;
 use crate::io::npy::{read_npy_2d, write_npy_f32};
 use crate::io::rgb::{dims_u32, write_png};
-use crate::io::{extension, read_nonempty};
+use crate::io::{check_pixels, extension, read_nonempty};
 use crate::validity::is_valid_depth;
 
 /// Millimetres per metre, the unit of 16-bit PNG depth.
@@ -75,6 +75,7 @@ fn read_depth_tiff(path: &Path) -> Result<DepthMap> {
     let tiff_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", e);
     let mut decoder = tiff::decoder::Decoder::new(Cursor::new(&bytes)).map_err(tiff_err)?;
     let (width, height) = decoder.dimensions().map_err(tiff_err)?;
+    check_pixels(path, "TIFF", width.into(), height.into())?;
     let colour = decoder.colortype().map_err(tiff_err)?;
     if !matches!(colour, tiff::ColorType::Gray(32 | 64)) {
         return Err(CoreError::Unsupported {
@@ -104,6 +105,7 @@ fn read_depth_png16(path: &Path) -> Result<DepthMap> {
     let png_err = |e: png::DecodingError| CoreError::decode(path, "PNG", e);
     let decoder = png::Decoder::new(Cursor::new(&bytes));
     let mut reader = decoder.read_info().map_err(png_err)?;
+    check_pixels(path, "PNG", reader.info().width.into(), reader.info().height.into())?;
     let (colour, bits) = reader.output_color_type();
     if colour != png::ColorType::Grayscale || bits != png::BitDepth::Sixteen {
         return Err(CoreError::Unsupported {

@@ -128,7 +128,11 @@ fn parse_npy_2d(path: &Path, bytes: &[u8]) -> Result<NpyArray> {
         }
     };
     let payload = &bytes[data_start.min(bytes.len())..];
-    let expected = rows * cols * width;
+    // Checked: a header may declare any shape, and a product that wraps could match a short payload.
+    let expected = rows
+        .checked_mul(cols)
+        .and_then(|n| n.checked_mul(width))
+        .ok_or_else(|| bad(path, format!("shape {rows}x{cols} is too large")))?;
     if payload.len() != expected {
         return Err(bad(path, format!("data has {} bytes, shape {rows}x{cols} needs {expected}", payload.len())));
     }

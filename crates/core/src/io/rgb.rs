@@ -6,7 +6,7 @@ use std::path::Path;
 use crate::error::{CoreError, Result};
 use crate::image::{RGB_CHANNELS, RgbImage};
 use crate::io::atomic::write_atomic;
-use crate::io::{TiffCompression, read_nonempty};
+use crate::io::{TiffCompression, check_pixels, read_nonempty};
 
 /// Image container formats recognised by their magic bytes.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -73,6 +73,7 @@ fn read_tiff(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     let tiff_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", e);
     let mut decoder = tiff::decoder::Decoder::new(Cursor::new(bytes)).map_err(tiff_err)?;
     let (width, height) = decoder.dimensions().map_err(tiff_err)?;
+    check_pixels(path, "TIFF", width.into(), height.into())?;
     let colour = decoder.colortype().map_err(tiff_err)?;
     let channels = match colour {
         tiff::ColorType::Gray(8) => 1,
@@ -99,6 +100,7 @@ fn read_png(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     let mut decoder = png::Decoder::new(Cursor::new(bytes));
     decoder.set_transformations(png::Transformations::EXPAND);
     let mut reader = decoder.read_info().map_err(png_err)?;
+    check_pixels(path, "PNG", reader.info().width.into(), reader.info().height.into())?;
     let (colour, depth) = reader.output_color_type();
     if depth != png::BitDepth::Eight {
         return Err(CoreError::Unsupported {
@@ -117,6 +119,9 @@ fn read_png(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
 
 fn read_jpeg(path: &Path, bytes: &[u8]) -> Result<RgbImage> {
     let mut decoder = jpeg_decoder::Decoder::new(Cursor::new(bytes));
+    decoder.read_info().map_err(|e| CoreError::decode(path, "JPEG", e))?;
+    let header = decoder.info().ok_or_else(|| CoreError::decode(path, "JPEG", "no image header"))?;
+    check_pixels(path, "JPEG", header.width.into(), header.height.into())?;
     let samples = decoder.decode().map_err(|e| CoreError::decode(path, "JPEG", e))?;
     let info = decoder.info().ok_or_else(|| CoreError::decode(path, "JPEG", "no image header"))?;
     let channels = match info.pixel_format {
