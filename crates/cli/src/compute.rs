@@ -6,11 +6,35 @@ use anyhow::{Context, Result};
 use clap::Args;
 use uwdepth_model::{Device, LoadReport, UdfNet, device_from_name};
 
+/// `--threads` may ask for at most this many threads per core: more only slows the work down (one image took
+/// 154 s at 1000 threads on two cores) or never finishes.
+const MAX_THREADS_PER_CORE: usize = 4;
+
+/// Parses `--threads`: a whole number from 1 to [`MAX_THREADS_PER_CORE`] times this machine's cores.
+pub fn parse_threads(value: &str) -> std::result::Result<usize, String> {
+    let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
+    let max = MAX_THREADS_PER_CORE * cores;
+    match value.trim().parse::<usize>() {
+        Ok(n) if (1..=max).contains(&n) => Ok(n),
+        _ => Err(format!(
+            "expected a whole number of threads from 1 to {max} ({MAX_THREADS_PER_CORE} per core, {cores} cores)"
+        )),
+    }
+}
+
+/// Sizes the global CPU thread pool to `threads` (all cores when `None`).
+pub fn set_threads(threads: Option<usize>) -> Result<()> {
+    if let Some(n) = threads {
+        rayon::ThreadPoolBuilder::new().num_threads(n).build_global().context("setting --threads")?;
+    }
+    Ok(())
+}
+
 /// `--threads` and `--device`.
 #[derive(Args, Debug, Clone)]
 pub struct ComputeArgs {
-    /// CPU threads (default: all cores).
-    #[arg(long)]
+    /// CPU threads (default: all cores; at most 4 per core).
+    #[arg(long, value_parser = parse_threads)]
     pub threads: Option<usize>,
     /// Compute device: cpu, or a GPU backend built in with cargo features (wgpu, vulkan, cuda[:N], libtorch,
     /// libtorch-cuda[:N]).
@@ -21,9 +45,7 @@ pub struct ComputeArgs {
 impl ComputeArgs {
     /// Sizes the CPU thread pool and returns the device.
     pub fn device(&self) -> Result<Device> {
-        if let Some(n) = self.threads {
-            rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-        }
+        set_threads(self.threads)?;
         Ok(device_from_name(&self.device)?)
     }
 }

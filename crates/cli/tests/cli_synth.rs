@@ -66,8 +66,12 @@ fn a_synthetic_sequence_is_read_by_the_index_and_flsea_loaders() {
 #[test]
 fn bad_arguments_are_clear_errors() {
     let dir = scratch("synth-bad");
-    let cases: [(&[&str], &str); 6] = [
+    let cases: [(&[&str], &str); 9] = [
         (&["--frames", "0"], "frame count"),
+        // --threads 0 used to mean 1 silently, and 10000 threads never finished.
+        (&["--threads", "0"], "whole number of threads from 1 to"),
+        (&["--threads", "10000"], "whole number of threads from 1 to"),
+        (&["--threads=-2"], "whole number of threads from 1 to"),
         (&["--prior-source", "sift", "--prior-noise", "0.02"], "--prior-noise applies to --prior-source random"),
         (&["--water", "muddy"], "jerlov-i, jerlov-iii"),
         (&["--size", "1x1"], "2..16384"),

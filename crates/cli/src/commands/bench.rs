@@ -75,8 +75,8 @@ enum What {
         /// Timed frames (after 1 warm-up frame), spread over the sequence.
         #[arg(long, default_value_t = 10)]
         iters: usize,
-        /// CPU threads (default: all cores).
-        #[arg(long)]
+        /// CPU threads (default: all cores; at most 4 per core).
+        #[arg(long, value_parser = crate::compute::parse_threads)]
         threads: Option<usize>,
     },
     /// Sparse-prior extraction per frame on the example frames: detection (640x480 resize, grey, SIFT on the
@@ -85,8 +85,8 @@ enum What {
         /// Passes over the 12 example frames (after one warm-up pass).
         #[arg(long, default_value_t = 3)]
         iters: usize,
-        /// CPU threads (default: all cores).
-        #[arg(long)]
+        /// CPU threads (default: all cores; at most 4 per core).
+        #[arg(long, value_parser = crate::compute::parse_threads)]
         threads: Option<usize>,
     },
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
@@ -119,15 +119,11 @@ pub fn run(args: &Args) -> Result<()> {
             bench_model(weights, &device, (*iters).max(1), (*batch_size).max(1), *unfolded, *profile)
         }
         What::Synth { scene, frames, iters, threads } => {
-            if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new().num_threads((*n).max(1)).build_global().context("setting --threads")?;
-            }
+            crate::compute::set_threads(*threads)?;
             bench_synth(scene, (*frames).max(2), (*iters).max(1))
         }
         What::Priors { iters, threads } => {
-            if let Some(n) = threads {
-                rayon::ThreadPoolBuilder::new().num_threads((*n).max(1)).build_global().context("setting --threads")?;
-            }
+            crate::compute::set_threads(*threads)?;
             bench_priors((*iters).max(1))
         }
         What::TrainStep { weights, compute, iters, batch_size } => {

@@ -70,8 +70,8 @@ pub struct Args {
     /// Seed of the robust estimator.
     #[arg(long, default_value_t = 0)]
     seed: u64,
-    /// CPU threads (default: all cores).
-    #[arg(long)]
+    /// CPU threads (default: all cores; at most 4 per core).
+    #[arg(long, value_parser = crate::compute::parse_threads)]
     threads: Option<usize>,
 }
 
@@ -98,9 +98,7 @@ fn output_path(rgb: &Path, out: Option<&Path>) -> PathBuf {
 
 /// Runs `uwdepth priors`.
 pub fn run(args: &Args) -> Result<()> {
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-    }
+    crate::compute::set_threads(args.threads)?;
     if !(args.ransac_threshold.is_finite() && args.ransac_threshold > 0.0) {
         bail!("--ransac-threshold {} must be a positive number of pixels", args.ransac_threshold);
     }

@@ -107,8 +107,8 @@ pub struct Args {
     /// (0: none).
     #[arg(long, default_value_t = 0)]
     preview_every: usize,
-    /// CPU threads (default: all cores).
-    #[arg(long)]
+    /// CPU threads (default: all cores; at most 4 per core).
+    #[arg(long, value_parser = crate::compute::parse_threads)]
     threads: Option<usize>,
 }
 
@@ -153,9 +153,7 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
 
 /// Runs `uwdepth synth`.
 pub fn run(args: &Args) -> Result<()> {
-    if let Some(n) = args.threads {
-        rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global().context("setting --threads")?;
-    }
+    crate::compute::set_threads(args.threads)?;
     let kind = SceneKind::from_name(&args.scene)?;
     let water_name = args.water.clone().unwrap_or_else(|| DEFAULT_WATER.into());
     if !(0.0..=1.0).contains(&args.prior_noise) {
