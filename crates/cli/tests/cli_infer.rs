@@ -35,7 +35,7 @@ fn frame0_with_the_reference_priors_matches_the_reference_prediction() {
     let depth = read_depth(&out.join("0000_depth.tif")).unwrap();
     assert_eq!((depth.width(), depth.height()), (320, 240));
     let want = fx.tensor("prediction").f32();
-    let max = depth.as_slice().iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    let max = uwdepth_testkit::max_abs_diff(depth.as_slice(), &want);
     assert!(max <= 1e-5, "prediction differs by {max:e}");
     let side = read_rgb(&out.join("0000_rgb_heatmap.png")).unwrap();
     assert_eq!((side.width(), side.height()), (1286, 484));
@@ -114,6 +114,6 @@ fn converted_checkpoint_gives_the_same_depth() {
         assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
         depths.push(read_depth(&out.join("0008_depth.tif")).unwrap());
     }
-    let max = depths[0].as_slice().iter().zip(depths[1].as_slice()).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+    let max = uwdepth_testkit::max_abs_diff(depths[0].as_slice(), depths[1].as_slice());
     assert!(max <= 1e-6, "{max:e}");
 }

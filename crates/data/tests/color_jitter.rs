@@ -31,7 +31,7 @@ fn brightness_and_hue_match_torchvision() {
             adjust_hue(&mut got, hue);
         }
         let want = planes(&format!("case_{}.npy", f[0]));
-        let max = got.data.iter().zip(&want.data).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let max = uwdepth_testkit::max_abs_diff(&got.data, &want.data);
         println!("case {line}: max |diff| {max:e}");
         assert!(max <= TOLERANCE, "case {line}: max |diff| {max:e}");
         checked += 1;

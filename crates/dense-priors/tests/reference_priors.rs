@@ -27,7 +27,7 @@ fn assert_maps_equal(pts: &[SparsePoint], want: &[f32], what: &str) {
     let plane = got.len() / 2;
     let s1 = (0..plane).filter(|&i| got[i] != want[i]).count();
     let s2 = (plane..2 * plane).filter(|&i| got[i].to_bits() != want[i].to_bits()).count();
-    let max_s2 = (plane..2 * plane).map(|i| (got[i] - want[i]).abs()).fold(0.0, f32::max);
+    let max_s2 = uwdepth_testkit::max_abs_diff(&got[plane..], &want[plane..]);
     assert_eq!(s1, 0, "{what}: S1 differs at {s1} px");
     assert!(max_s2 <= S2_TOLERANCE, "{what}: S2 differs by up to {max_s2:e}");
     println!(

@@ -47,9 +47,9 @@ fn export_has_the_reference_layout_and_reloads_identically() {
     let b = reloaded.forward(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
     let (a, b) =
         (a.depth_m.into_data().try_into_vec::<f32>().unwrap(), b.depth_m.into_data().try_into_vec::<f32>().unwrap());
-    let max = a.iter().zip(&b).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    let max = uwdepth_testkit::max_abs_diff(&a, &b);
     assert!(max <= 1e-6, "reloaded prediction differs by {max:e}");
     let want_pred = fx.tensor("prediction").f32();
-    let max_ref = b.iter().zip(&want_pred).map(|(x, y)| (x - y).abs()).fold(0.0f32, f32::max);
+    let max_ref = uwdepth_testkit::max_abs_diff(&b, &want_pred);
     assert!(max_ref <= 1e-5, "reloaded prediction is {max_ref:e} from the reference");
 }

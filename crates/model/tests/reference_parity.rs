@@ -30,7 +30,7 @@ impl Check<'_> {
             self.failures.push(format!("{key}: {} values, fixture has {}", got.len(), want.len()));
             return;
         }
-        let max = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let max = uwdepth_testkit::max_abs_diff(&got, &want);
         let line = format!("{key}: max |diff| {max:.3e} (tolerance {tol:e})");
         if max.is_nan() || max > tol {
             self.failures.push(line.clone());

@@ -12,7 +12,7 @@ use uwdepth_model::{UdfNet, default_device};
 use uwdepth_testkit::{Fixture, reference_path};
 
 fn max_diff<const D: usize>(t: Tensor<D>, want: &[f32]) -> f32 {
-    common::max_abs_diff(&common::values(t), want)
+    uwdepth_testkit::max_abs_diff(&common::values(t), want)
 }
 
 #[test]
@@ -34,7 +34,7 @@ fn train_mode_batch_norm_matches_the_reference_step() {
     for stat in ["running_mean", "running_var"] {
         let got = &floats[&format!("{key}.{stat}")].data;
         let want = fx.tensor(&format!("after_step.{key}.{stat}")).f32();
-        let max = got.iter().zip(&want).map(|(a, b)| (a - b).abs()).fold(0.0f32, f32::max);
+        let max = uwdepth_testkit::max_abs_diff(got, &want);
         assert!(max <= 1e-5, "{stat}: {max:e}");
     }
 }

@@ -1,15 +1,17 @@
 //! Test helpers shared by the crates' fixture tests: where `../shared` is, typed access to the reference
 //! fixtures (`../shared/fixtures/reference/*.safetensors`, spec §12), scratch folders that remove themselves,
-//! and the committed golden CSVs read by column name.
+//! the committed golden CSVs read by column name, and a NaN-aware [`max_abs_diff`] for tolerance checks.
 //!
 //! Only used from tests, so failing to find or parse a fixture panics with a message naming the file.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
 
+mod compare;
 mod golden;
 mod scratch;
 
 use std::path::PathBuf;
 
+pub use compare::max_abs_diff;
 pub use golden::{csv_record, median};
 use safetensors::{Dtype, SafeTensors};
 pub use scratch::{ScratchDir, ScratchFile};

@@ -92,7 +92,7 @@ fn one_training_step_matches_the_reference() {
         let (b, a) = (&before[key], &after[key]);
         let agree = (0..b.len()).filter(|&i| ((a[i] - b[i]) - (want_after[i] - b[i])).abs() <= UPDATE_TOL).count();
         let frac = agree as f64 / b.len() as f64;
-        let worst = (0..b.len()).map(|i| (a[i] - want_after[i]).abs()).fold(0.0f32, f32::max);
+        let worst = uwdepth_testkit::max_abs_diff(a, &want_after);
         println!("step {key}: {:.4} % of updates within 1 % of lr, max |diff| {worst:e}", 100.0 * frac);
         let needed = if deep { DEEP_PATH_UPDATE_AGREEMENT } else { UPDATE_AGREEMENT };
         if frac < needed {
