@@ -34,7 +34,7 @@ enum What {
     /// reference's K x H x W nearest-neighbour scan.
     PriorMaps {
         /// Timed runs per case (after min(iters, 5) warm-up runs).
-        #[arg(long, default_value_t = 100)]
+        #[arg(long, default_value_t = 100, value_parser = crate::counts::parse_count)]
         iters: usize,
         /// Seed of the random prior locations.
         #[arg(long, default_value_t = 0)]
@@ -51,10 +51,10 @@ enum What {
         #[command(flatten)]
         compute: ComputeArgs,
         /// Timed forward passes (after 2 warm-up passes).
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 10, value_parser = crate::counts::parse_count)]
         iters: usize,
         /// Images per forward pass.
-        #[arg(long, default_value_t = 1)]
+        #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
         batch_size: usize,
         /// Keep BatchNorm as separate layers (the training form) instead of folding it into the convolutions.
         #[arg(long)]
@@ -73,7 +73,7 @@ enum What {
         #[arg(long, default_value_t = 100)]
         frames: usize,
         /// Timed frames (after 1 warm-up frame), spread over the sequence.
-        #[arg(long, default_value_t = 10)]
+        #[arg(long, default_value_t = 10, value_parser = crate::counts::parse_count)]
         iters: usize,
         /// CPU threads (default: all cores; at most 4 per core).
         #[arg(long, value_parser = crate::compute::parse_threads)]
@@ -83,7 +83,7 @@ enum What {
     /// 4x4 grid, 1000 keypoints) and mutual matching with the previous frame, medians over frames.
     Priors {
         /// Passes over the 12 example frames (after one warm-up pass).
-        #[arg(long, default_value_t = 3)]
+        #[arg(long, default_value_t = 3, value_parser = crate::counts::parse_count)]
         iters: usize,
         /// CPU threads (default: all cores; at most 4 per core).
         #[arg(long, value_parser = crate::compute::parse_threads)]
@@ -98,10 +98,10 @@ enum What {
         #[command(flatten)]
         compute: ComputeArgs,
         /// Timed steps (after 1 warm-up step).
-        #[arg(long, default_value_t = 5)]
+        #[arg(long, default_value_t = 5, value_parser = crate::counts::parse_count)]
         iters: usize,
         /// Frames per batch.
-        #[arg(long, default_value_t = 2)]
+        #[arg(long, default_value_t = 2, value_parser = crate::counts::parse_count)]
         batch_size: usize,
     },
 }
@@ -113,21 +113,21 @@ pub fn run(args: &Args) -> Result<()> {
         if cfg!(debug_assertions) { "debug" } else { "release" }
     );
     match &args.what {
-        What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps((*iters).max(1), *seed, !*no_baseline),
+        What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps(*iters, *seed, !*no_baseline),
         What::Model { weights, compute, iters, batch_size, unfolded, profile } => {
             let device = compute.device()?;
-            bench_model(weights, &device, (*iters).max(1), (*batch_size).max(1), *unfolded, *profile)
+            bench_model(weights, &device, *iters, *batch_size, *unfolded, *profile)
         }
         What::Synth { scene, frames, iters, threads } => {
             crate::compute::set_threads(*threads)?;
-            bench_synth(scene, (*frames).max(2), (*iters).max(1))
+            bench_synth(scene, (*frames).max(2), *iters)
         }
         What::Priors { iters, threads } => {
             crate::compute::set_threads(*threads)?;
-            bench_priors((*iters).max(1))
+            bench_priors(*iters)
         }
         What::TrainStep { weights, compute, iters, batch_size } => {
-            bench_train_step(weights, &compute.device()?.autodiff(), (*iters).max(1), (*batch_size).max(1))
+            bench_train_step(weights, &compute.device()?.autodiff(), *iters, *batch_size)
         }
     }
 }

@@ -59,7 +59,7 @@ pub struct Args {
     #[arg(long, value_enum, value_delimiter = ',', default_values_t = [Method::Priors, Method::Null, Method::PriorOnly])]
     methods: Vec<Method>,
     /// Priors per frame (seeded subset of the CSV; fewer are all used).
-    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS)]
+    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
     /// Seed of the prior subsets (results are deterministic for a given seed).
     #[arg(long, default_value_t = 0)]
@@ -90,7 +90,7 @@ pub struct Args {
     #[arg(long, default_value = "out/eval")]
     out: PathBuf,
     /// Images per forward pass.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
     batch_size: usize,
     #[command(flatten)]
     compute: ComputeArgs,

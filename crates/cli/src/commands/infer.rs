@@ -44,7 +44,7 @@ pub struct Args {
     #[arg(long)]
     no_priors: bool,
     /// At most this many priors per image (seeded subset; fewer are kept in file order).
-    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS)]
+    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
     /// Seed of the prior subsets.
     #[arg(long, default_value_t = 0)]
@@ -62,7 +62,7 @@ pub struct Args {
     #[arg(long)]
     full_res: bool,
     /// Images per forward pass.
-    #[arg(long, default_value_t = 1)]
+    #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
     batch_size: usize,
     #[command(flatten)]
     compute: ComputeArgs,

@@ -26,16 +26,16 @@ pub struct Args {
     #[arg(long, default_value = "out/prior-maps")]
     out: PathBuf,
     /// At most this many priors per frame (seeded random subset; fewer are kept in file order).
-    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS)]
+    #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
     /// Seed of the prior subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
     /// Prior grid rows (the network's output height).
-    #[arg(long, default_value_t = PriorMapConfig::default().height)]
+    #[arg(long, default_value_t = PriorMapConfig::default().height, value_parser = crate::counts::parse_grid_side)]
     height: usize,
     /// Prior grid columns.
-    #[arg(long, default_value_t = PriorMapConfig::default().width)]
+    #[arg(long, default_value_t = PriorMapConfig::default().width, value_parser = crate::counts::parse_grid_side)]
     width: usize,
     /// σ of the S2 proximity Gaussian, in grid pixels.
     #[arg(long, default_value_t = PriorMapConfig::default().sigma_px)]
@@ -93,8 +93,8 @@ struct FrameReport {
 pub fn run(args: &Args) -> Result<()> {
     let index = args.dataset.load()?;
     let config = PriorMapConfig { height: args.height, width: args.width, sigma_px: args.sigma_px };
-    if config.height == 0 || config.width == 0 || !config.sigma_px.is_finite() || config.sigma_px <= 0.0 {
-        bail!("--height and --width must be > 0 and --sigma-px > 0");
+    if !config.sigma_px.is_finite() || config.sigma_px <= 0.0 {
+        bail!("--sigma-px {} must be a positive number", config.sigma_px);
     }
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let bar = progress::bar(index.samples.len(), "prior maps");

@@ -336,7 +336,7 @@ pub struct NoGroundTruthArgs {
     pub intrinsics: Option<PathBuf>,
     /// Triangulate each frame with the frame this many before it (a longer baseline: at 0.3 m/s and 10 Hz
     /// consecutive frames are 3 cm apart, too little parallax for points beyond a few metres).
-    #[arg(long, default_value_t = 1, requires = "images")]
+    #[arg(long, default_value_t = 1, requires = "images", value_parser = crate::counts::parse_count)]
     pub gap: usize,
     /// Largest reprojection error of a triangulated point (pixels).
     #[arg(long, default_value_t = TriangulationFilter::default().max_reprojection_px)]
@@ -451,7 +451,7 @@ pub fn run_poses(
     let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
     let filter =
         TriangulationFilter { max_reprojection_px: args.max_reprojection_px, min_parallax_deg: args.min_parallax_deg };
-    let gap = args.gap.max(1);
+    let gap = args.gap;
     let bar = progress::bar(images.len(), "triangulated priors");
     let mut history: Vec<Features> = Vec::new();
     let (mut total, mut written) = (0, 0);

@@ -45,7 +45,7 @@ pub struct Args {
     #[arg(long, default_value_t = EPOCHS)]
     epochs: usize,
     /// Samples per step.
-    #[arg(long, default_value_t = BATCH_SIZE)]
+    #[arg(long, default_value_t = BATCH_SIZE, value_parser = crate::counts::parse_count)]
     batch_size: usize,
     /// Learning rate of epoch 0 (× 0.9 per epoch).
     #[arg(long, default_value_t = uwdepth_train::optim::LEARNING_RATE)]
@@ -66,7 +66,7 @@ pub struct Args {
     #[arg(long, default_value_t = uwdepth_model::transformer::TRAIN_DROPOUT)]
     dropout: f64,
     /// Priors per sample (a fresh seeded subset every epoch).
-    #[arg(long, default_value_t = uwdepth_dense_priors::DEFAULT_MAX_PRIORS)]
+    #[arg(long, default_value_t = uwdepth_dense_priors::DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
     /// Seed of shuffling and prior subsets.
     #[arg(long, default_value_t = 0)]
@@ -162,7 +162,7 @@ pub fn run(args: &Args) -> Result<()> {
         val_set.len(),
         run_dir.display()
     );
-    let steps_per_epoch = train_set.len().div_ceil(args.batch_size.max(1));
+    let steps_per_epoch = train_set.len().div_ceil(args.batch_size);
     let done = state.as_ref().map_or(0, |s| s.epochs_done);
     let total_steps = steps_per_epoch * args.epochs.saturating_sub(done);
     let bar = progress::bar(total_steps, "train");
@@ -184,6 +184,9 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
     if w == 0 || h == 0 || w % 32 != 0 || h % 32 != 0 {
         return Err(format!("`{s}`: width and height must be positive multiples of 32"));
     }
+    // The decoder output (half the input) must give the mViT a patch count it has positional encodings for; checked
+    // here so that a huge size is refused before any frame is loaded at that size.
+    uwdepth_model::mvit::MiniVit::check_input(h / 2, w / 2).map_err(|e| format!("`{s}`: {e}"))?;
     Ok((w, h))
 }
 

@@ -1,0 +1,46 @@
+//! The argument parser for counts that must be at least 1 (`--batch-size`, `--max-priors`, `--gap`, `--iters`):
+//! 0 and negative numbers are refused with a message instead of being replaced by 1.
+
+/// Parses a whole number of at least 1.
+pub fn parse_count(value: &str) -> Result<usize, String> {
+    match value.trim().parse::<usize>() {
+        Ok(n) if n >= 1 => Ok(n),
+        _ => Err("expected a whole number of at least 1".into()),
+    }
+}
+
+/// The largest `prior-maps --height`/`--width`: 8192 x 8192 grids are 67 megapixels, under the image readers'
+/// [`uwdepth_core::io::MAX_IMAGE_PIXELS`].
+pub const MAX_GRID_SIDE: usize = 8192;
+const _: () = assert!((MAX_GRID_SIDE * MAX_GRID_SIDE) as u64 <= uwdepth_core::io::MAX_IMAGE_PIXELS);
+
+/// Parses a grid side of 1 to [`MAX_GRID_SIDE`] pixels.
+pub fn parse_grid_side(value: &str) -> Result<usize, String> {
+    match value.trim().parse::<usize>() {
+        Ok(n) if (1..=MAX_GRID_SIDE).contains(&n) => Ok(n),
+        _ => Err(format!("expected a whole number of pixels from 1 to {MAX_GRID_SIDE}")),
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn counts_start_at_one() {
+        assert_eq!(parse_count("1"), Ok(1));
+        assert_eq!(parse_count(" 12 "), Ok(12));
+        for bad in ["0", "-1", "1.5", "", "many", "99999999999999999999999"] {
+            assert!(parse_count(bad).is_err(), "{bad:?}");
+        }
+    }
+
+    #[test]
+    fn grid_sides_are_bounded() {
+        assert_eq!(parse_grid_side("240"), Ok(240));
+        assert_eq!(parse_grid_side("8192"), Ok(MAX_GRID_SIDE));
+        for bad in ["0", "8193", "100000", "-5"] {
+            assert!(parse_grid_side(bad).is_err(), "{bad:?}");
+        }
+    }
+}
