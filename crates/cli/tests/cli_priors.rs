@@ -220,6 +220,81 @@ fn stereo_priors_on_middlebury_are_metric() {
 }
 
 #[test]
+fn a_pair_given_twice_or_swapped_writes_no_priors_and_fails() {
+    let dir = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle");
+    let (left, right) = (dir.join("motorcycle_left.png"), dir.join("motorcycle_right.png"));
+    let out = scratch("priors-stereo-bad");
+    let stereo = |a: &Path, b: &Path, doffs: &str| {
+        uwdepth(&[
+            "priors",
+            "--stereo",
+            s(a),
+            s(b),
+            "--focal-px",
+            "994.978",
+            "--baseline-m",
+            "0.193001",
+            "--doffs-px",
+            doffs,
+            "--out",
+            s(&out),
+            "--overwrite",
+        ])
+    };
+    // The same image twice wrote 994 priors, all at f·B/doffs; the swapped pair wrote wrong depths.
+    for ((a, b), message) in [((&left, &left), "the same image twice?"), ((&right, &left), "swapped?")] {
+        let run = stereo(a, b, "31.086");
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{stderr}");
+        assert!(stderr.contains(message) && stderr.contains("no prior file was written"), "{stderr}");
+        assert!(
+            !out.join("motorcycle_left_features.csv").exists() && !out.join("motorcycle_right_features.csv").exists()
+        );
+    }
+    let nan = stereo(&left, &right, "nan");
+    assert!(!nan.status.success() && String::from_utf8_lossy(&nan.stderr).contains("--doffs-px NaN"));
+    // A negative offset is a number, not an option (it used to need `--doffs-px=-31`).
+    let negative = stereo(&left, &right, "-31");
+    assert!(negative.status.success(), "{}", String::from_utf8_lossy(&negative.stderr));
+}
+
+#[test]
+fn inputs_that_would_write_the_same_prior_file_are_refused_up_front() {
+    let dir = scratch("priors-clash");
+    let ex = examples_dir();
+    // Two sequences whose first frames share the stem 0000, into one --out folder.
+    for seq in ["seq_a", "seq_b"] {
+        std::fs::create_dir_all(dir.join(seq).join("imgs")).unwrap();
+        std::fs::copy(ex.join("rgb/0000.tiff"), dir.join(seq).join("imgs/0000.tiff")).unwrap();
+    }
+    let depth = s(&ex.join("depth/0000_depth.tif")).to_string();
+    let index = format!("seq_a/imgs/0000.tiff,{depth},\nseq_b/imgs/0000.tiff,{depth},\n");
+    std::fs::write(dir.join("index.csv"), index).unwrap();
+    let out = dir.join("out");
+    let run = uwdepth(&["priors", "--dataset", s(&dir.join("index.csv")), "--out", s(&out)]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{stderr}");
+    assert!(stderr.contains("1 output name(s) shared") && stderr.contains("seq_b/imgs/0000.tiff"), "{stderr}");
+    assert!(!out.exists(), "nothing is written before the clash is reported");
+    // Without --out each sequence's priors go to `features/` beside its own `imgs/`: no clash.
+    let beside = uwdepth(&["priors", "--dataset", s(&dir.join("index.csv"))]);
+    assert!(beside.status.success(), "{}", String::from_utf8_lossy(&beside.stderr));
+    assert!(
+        dir.join("seq_a/features/0000_features.csv").is_file()
+            && dir.join("seq_b/features/0000_features.csv").is_file()
+    );
+    // The same clash within one folder: 0000.png beside 0000.tiff.
+    let png = uwdepth_core::io::rgb::read_rgb(&dir.join("seq_a/imgs/0000.tiff")).unwrap();
+    write_rgb_png(&dir.join("seq_a/imgs/0000.png"), &png).unwrap();
+    let run = uwdepth(&["prior-maps", "--dataset", s(&dir.join("index.csv")), "--out", s(&out)]);
+    assert!(String::from_utf8_lossy(&run.stderr).contains("output name(s) shared"));
+    let run =
+        uwdepth(&["infer", "--images", s(&dir.join("seq_a/imgs")), "--no-priors", "--out", s(&out), "--weights", "-"]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success() && stderr.contains("0000: ") && stderr.contains("0000.png and"), "{stderr}");
+}
+
+#[test]
 fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
     let dir = scratch("priors-triangulate");
     let seq = dir.join("seq");
@@ -274,6 +349,38 @@ fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
         "{}",
         String::from_utf8_lossy(&bad.stderr)
     );
+    // Intrinsics with fx = 0 wrote rows of NaN depth and counted them.
+    let k = std::fs::read_to_string(seq.join("intrinsics.json")).unwrap();
+    let fx = k.split("\"fx\":").nth(1).unwrap().split(',').next().unwrap().to_string();
+    std::fs::write(dir.join("k0.json"), k.replacen(&format!("\"fx\":{fx}"), "\"fx\": 0", 1)).unwrap();
+    let bad = uwdepth(&[
+        "priors",
+        "--images",
+        s(&seq.join("imgs")),
+        "--poses",
+        s(&seq.join("poses.txt")),
+        "--intrinsics",
+        s(&dir.join("k0.json")),
+        "--out",
+        s(&dir.join("bad")),
+    ]);
+    let stderr = String::from_utf8_lossy(&bad.stderr);
+    assert!(!bad.status.success() && stderr.contains("k0.json: fx 0 must be a focal length"), "{stderr}");
+    // Fewer frames than --gap: no prior file, and the run says so with exit 1.
+    let few = uwdepth(&[
+        "priors",
+        "--images",
+        s(&seq.join("imgs")),
+        "--poses",
+        s(&seq.join("poses.txt")),
+        "--intrinsics",
+        s(&seq.join("intrinsics.json")),
+        "--gap",
+        "12",
+        "--out",
+        s(&dir.join("few")),
+    ]);
+    assert!(!few.status.success() && String::from_utf8_lossy(&few.stderr).contains("no prior file was written"));
 }
 
 /// The x86-64-v3 build (`.cargo/config.toml`, chosen for the detector's speed) on a CPU without AVX: run under

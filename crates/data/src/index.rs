@@ -1,5 +1,7 @@
 //! Index CSVs: one sample per line, `rgb,depth,features`, no header (spec §2.1).
 
+use std::collections::HashMap;
+use std::collections::hash_map::Entry;
 use std::path::{Path, PathBuf};
 
 use crate::DataError;
@@ -36,6 +38,13 @@ pub struct DatasetIndex {
 }
 
 impl DatasetIndex {
+    /// Fails when two samples share a file stem: per-frame outputs are named by stem (`<stem>_depth.tif`), so the
+    /// later one would overwrite the earlier one's (two `uwdepth synth` sequences both start at `frame_000000`; a
+    /// folder may hold `0000.png` and `0000.tiff`). Every clash is listed.
+    pub fn check_unique_stems(&self) -> Result<(), DataError> {
+        check_unique_names(&self.source_name, self.samples.iter().map(|s| (s.stem(), s.rgb.as_path())))
+    }
+
     /// Fails with every missing file listed at once.
     pub fn check_files_exist(&self) -> Result<(), DataError> {
         let missing: Vec<PathBuf> =
@@ -46,6 +55,24 @@ impl DatasetIndex {
             Err(DataError::MissingFiles { source_name: self.source_name.clone(), missing })
         }
     }
+}
+
+/// Fails with [`DataError::NameClash`] when two `(output name, input)` pairs share a name, listing every clash.
+pub fn check_unique_names<'a>(
+    source_name: &str,
+    items: impl IntoIterator<Item = (String, &'a Path)>,
+) -> Result<(), DataError> {
+    let mut first: HashMap<String, &Path> = HashMap::new();
+    let mut clashes = Vec::new();
+    for (name, input) in items {
+        match first.entry(name) {
+            Entry::Occupied(e) => clashes.push((e.key().clone(), e.get().to_path_buf(), input.to_path_buf())),
+            Entry::Vacant(e) => {
+                e.insert(input);
+            }
+        }
+    }
+    if clashes.is_empty() { Ok(()) } else { Err(DataError::NameClash { source_name: source_name.into(), clashes }) }
 }
 
 /// Reads an index CSV. Each non-blank line is `rgb,depth,features`; paths are relative to the CSV's folder
@@ -60,13 +87,12 @@ pub fn read_index_csv(path: &Path) -> Result<DatasetIndex, DataError> {
         if p.is_absolute() { p.to_path_buf() } else { base.join(p) }
     };
     let mut samples = Vec::new();
-    for (i, line) in text.lines().enumerate() {
-        let line = line.trim_end_matches('\r');
+    for (line_no, line) in uwdepth_core::io::text::numbered_lines(&text) {
         if line.trim().is_empty() {
             continue;
         }
         let fields: Vec<&str> = line.split(',').map(str::trim).collect();
-        let err = |reason: String| DataError::Index { path: path.to_path_buf(), line: i + 1, reason };
+        let err = |reason: String| DataError::Index { path: path.to_path_buf(), line: line_no, reason };
         let [rgb, depth, features] = fields[..] else {
             return Err(err(format!("{} fields, expected 3 (rgb,depth,features)", fields.len())));
         };
@@ -109,6 +135,31 @@ mod tests {
         let err = read_index_csv(&p).unwrap_err().to_string();
         assert!(err.contains("b.csv: line 2") && err.contains("2 fields"), "{err}");
         assert!(matches!(read_index_csv(&write("c.csv", "\n")), Err(DataError::Empty { .. })));
+    }
+
+    #[test]
+    fn carriage_return_lines_and_a_byte_order_mark_are_read() {
+        // A CR-only file used to be one line with three fields and more; a BOM ended up in the first path.
+        let p = write("e.csv", "\u{feff}rgb/0.tiff,,\rrgb/1.tiff,,\r");
+        let idx = read_index_csv(&p).unwrap();
+        let base = p.parent().unwrap();
+        assert_eq!(idx.samples.len(), 2);
+        assert_eq!(idx.samples[0].rgb, base.join("rgb/0.tiff"));
+        assert_eq!(idx.samples[1].stem(), "1");
+        let err = read_index_csv(&write("f.csv", "a,,\r\nb,c\r\n")).unwrap_err().to_string();
+        assert!(err.contains("line 2"), "{err}");
+    }
+
+    #[test]
+    fn samples_sharing_a_stem_are_all_named() {
+        let p = write("g.csv", "seq_a/0000.png,,\nseq_b/0000.png,,\nseq_b/0001.png,,\nseq_a/0001.tiff,,\n");
+        let err = read_index_csv(&p).unwrap().check_unique_stems().unwrap_err();
+        let DataError::NameClash { clashes, .. } = &err else { panic!("{err}") };
+        assert_eq!(clashes.len(), 2);
+        let text = err.to_string();
+        assert!(text.contains("2 output name(s)") && text.contains("seq_a/0001.tiff"), "{text}");
+        let unique = write("h.csv", "seq_a/0000.png,,\nseq_a/0001.png,,\n");
+        read_index_csv(&unique).unwrap().check_unique_stems().unwrap();
     }
 
     #[test]

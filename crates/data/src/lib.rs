@@ -46,6 +46,20 @@ pub enum DataError {
         /// Every missing file.
         missing: Vec<PathBuf>,
     },
+    /// Two inputs would write outputs of the same name (outputs are named by the input's file stem).
+    #[error(
+        "{source_name}: {} output name(s) shared by two inputs, so one frame's outputs would overwrite \
+         another's (outputs are named by the image's file stem; rename the files, or process each sequence into \
+         its own --out folder):\n  {}",
+        clashes.len(),
+        clashes.iter().map(|(name, a, b)| format!("{name}: {} and {}", a.display(), b.display())).collect::<Vec<_>>().join("\n  ")
+    )]
+    NameClash {
+        /// The index file, dataset root or folder.
+        source_name: String,
+        /// Each clash: the name, the first input with it and the later one.
+        clashes: Vec<(String, PathBuf, PathBuf)>,
+    },
     /// The dataset has no sample at all.
     #[error("{source_name}: no samples found ({reason})")]
     Empty {

@@ -36,7 +36,7 @@ pub struct PriorMaps {
     pub s1_depth_m: Grid<f32>,
     /// S2: `exp(-d²/2σ²)` of the distance `d` (px) to the nearest prior point; 1 on a point.
     pub s2_proximity: Grid<f32>,
-    /// How many points had a usable depth (finite, > 0) and were used.
+    /// How many points had a usable depth (finite, > 0, at most 10 km) and were used.
     pub used_points: usize,
 }
 
@@ -58,15 +58,14 @@ impl PriorMaps {
 
 /// Builds S1 and S2 from `points` in their given order (the order decides ties, spec §2.5 step 4).
 ///
-/// Points whose depth is not finite and > 0, or whose coordinates are not finite, are skipped. Coordinates are
+/// Points without a usable depth ([`SparsePoint::has_usable_depth`]: finite, > 0, at most 10 km) or whose
+/// coordinates are not finite are skipped. Coordinates are
 /// rounded half to even, like `torch.round`; points off the grid are kept. With no usable point the result is the
 /// all-zero null prior (check [`PriorMaps::is_null`] to warn). A zero-sized grid is an error.
 pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_core::Result<PriorMaps> {
     let (h, w) = (config.height, config.width);
-    let used: Vec<&SparsePoint> = points
-        .iter()
-        .filter(|p| p.depth_m.is_finite() && p.depth_m > 0.0 && p.row.is_finite() && p.col.is_finite())
-        .collect();
+    let used: Vec<&SparsePoint> =
+        points.iter().filter(|p| p.has_usable_depth() && p.row.is_finite() && p.col.is_finite()).collect();
     if used.is_empty() {
         return Ok(PriorMaps {
             s1_depth_m: Grid::filled(w, h, 0.0)?,
@@ -162,7 +161,9 @@ mod tests {
     #[test]
     fn no_usable_point_gives_the_null_prior() {
         let cfg = PriorMapConfig { height: 4, width: 5, ..PriorMapConfig::default() };
-        let maps = prior_maps(&[pt(1.0, 1.0, 0.0), pt(2.0, 2.0, -1.0), pt(0.0, 0.0, f64::NAN)], &cfg).unwrap();
+        let maps =
+            prior_maps(&[pt(1.0, 1.0, 0.0), pt(2.0, 2.0, -1.0), pt(0.0, 0.0, f64::NAN), pt(3.0, 3.0, 1e308)], &cfg)
+                .unwrap();
         assert!(maps.is_null());
         assert!(maps.to_chw().iter().all(|&v| v == 0.0));
         assert!(prior_maps(&[], &cfg).unwrap().is_null());

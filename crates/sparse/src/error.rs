@@ -26,6 +26,12 @@ pub enum SparseError {
         /// What was expected.
         expected: String,
     },
+    /// The two images of a stereo pair are not a rectified LEFT RIGHT pair.
+    #[error("not a rectified LEFT RIGHT stereo pair: {reason}")]
+    StereoPair {
+        /// What the matches showed.
+        reason: String,
+    },
     /// A parameter is outside its range.
     #[error("invalid {name} {value}: expected {expected}")]
     InvalidParameter {

@@ -4,6 +4,7 @@
 //! Camera conventions (OpenCV's): x right, y down, z forward; pixel centres at integer coordinates. A point
 //! `X1` in the first camera's frame is `X2 = R · X1 + t` in the second's.
 
+use crate::SparseError;
 use crate::fundamental::{Method, estimate};
 use crate::linalg::{eigenvectors_ascending, gram};
 use crate::matching::mutual_matches;
@@ -163,8 +164,21 @@ pub struct DepthPoint {
     pub uncertainty_m: f64,
 }
 
+/// Fewest same-row matches from which [`stereo_points`] judges whether a pair is the same image twice or swapped.
+pub const MIN_MATCHES_TO_JUDGE: usize = 20;
+/// Median |disparity| (pixels) below which the two images of a pair are taken to be one image twice: a real pair
+/// has parallax, and `f · B / doffs` at zero disparity would give every point the same false depth.
+pub const MIN_MEDIAN_DISPARITY_PX: f64 = 0.5;
+/// Largest share of same-row matches with a negative disparity (`x_left < x_right`) in a LEFT RIGHT pair: in a
+/// rectified pair only mismatches have one, so a majority means the images were given the wrong way round.
+pub const MAX_NEGATIVE_DISPARITY_SHARE: f64 = 0.5;
+
 /// Depth of the left keypoints of a rectified stereo pair: mutual matches on (nearly) the same row
 /// (`max_row_diff_px`), by disparity.
+///
+/// A pair whose matches say it is not a LEFT RIGHT pair is an error rather than wrong priors, once there are at
+/// least [`MIN_MATCHES_TO_JUDGE`] same-row matches: a median |disparity| under [`MIN_MEDIAN_DISPARITY_PX`] (the
+/// same image twice), or more than [`MAX_NEGATIVE_DISPARITY_SHARE`] negative disparities (left and right swapped).
 pub fn stereo_points(
     left: &Features,
     right: &Features,
@@ -172,18 +186,44 @@ pub fn stereo_points(
     baseline_m: f64,
     doffs_px: f64,
     max_row_diff_px: f64,
-) -> Vec<DepthPoint> {
-    mutual_matches(&left.descriptors, &right.descriptors)
+) -> Result<Vec<DepthPoint>, SparseError> {
+    let same_row: Vec<(f64, f64, f64)> = mutual_matches(&left.descriptors, &right.descriptors)
         .into_iter()
         .filter_map(|(i, j, _)| {
             let (l, r) = (&left.keypoints[i], &right.keypoints[j]);
-            if f64::from((l.y - r.y).abs()) > max_row_diff_px {
-                return None;
-            }
-            let (z, sigma) = stereo_depth(focal_px, baseline_m, doffs_px, f64::from(l.x), f64::from(r.x))?;
-            Some(DepthPoint { x: f64::from(l.x), y: f64::from(l.y), depth_m: z, uncertainty_m: sigma })
+            (f64::from((l.y - r.y).abs()) <= max_row_diff_px).then(|| (f64::from(l.x), f64::from(l.y), f64::from(r.x)))
         })
-        .collect()
+        .collect();
+    if same_row.len() >= MIN_MATCHES_TO_JUDGE {
+        let mut disparities: Vec<f64> = same_row.iter().map(|&(x_left, _, x_right)| x_left - x_right).collect();
+        let negative = disparities.iter().filter(|&&d| d < 0.0).count();
+        let median_abs = {
+            disparities.iter_mut().for_each(|d| *d = d.abs());
+            disparities.sort_by(f64::total_cmp);
+            disparities[disparities.len() / 2]
+        };
+        let n = same_row.len();
+        if median_abs < MIN_MEDIAN_DISPARITY_PX {
+            return Err(SparseError::StereoPair {
+                reason: format!("the median disparity of {n} matches is {median_abs:.2} px: the same image twice?"),
+            });
+        }
+        if negative as f64 > MAX_NEGATIVE_DISPARITY_SHARE * n as f64 {
+            return Err(SparseError::StereoPair {
+                reason: format!(
+                    "{negative} of {n} matches lie further right in the left image than in the right one: are LEFT \
+                     and RIGHT swapped?"
+                ),
+            });
+        }
+    }
+    Ok(same_row
+        .into_iter()
+        .filter_map(|(x, y, x_right)| {
+            let (z, sigma) = stereo_depth(focal_px, baseline_m, doffs_px, x, x_right)?;
+            Some(DepthPoint { x, y, depth_m: z, uncertainty_m: sigma })
+        })
+        .collect())
 }
 
 /// Depth of the keypoints of `current` triangulated with `previous`, whose pose relative to it is `pose`

@@ -4,6 +4,8 @@
 //! its centre at image coordinates `(u, v) = (col, row)`, so the principal point of a centred camera is
 //! `((width - 1) / 2, (height - 1) / 2)`. World frame: x east, y north, z up, metres, the sea surface at z = 0.
 
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
 
 use crate::error::SynthError;
@@ -16,6 +18,11 @@ pub const FLSEA_HEIGHT: usize = 608;
 /// Default horizontal field of view in degrees (a typical wide underwater housing; FLSea's exact intrinsics are
 /// not part of our data).
 pub const DEFAULT_HFOV_DEG: f64 = 70.0;
+
+/// The largest focal length an intrinsics file may give (pixels): a 0.1° field of view across 16384 pixels.
+pub const MAX_FOCAL_PX: f64 = 1.0e7;
+/// The largest image side an intrinsics file may give (pixels).
+pub const MAX_IMAGE_SIDE: usize = 16384;
 
 /// Pinhole intrinsics in pixels.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
@@ -53,6 +60,40 @@ impl Intrinsics {
         }
         let f = (width as f64 / 2.0) / (hfov_deg.to_radians() / 2.0).tan();
         Ok(Self { width, height, fx: f, fy: f, cx: (width as f64 - 1.0) / 2.0, cy: (height as f64 - 1.0) / 2.0 })
+    }
+
+    /// Reads intrinsics JSON (`{"width", "height", "fx", "fy", "cx", "cy"}`, pixels, as `uwdepth synth` writes
+    /// `intrinsics.json`) and checks the values ([`Intrinsics::check`]).
+    pub fn read_json(path: &Path) -> Result<Self, SynthError> {
+        let bad = |reason: String| SynthError::BadIntrinsicsFile { path: path.to_path_buf(), reason };
+        let bytes = std::fs::read(path).map_err(|source| SynthError::Read { path: path.to_path_buf(), source })?;
+        let k: Self = serde_json::from_slice(&bytes)
+            .map_err(|e| bad(format!("expected {{\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\"}}: {e}")))?;
+        k.check().map_err(bad)?;
+        Ok(k)
+    }
+
+    /// Why these intrinsics cannot be used, if they cannot: sides of 1 to [`MAX_IMAGE_SIDE`] pixels, focal lengths
+    /// in (0, [`MAX_FOCAL_PX`]] (`fx = 0` or `1e160` gave NaN depths), a finite principal point within ten image
+    /// sizes of the image.
+    pub fn check(&self) -> Result<(), String> {
+        for (name, side) in [("width", self.width), ("height", self.height)] {
+            if !(1..=MAX_IMAGE_SIDE).contains(&side) {
+                return Err(format!("{name} {side} is outside 1 to {MAX_IMAGE_SIDE} pixels"));
+            }
+        }
+        for (name, f) in [("fx", self.fx), ("fy", self.fy)] {
+            if !(f.is_finite() && f > 0.0 && f <= MAX_FOCAL_PX) {
+                return Err(format!("{name} {f} must be a focal length in pixels, > 0 and at most {MAX_FOCAL_PX:e}"));
+            }
+        }
+        for (name, c, side) in [("cx", self.cx, self.width), ("cy", self.cy, self.height)] {
+            let reach = 10.0 * side as f64;
+            if !(c.is_finite() && c.abs() <= reach) {
+                return Err(format!("{name} {c} must be a principal point in pixels, within ±{reach}"));
+            }
+        }
+        Ok(())
     }
 
     /// FLSea's 968x608 with the default field of view.
@@ -128,6 +169,35 @@ impl Pose {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn intrinsics_files_with_unusable_values_are_refused() {
+        let dir = uwdepth_testkit::ScratchDir::new("synth-intrinsics");
+        let write = |name: &str, text: &str| {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            p
+        };
+        let good =
+            write("k.json", r#"{"width": 968, "height": 608, "fx": 691.2, "fy": 691.2, "cx": 483.5, "cy": 303.5}"#);
+        assert_eq!(Intrinsics::read_json(&good).unwrap().fx, 691.2);
+        let cases = [
+            (r#"{"width": 968, "height": 608, "fx": 0, "fy": 691.2, "cx": 483.5, "cy": 303.5}"#, "fx 0"),
+            (
+                r#"{"width": 968, "height": 608, "fx": 1e20, "fy": 691.2, "cx": 483.5, "cy": 303.5}"#,
+                "fx 100000000000000000000",
+            ),
+            (r#"{"width": 968, "height": 608, "fx": 691.2, "fy": 1e160, "cx": 483.5, "cy": 303.5}"#, "fy 1"),
+            (r#"{"width": 968, "height": 608, "fx": 691.2, "fy": 691.2, "cx": 1e12, "cy": 303.5}"#, "cx 1000000000000"),
+            (r#"{"width": 0, "height": 608, "fx": 691.2, "fy": 691.2, "cx": 483.5, "cy": 303.5}"#, "width 0"),
+            (r#"{"width": 968, "fx": 691.2}"#, "expected {\"width\""),
+        ];
+        for (k, (text, message)) in cases.iter().enumerate() {
+            let path = write(&format!("bad{k}.json"), text);
+            let err = Intrinsics::read_json(&path).unwrap_err().to_string();
+            assert!(err.contains(&format!("bad{k}.json")) && err.contains(message), "{text}: {err}");
+        }
+    }
 
     #[test]
     fn ray_parameter_is_z_depth_and_projection_inverts_it() {

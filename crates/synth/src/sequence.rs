@@ -264,13 +264,13 @@ fn to_json<T: Serialize>(value: &T) -> Result<Vec<u8>, SynthError> {
 pub fn read_tum_poses(path: &Path) -> Result<Vec<(f64, Pose)>, SynthError> {
     let text = std::fs::read_to_string(path).map_err(|source| SynthError::Read { path: path.to_path_buf(), source })?;
     let mut poses = Vec::new();
-    for (number, line) in text.lines().enumerate() {
+    for (number, line) in uwdepth_core::io::text::numbered_lines(&text) {
         let line = line.trim();
         if line.is_empty() || line.starts_with('#') {
             continue;
         }
         let values: Result<Vec<f64>, _> = line.split_whitespace().map(str::parse::<f64>).collect();
-        let bad = |reason: String| SynthError::BadPoseFile { path: path.to_path_buf(), line: number + 1, reason };
+        let bad = |reason: String| SynthError::BadPoseFile { path: path.to_path_buf(), line: number, reason };
         let values = values.map_err(|e| bad(format!("not a number: {e}")))?;
         let [t, x, y, z, qx, qy, qz, qw] = values[..] else {
             return Err(bad(format!("{} values, expected 8: timestamp tx ty tz qx qy qz qw", values.len())));

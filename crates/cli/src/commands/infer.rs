@@ -70,9 +70,6 @@ pub struct Args {
 
 pub fn run(args: &Args) -> Result<()> {
     let device = args.compute.device()?;
-    if args.batch_size == 0 {
-        bail!("--batch-size must be at least 1");
-    }
     let index = input_index(args)?;
     let model = load_model(&args.weights, &device, false)?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
@@ -200,6 +197,7 @@ fn input_index(args: &Args) -> Result<DatasetIndex> {
         }
     }
     index.check_files_exist()?;
+    index.check_unique_stems()?;
     Ok(index)
 }
 

@@ -38,7 +38,7 @@ pub struct Args {
     #[arg(long, default_value_t = PriorMapConfig::default().width, value_parser = crate::counts::parse_grid_side)]
     width: usize,
     /// σ of the S2 proximity Gaussian, in grid pixels.
-    #[arg(long, default_value_t = PriorMapConfig::default().sigma_px)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = PriorMapConfig::default().sigma_px)]
     sigma_px: f32,
     /// File format of S1 (S2 is written as float32 TIFF, or `.npy` with `--format npy`).
     #[arg(long, value_enum, default_value_t = FormatArg::Tif)]
@@ -92,6 +92,7 @@ struct FrameReport {
 
 pub fn run(args: &Args) -> Result<()> {
     let index = args.dataset.load()?;
+    index.check_unique_stems()?;
     let config = PriorMapConfig { height: args.height, width: args.width, sigma_px: args.sigma_px };
     if !config.sigma_px.is_finite() || config.sigma_px <= 0.0 {
         bail!("--sigma-px {} must be a positive number", config.sigma_px);

@@ -62,7 +62,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = EpipolarArg::Lmeds)]
     epipolar: EpipolarArg,
     /// RANSAC inlier threshold in pixels of the 640x480 detection image.
-    #[arg(long, default_value_t = DEFAULT_RANSAC_THRESHOLD_PX)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_RANSAC_THRESHOLD_PX)]
     ransac_threshold: f64,
     /// Fewer inliers than this and the frame uses 400 standalone keypoints instead.
     #[arg(long, default_value_t = MIN_INLIERS)]
@@ -96,6 +96,13 @@ fn output_path(rgb: &Path, out: Option<&Path>) -> PathBuf {
     }
 }
 
+/// Fails when two inputs would write the same prior file (`<stem>_features.csv` of `0000.png` and `0000.tiff`, or of
+/// two sequences' `0000` into one --out folder), naming every clash.
+fn check_unique_targets<'a>(targets: impl IntoIterator<Item = (&'a PathBuf, &'a Path)>) -> Result<()> {
+    let named = targets.into_iter().map(|(target, input)| (target.display().to_string(), input));
+    Ok(uwdepth_data::index::check_unique_names("priors", named)?)
+}
+
 /// Runs `uwdepth priors`.
 pub fn run(args: &Args) -> Result<()> {
     crate::compute::set_threads(args.threads)?;
@@ -127,7 +134,16 @@ pub fn run(args: &Args) -> Result<()> {
         return run_poses(&args.no_gt, dir, out, args.overwrite, &options);
     }
     let frames = ground_truth_frames(args)?;
-    run_ground_truth(&frames, args.out.as_deref(), args.overwrite, &options)?;
+    let written = run_ground_truth(&frames, args.out.as_deref(), args.overwrite, &options)?;
+    nothing_written_is_an_error(written)
+}
+
+/// A run that wrote no prior file fails (exit 1), as `infer` and `eval` do when no frame could be processed; the
+/// warnings above say why each frame was skipped.
+fn nothing_written_is_an_error(written: usize) -> Result<()> {
+    if written == 0 {
+        bail!("no prior file was written (see the warnings above)");
+    }
     Ok(())
 }
 
@@ -141,6 +157,7 @@ pub fn run_ground_truth(
     options: &SelectOptions,
 ) -> Result<usize> {
     let targets: Vec<Option<PathBuf>> = frames.iter().map(|f| f.write.then(|| output_path(&f.rgb, out))).collect();
+    check_unique_targets(frames.iter().zip(&targets).filter_map(|(f, t)| Some((t.as_ref()?, f.rgb.as_path()))))?;
     if !overwrite && let Some(existing) = targets.iter().flatten().find(|p| p.exists()) {
         bail!("{} exists (and maybe more): pass --overwrite to replace prior files, or --out DIR", existing.display());
     }
@@ -311,16 +328,16 @@ pub struct NoGroundTruthArgs {
     #[arg(long, num_args = 2, value_names = ["LEFT", "RIGHT"], conflicts_with_all = ["dataset", "flsea", "images"])]
     pub stereo: Option<Vec<PathBuf>>,
     /// Focal length of the rectified pair (pixels).
-    #[arg(long, requires = "stereo")]
+    #[arg(long, allow_negative_numbers = true, requires = "stereo")]
     pub focal_px: Option<f64>,
     /// Baseline of the rectified pair (metres).
-    #[arg(long, requires = "stereo")]
+    #[arg(long, allow_negative_numbers = true, requires = "stereo")]
     pub baseline_m: Option<f64>,
     /// Column difference of the principal points, right minus left (pixels; Middlebury's `doffs`).
-    #[arg(long, default_value_t = 0.0, requires = "stereo")]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0, requires = "stereo")]
     pub doffs_px: f64,
     /// Largest row difference of a stereo match (pixels).
-    #[arg(long, default_value_t = 1.0, requires = "stereo")]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0, requires = "stereo")]
     pub max_row_diff: f64,
     /// A folder of consecutive frames of one camera (sorted by name). With --depth-dir, depth is read from the
     /// ground truth as for --dataset; with --poses and --intrinsics, it comes from triangulation with the
@@ -339,10 +356,10 @@ pub struct NoGroundTruthArgs {
     #[arg(long, default_value_t = 1, requires = "images", value_parser = crate::counts::parse_count)]
     pub gap: usize,
     /// Largest reprojection error of a triangulated point (pixels).
-    #[arg(long, default_value_t = TriangulationFilter::default().max_reprojection_px)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = TriangulationFilter::default().max_reprojection_px)]
     pub max_reprojection_px: f64,
     /// Smallest angle between the two viewing rays (degrees).
-    #[arg(long, default_value_t = TriangulationFilter::default().min_parallax_deg)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = TriangulationFilter::default().min_parallax_deg)]
     pub min_parallax_deg: f64,
 }
 
@@ -376,6 +393,12 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
     if !(f.is_finite() && f > 0.0 && b.is_finite() && b > 0.0) {
         bail!("--focal-px {f} and --baseline-m {b} must be positive");
     }
+    if !args.doffs_px.is_finite() {
+        bail!("--doffs-px {} must be a number of pixels", args.doffs_px);
+    }
+    if !(args.max_row_diff.is_finite() && args.max_row_diff >= 0.0) {
+        bail!("--max-row-diff {} must be a number of pixels, ≥ 0", args.max_row_diff);
+    }
     let pairs: Vec<(PathBuf, PathBuf)> = if pair[0].is_dir() {
         image_files(&pair[0])?
             .into_iter()
@@ -387,8 +410,10 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
     } else {
         vec![(pair[0].clone(), pair[1].clone())]
     };
+    let targets: Vec<PathBuf> = pairs.iter().map(|(left, _)| output_path(left, Some(out))).collect();
+    check_unique_targets(targets.iter().zip(pairs.iter().map(|(left, _)| left.as_path())))?;
     let bar = progress::bar(pairs.len(), "stereo priors");
-    let mut total = 0;
+    let (mut total, mut written) = (0, 0);
     for (left, right) in &pairs {
         bar.inc(1);
         let target = output_path(left, Some(out));
@@ -411,14 +436,21 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
             );
             continue;
         }
-        let points = stereo_points(&fl, &fr, f, b, args.doffs_px, args.max_row_diff);
+        let points = match stereo_points(&fl, &fr, f, b, args.doffs_px, args.max_row_diff) {
+            Ok(points) => points,
+            Err(e) => {
+                progress::warn(&bar, &format!("{} and {}: skipped: {e}", left.display(), right.display()));
+                continue;
+            }
+        };
         write_points(&target, &points, size_l)?;
         total += points.len();
+        written += 1;
         progress::info(&bar, &format!("{}: {} priors by disparity", left.display(), points.len()));
     }
     bar.finish_and_clear();
-    println!("{} pair(s), {total} priors in {}", pairs.len(), out.display());
-    Ok(())
+    println!("{written} of {} pair(s) written, {total} priors in {}", pairs.len(), out.display());
+    nothing_written_is_an_error(written)
 }
 
 /// `--images DIR --poses FILE --intrinsics FILE`.
@@ -443,17 +475,16 @@ pub fn run_poses(
             images.len()
         );
     }
-    let k: Intrinsics =
-        serde_json::from_slice(&std::fs::read(k_path).with_context(|| format!("reading {}", k_path.display()))?)
-            .with_context(|| {
-                format!("{}: expected {{\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\"}}", k_path.display())
-            })?;
+    let k = Intrinsics::read_json(k_path)?;
     let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
     let filter =
         TriangulationFilter { max_reprojection_px: args.max_reprojection_px, min_parallax_deg: args.min_parallax_deg };
     let gap = args.gap;
+    let targets: Vec<PathBuf> = images.iter().map(|path| output_path(path, Some(out))).collect();
+    check_unique_targets(targets.iter().zip(images.iter().map(PathBuf::as_path)))?;
     let bar = progress::bar(images.len(), "triangulated priors");
-    let mut history: Vec<Features> = Vec::new();
+    // The features of the last `gap` frames only: memory stays flat over any number of frames.
+    let mut history: std::collections::VecDeque<Features> = std::collections::VecDeque::with_capacity(gap);
     let (mut total, mut written) = (0, 0);
     for (i, path) in images.iter().enumerate() {
         bar.inc(1);
@@ -473,8 +504,7 @@ pub fn run_poses(
                 k.height
             );
         }
-        if i >= gap {
-            let prev = &history[i - gap];
+        if let Some(prev) = history.front().filter(|_| history.len() == gap) {
             let (cur_pose, prev_pose) = (&poses[i].1, &poses[i - gap].1);
             // X_prev = R_pᵀ (R_c X_cur + c_c − c_p).
             let rp_t = prev_pose.rotation.transpose();
@@ -495,11 +525,14 @@ pub fn run_poses(
                 &format!("{}: no frame {gap} before it to triangulate with: no prior file", path.display()),
             );
         }
-        history.push(features);
+        if history.len() == gap {
+            history.pop_front();
+        }
+        history.push_back(features);
     }
     bar.finish_and_clear();
     println!("{written} prior file(s) in {}, {total} priors", out.display());
-    Ok(())
+    nothing_written_is_an_error(written)
 }
 
 #[cfg(test)]

@@ -51,19 +51,19 @@ pub struct Args {
     #[arg(long, default_value = "968x608", value_parser = parse_size)]
     size: (usize, usize),
     /// Horizontal field of view in degrees (square pixels, centred principal point).
-    #[arg(long, default_value_t = uwdepth_synth::camera::DEFAULT_HFOV_DEG)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_synth::camera::DEFAULT_HFOV_DEG)]
     hfov: f64,
     /// Water type: jerlov-i, jerlov-iii (default), coastal-1c, coastal-5c, coastal-9c.
     #[arg(long)]
     water: Option<String>,
     /// Mean seafloor depth below the surface (m): sets how much downwelling light is left.
-    #[arg(long, default_value_t = DEFAULT_WATER_DEPTH_M)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_WATER_DEPTH_M)]
     water_depth: f64,
     /// Range (m) beyond which rays see open water (depth 0).
-    #[arg(long, default_value_t = 20.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 20.0)]
     max_range: f64,
     /// Height-field vertex spacing (m).
-    #[arg(long, default_value_t = DEFAULT_GRID_SPACING_M)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_GRID_SPACING_M)]
     grid_spacing: f64,
     /// Sparse priors per frame sampled from the rendered depth (0: no prior files; with --prior-source random).
     #[arg(long, default_value_t = 400)]
@@ -74,7 +74,7 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = PriorSourceArg::Random)]
     prior_source: PriorSourceArg,
     /// Relative (log-normal) noise of the prior depths, e.g. 0.02 for 2 %.
-    #[arg(long, default_value_t = 0.0)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     prior_noise: f64,
     /// Vehicle lamps beside the camera.
     #[arg(long)]
@@ -86,19 +86,19 @@ pub struct Args {
     #[arg(long)]
     no_sensor_noise: bool,
     /// Vignetting strength (0 = none).
-    #[arg(long, default_value_t = 0.3)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.3)]
     vignetting: f64,
     /// Optical blur sigma in pixels (0 = none).
-    #[arg(long, default_value_t = 0.5)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = 0.5)]
     blur: f64,
     /// Fixed exposure gain (default: automatic from the first frame, then fixed for the sequence).
-    #[arg(long)]
+    #[arg(long, allow_negative_numbers = true)]
     exposure: Option<f64>,
     /// Vehicle speed (m/s).
-    #[arg(long, default_value_t = DEFAULT_SPEED_MPS)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_SPEED_MPS)]
     speed: f64,
     /// Frame rate (Hz).
-    #[arg(long, default_value_t = DEFAULT_RATE_HZ)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_RATE_HZ)]
     rate: f64,
     /// TIFF compression: deflate (fast, small), lzw (FLSea's, slower to write), none.
     #[arg(long, value_enum, default_value_t = CompressionArg::Deflate)]

@@ -48,7 +48,7 @@ pub struct Args {
     #[arg(long, default_value_t = BATCH_SIZE, value_parser = crate::counts::parse_count)]
     batch_size: usize,
     /// Learning rate of epoch 0 (× 0.9 per epoch).
-    #[arg(long, default_value_t = uwdepth_train::optim::LEARNING_RATE)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_train::optim::LEARNING_RATE)]
     lr: f64,
     /// Re-create AdamW every epoch, as the reference's train.py does.
     #[arg(long)]
@@ -63,7 +63,7 @@ pub struct Args {
     #[arg(long)]
     no_augment: bool,
     /// Transformer dropout.
-    #[arg(long, default_value_t = uwdepth_model::transformer::TRAIN_DROPOUT)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_model::transformer::TRAIN_DROPOUT)]
     dropout: f64,
     /// Priors per sample (a fresh seeded subset every epoch).
     #[arg(long, default_value_t = uwdepth_dense_priors::DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]

@@ -9,6 +9,7 @@ pub mod depth;
 pub mod npy;
 pub mod prior_csv;
 pub mod rgb;
+pub mod text;
 
 use std::path::Path;
 

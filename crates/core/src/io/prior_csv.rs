@@ -20,22 +20,33 @@ pub struct SparsePoint {
     pub row: f64,
     /// Sub-pixel column in the prior grid (0 = left).
     pub col: f64,
-    /// Depth in metres (> 0 for a usable point).
+    /// Depth in metres (usable when finite, > 0 and at most [`MAX_PRIOR_DEPTH_M`]).
     pub depth_m: f64,
+}
+
+/// The deepest prior a reader or the prior maps accept: 10 km, beyond any optical range underwater. Larger values
+/// are dropped: 1e308 is finite in f64 but infinite in the network's f32 and used to leave a hole of zeros in S1.
+pub const MAX_PRIOR_DEPTH_M: f64 = 10_000.0;
+
+impl SparsePoint {
+    /// Whether the depth is usable: finite, > 0 and at most [`MAX_PRIOR_DEPTH_M`].
+    pub fn has_usable_depth(&self) -> bool {
+        self.depth_m.is_finite() && self.depth_m > 0.0 && self.depth_m <= MAX_PRIOR_DEPTH_M
+    }
 }
 
 /// The points of a prior CSV that have a usable depth, and how many were dropped.
 #[derive(Clone, Debug, PartialEq)]
 pub struct SparsePriors {
-    /// Points with a finite depth > 0, in file order.
+    /// Points with a usable depth ([`SparsePoint::has_usable_depth`]), in file order.
     pub points: Vec<SparsePoint>,
-    /// Rows dropped because their depth was ≤ 0 or not finite.
+    /// Rows dropped because their depth was ≤ 0, not finite or above [`MAX_PRIOR_DEPTH_M`].
     pub dropped: usize,
 }
 
 /// Reads a prior CSV. The header must name the columns `row`, `column` and `depth` (any order, extra columns
-/// ignored). A malformed line is an error with its line number; rows whose depth is ≤ 0 or non-finite are
-/// dropped and counted, and rows with non-finite coordinates are errors. A header-only file has zero points.
+/// ignored). A malformed line is an error with its line number; rows whose depth is ≤ 0, non-finite or above
+/// [`MAX_PRIOR_DEPTH_M`] are dropped and counted, and rows with non-finite coordinates are errors. A header-only file has zero points.
 pub fn read_sparse_priors(path: &Path) -> Result<SparsePriors> {
     let bytes = read_nonempty(path)?;
     let text = std::str::from_utf8(&bytes).map_err(|e| CoreError::Csv {
@@ -44,7 +55,7 @@ pub fn read_sparse_priors(path: &Path) -> Result<SparsePriors> {
         reason: format!("not UTF-8 text: {e}"),
     })?;
     let csv_err = |line: usize, reason: String| CoreError::Csv { path: path.to_path_buf(), line, reason };
-    let mut lines = text.lines().enumerate().map(|(i, l)| (i + 1, l.trim_end_matches('\r')));
+    let mut lines = crate::io::text::numbered_lines(text);
     let (_, header) = lines.next().ok_or_else(|| CoreError::Empty { path: path.to_path_buf() })?;
     let names: Vec<&str> = header.split(',').map(str::trim).collect();
     let column = |name: &str| {
@@ -72,8 +83,9 @@ pub fn read_sparse_priors(path: &Path) -> Result<SparsePriors> {
         if !row.is_finite() || !col.is_finite() {
             return Err(csv_err(line_no, format!("non-finite coordinate ({row}, {col})")));
         }
-        if depth_m.is_finite() && depth_m > 0.0 {
-            points.push(SparsePoint { row, col, depth_m });
+        let point = SparsePoint { row, col, depth_m };
+        if point.has_usable_depth() {
+            points.push(point);
         } else {
             dropped += 1;
         }
@@ -121,9 +133,12 @@ mod tests {
 
     #[test]
     fn invalid_depths_are_dropped_and_counted_offgrid_kept() {
-        let path = write("a.csv", "row,column,depth\n1.5,2.5,3.0\n-5,330,1\n4,4,0\n4,4,-1\n4,4,nan\n4,4,inf\n\n");
+        let path = write(
+            "a.csv",
+            "row,column,depth\n1.5,2.5,3.0\n-5,330,1\n4,4,0\n4,4,-1\n4,4,nan\n4,4,inf\n4,4,1e308\n4,4,10001\n\n",
+        );
         let p = read_sparse_priors(&path).unwrap();
-        assert_eq!(p.dropped, 4);
+        assert_eq!(p.dropped, 6);
         assert_eq!(p.points.len(), 2);
         assert_eq!(p.points[1], SparsePoint { row: -5.0, col: 330.0, depth_m: 1.0 });
     }
@@ -158,7 +173,7 @@ mod tests {
     fn write_round_trips_bit_exactly() {
         let pts = vec![
             SparsePoint { row: 47.57048416137695, col: 11.313252449035645, depth_m: 1.3181078433990479 },
-            SparsePoint { row: 1e-7, col: 0.1 + 0.2, depth_m: 123456.789 },
+            SparsePoint { row: 1e-7, col: 0.1 + 0.2, depth_m: 1234.56789 },
         ];
         let path = write("h.csv", "");
         write_sparse_priors(&path, &pts).unwrap();
