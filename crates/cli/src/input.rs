@@ -17,9 +17,11 @@ pub struct DatasetArgs {
     /// FLSea root folder (`<root>/{canyons,red_sea}/<location>/<location>/imgs`, ...).
     #[arg(long, value_name = "DIR")]
     pub flsea: Option<PathBuf>,
-    /// FLSea split: the paper's 10 training locations, its test locations (u_canyon, sub_pier), or all.
-    #[arg(long, value_enum, default_value_t = SplitArg::All, requires = "flsea")]
-    pub split: SplitArg,
+    /// FLSea split: the paper's 10 training locations, its test locations (u_canyon, sub_pier), or all (default).
+    // Checked in `load_unchecked` too: clap drops a `requires` when an argument that conflicts with the required
+    // one is present (here --dataset), so `--dataset X --split test` used to score every frame of X.
+    #[arg(long, value_enum, requires = "flsea")]
+    pub split: Option<SplitArg>,
 }
 
 /// `--split` values.
@@ -43,10 +45,13 @@ impl DatasetArgs {
 
     /// Reads the index without checking the files (for commands that report and skip bad samples one by one).
     pub fn load_unchecked(&self) -> Result<DatasetIndex> {
+        if self.split.is_some() && self.flsea.is_none() {
+            bail!("--split selects FLSea locations and needs --flsea; an index CSV (--dataset) is used whole");
+        }
         let index = match (&self.dataset, &self.flsea) {
             (Some(csv), None) => read_index_csv(csv).with_context(|| format!("reading index {}", csv.display()))?,
             (None, Some(root)) => {
-                let split = match self.split {
+                let split = match self.split() {
                     SplitArg::Train => Split::Train,
                     SplitArg::Test => Split::Test,
                     SplitArg::All => Split::All,
@@ -58,12 +63,17 @@ impl DatasetArgs {
         Ok(index)
     }
 
+    /// The FLSea split (all locations when `--split` is not given).
+    pub fn split(&self) -> SplitArg {
+        self.split.unwrap_or(SplitArg::All)
+    }
+
     /// How the data set was given, for reports.
     pub fn describe(&self) -> String {
         match (&self.dataset, &self.flsea) {
             (Some(csv), _) => csv.display().to_string(),
             (_, Some(root)) => {
-                let split = match self.split {
+                let split = match self.split() {
                     SplitArg::Train => "train",
                     SplitArg::Test => "test",
                     SplitArg::All => "all",
@@ -72,6 +82,16 @@ impl DatasetArgs {
             }
             _ => String::new(),
         }
+    }
+}
+
+/// Fails when an option of a mode is given without the mode (`options`: each option's name and whether it was
+/// given), instead of ignoring it. Needed beside clap's `requires`, which clap drops when an argument that conflicts
+/// with the required one is present (`--dataset X --focal-px 5` passed, and --focal-px did nothing).
+pub fn only_with(mode: &str, mode_given: bool, options: &[(&str, bool)]) -> Result<()> {
+    match options.iter().find(|(_, given)| *given) {
+        Some((name, _)) if !mode_given => bail!("{name} applies only with {mode}"),
+        _ => Ok(()),
     }
 }
 

@@ -45,6 +45,38 @@ fn zero_counts_and_huge_sizes_are_refused_by_the_parser() {
 }
 
 #[test]
+fn an_option_of_another_mode_is_an_error_not_ignored() {
+    let dir = scratch("arguments-mode");
+    let csv = examples_dir().join("dataset.csv");
+    let out = dir.join("out");
+    let (csv, out) = (s(&csv), s(&out));
+    // clap drops `requires` when an argument conflicting with the required one is present, so each of these ran
+    // and silently did without the option (eval --split test scored all 12 frames).
+    let w = "weights.pth";
+    let cases: &[(&[&str], &str)] = &[
+        (&["eval", "--weights", w, "--dataset", csv, "--out", out, "--split", "test"], "--split selects FLSea"),
+        (&["prior-maps", "--dataset", csv, "--out", out, "--split", "train"], "--split selects FLSea"),
+        (&["priors", "--dataset", csv, "--out", out, "--focal-px", "5"], "--focal-px applies only with --stereo"),
+        (&["priors", "--dataset", csv, "--out", out, "--doffs-px=-3"], "--doffs-px applies only with --stereo"),
+        (&["priors", "--dataset", csv, "--out", out, "--gap", "3"], "--gap applies only with --images"),
+        (&["priors", "--dataset", csv, "--out", out, "--depth-dir", out], "--depth-dir applies only with --images"),
+        (&["priors", "--dataset", csv, "--out", out, "--depth", csv], "--depth applies only with --pair"),
+        (
+            &["infer", "--weights", w, "--dataset", csv, "--out", out, "--priors", csv],
+            "--priors applies only with --image",
+        ),
+        (&["infer", "--weights", w, "--dataset", csv, "--out", out, "--priors-dir", out], "--priors-dir applies only"),
+    ];
+    for (args, message) in cases {
+        let run = uwdepth(args);
+        let stderr = String::from_utf8_lossy(&run.stderr);
+        assert!(!run.status.success(), "{args:?} should fail");
+        assert!(stderr.contains(message), "{args:?}: {stderr}");
+    }
+    assert!(!dir.join("out").exists(), "a refused command wrote its output folder");
+}
+
+#[test]
 fn an_io_error_names_the_file_and_the_system_error_once() {
     let dir = scratch("io-error");
     let missing = dir.join("no-such-weights.pth");

@@ -144,12 +144,17 @@ fn bad_frames_get_warnings_and_the_fallback_never_a_panic() {
     let depth = examples_dir().join("depth/0000_depth.tif");
     let real = uwdepth_core::io::rgb::read_rgb(&examples_dir().join("rgb/0000.tiff")).unwrap();
     let blank = RgbImage::new(968, 608, vec![90; 968 * 608 * 3]).unwrap();
-    let tiny = RgbImage::new(6, 4, (0..72).map(|i| (i * 37 % 256) as u8).collect()).unwrap();
+    // 8x5 has the depth map's shape (968x608) within 0.5 %: its depth is scaled, not stretched.
+    let tiny = RgbImage::new(8, 5, (0..120).map(|i| (i * 37 % 256) as u8).collect()).unwrap();
     let mut index = String::new();
     index += &write_frame(&dir, "a_real", &real, &depth);
     index += &write_frame(&dir, "b_blank", &blank, &depth);
     index += &write_frame(&dir, "c_tiny", &tiny, &depth);
     index += "imgs/d_missing.png,,\n";
+    // A 1x1 ground truth used to be stretched over the 968x608 frame.
+    let one_pixel = dir.join("one_pixel.npy");
+    uwdepth_core::io::npy::write_npy_f32(&one_pixel, 1, 1, &[3.0]).unwrap();
+    index += &write_frame(&dir, "e_one_pixel_depth", &real, &one_pixel);
     std::fs::write(dir.join("index.csv"), index).unwrap();
     let out = dir.join("priors");
     let run = uwdepth(&["priors", "--dataset", s(&dir.join("index.csv")), "--out", s(&out)]);
@@ -160,11 +165,15 @@ fn bad_frames_get_warnings_and_the_fallback_never_a_panic() {
     assert!(stderr.contains("b_blank: no keypoint has a valid depth"), "{stderr}");
     assert!(
         stdout.contains("c_tiny: ")
-            && stdout.contains("standalone keypoints: the previous frame is 968x608, this one 6x4"),
+            && stdout.contains("standalone keypoints: the previous frame is 968x608, this one 8x5"),
         "{stdout}"
     );
     assert!(stderr.contains("d_missing: skipped"), "{stderr}");
-    assert!(stdout.contains("3 prior file(s) written, 1 frame(s) skipped"), "{stdout}");
+    assert!(
+        stderr.contains("one_pixel.npy: the depth map is 1x1, its image") && stderr.contains("is 968x608"),
+        "{stderr}"
+    );
+    assert!(stdout.contains("3 prior file(s) written, 2 frame(s) skipped"), "{stdout}");
     assert_eq!(read_sparse_priors(&out.join("b_blank_features.csv")).unwrap().points.len(), 0);
     // Existing files are not replaced without --overwrite.
     let again = uwdepth(&["priors", "--dataset", s(&dir.join("index.csv")), "--out", s(&out)]);

@@ -18,8 +18,8 @@ use std::path::PathBuf;
 
 pub use index::{DatasetIndex, SampleFiles};
 pub use sample::{
-    FullSample, LoadOptions, Sample, SelectedPriors, Skipped, load_all, load_priors, load_sample, load_sample_full,
-    sample_seed,
+    FullSample, LoadOptions, Sample, SelectedPriors, Skipped, check_depth_fits_image, load_all, load_priors,
+    load_sample, load_sample_full, sample_seed,
 };
 
 /// An error of the data crate.
@@ -59,6 +59,22 @@ pub enum DataError {
         source_name: String,
         /// Each clash: the name, the first input with it and the later one.
         clashes: Vec<(String, PathBuf, PathBuf)>,
+    },
+    /// A ground-truth depth map does not have its image's shape.
+    #[error(
+        "{}: the depth map is {}x{}, its image {} is {}x{}: another shape, it would be stretched (depth must have the \
+         image's aspect ratio)",
+        depth.display(), depth_size.0, depth_size.1, rgb.display(), rgb_size.0, rgb_size.1
+    )]
+    DepthSize {
+        /// The depth file.
+        depth: PathBuf,
+        /// Its width and height.
+        depth_size: (usize, usize),
+        /// The image.
+        rgb: PathBuf,
+        /// Its width and height.
+        rgb_size: (usize, usize),
     },
     /// The dataset has no sample at all.
     #[error("{source_name}: no samples found ({reason})")]

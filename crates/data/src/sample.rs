@@ -1,5 +1,7 @@
 //! Loading one sample exactly as the reference `Dataset.__getitem__` does without augmentation (spec §2).
 
+use std::path::Path;
+
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::prior_csv::read_sparse_priors;
 use uwdepth_core::io::rgb::read_rgb;
@@ -121,6 +123,32 @@ pub struct FullSample {
     pub all_priors: Vec<SparsePoint>,
 }
 
+/// How far the aspect ratio of a ground-truth depth map may be from its image's (a share of the image's): depth at
+/// half or a quarter of the image's resolution is scaled, but a map of another shape would be stretched.
+pub const MAX_DEPTH_ASPECT_MISMATCH: f64 = 0.01;
+
+/// An error unless the depth map `depth_path` of `depth_size` (width, height) has the aspect ratio of the image
+/// `rgb_path` of `rgb_size`, within [`MAX_DEPTH_ASPECT_MISMATCH`].
+pub fn check_depth_fits_image(
+    depth_path: &Path,
+    depth_size: (usize, usize),
+    rgb_path: &Path,
+    rgb_size: (usize, usize),
+) -> Result<(), DataError> {
+    let aspect = |(w, h): (usize, usize)| w as f64 / h as f64;
+    let mismatch = (aspect(depth_size) / aspect(rgb_size) - 1.0).abs();
+    // `!(x <= limit)` also refuses a NaN ratio (a zero side).
+    if !(mismatch <= MAX_DEPTH_ASPECT_MISMATCH) {
+        return Err(DataError::DepthSize {
+            depth: depth_path.to_path_buf(),
+            depth_size,
+            rgb: rgb_path.to_path_buf(),
+            rgb_size,
+        });
+    }
+    Ok(())
+}
+
 /// [`load_sample`], keeping the full-resolution depth and all priors; each file is read once.
 pub fn load_sample_full(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<FullSample, DataError> {
     let original = read_rgb(&files.rgb)?;
@@ -129,6 +157,12 @@ pub fn load_sample_full(files: &SampleFiles, index: usize, options: &LoadOptions
     let (target, depth_m) = match &files.depth {
         Some(path) => {
             let depth = read_depth(path)?;
+            check_depth_fits_image(
+                path,
+                (depth.width(), depth.height()),
+                &files.rgb,
+                (original.width(), original.height()),
+            )?;
             let small = pillow::resize_nearest(&depth, options.prior.width, options.prior.height)?;
             (Some(replace_invalid_with_max(&small, &path.display().to_string())?), Some(depth))
         }
@@ -172,4 +206,20 @@ pub fn load_all(index: &crate::DatasetIndex, options: &LoadOptions) -> (Vec<Samp
         }
     }
     (loaded, skipped)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn depth_of_another_shape_is_refused_a_scaled_one_accepted() {
+        let (d, r) = (Path::new("d.tif"), Path::new("r.png"));
+        check_depth_fits_image(d, (968, 608), r, (968, 608)).unwrap();
+        check_depth_fits_image(d, (484, 304), r, (968, 608)).unwrap();
+        for bad in [(1, 1), (608, 968), (320, 240), (0, 0)] {
+            let err = check_depth_fits_image(d, bad, r, (968, 608)).unwrap_err().to_string();
+            assert!(err.contains(&format!("is {}x{}, its image r.png is 968x608", bad.0, bad.1)), "{err}");
+        }
+    }
 }

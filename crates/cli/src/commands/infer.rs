@@ -16,7 +16,7 @@ use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
 use crate::compute::{ComputeArgs, load_model};
-use crate::input::{file_stem, image_files};
+use crate::input::{file_stem, image_files, only_with};
 use crate::progress;
 
 /// Arguments of `uwdepth infer`.
@@ -162,6 +162,8 @@ pub fn run(args: &Args) -> Result<()> {
 
 /// The samples to run, from --image, --dataset or --images.
 fn input_index(args: &Args) -> Result<DatasetIndex> {
+    only_with("--image", args.image.is_some(), &[("--priors", args.priors.is_some())])?;
+    only_with("--images", args.images.is_some(), &[("--priors-dir", args.priors_dir.is_some())])?;
     let mut index = if let Some(image) = &args.image {
         if args.priors.is_none() && !args.no_priors {
             bail!("--image needs --priors CSV (or --no-priors for the RGB-only model)");

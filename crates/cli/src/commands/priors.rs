@@ -11,6 +11,7 @@ use uwdepth_core::SparsePoint;
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::prior_csv::{write_sparse_priors, write_sparse_priors_with_uncertainty};
 use uwdepth_core::io::rgb::read_rgb;
+use uwdepth_data::check_depth_fits_image;
 use uwdepth_sparse::extract::MIN_INLIERS;
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::lookup::GroundTruthGrid;
@@ -21,7 +22,7 @@ use uwdepth_sparse::triangulate::{
 use uwdepth_sparse::{Features, FrameFeatures, GrayImage, PointSource, SelectOptions, detect_grid, select_points};
 use uwdepth_synth::{Intrinsics, read_tum_poses};
 
-use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files};
+use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files, only_with};
 use crate::progress;
 
 /// Suffix of the written prior files (the reference's).
@@ -106,6 +107,9 @@ fn check_unique_targets<'a>(targets: impl IntoIterator<Item = (&'a PathBuf, &'a 
 /// Runs `uwdepth priors`.
 pub fn run(args: &Args) -> Result<()> {
     crate::compute::set_threads(args.threads)?;
+    args.no_gt.check_mode_options()?;
+    only_with("--images", args.no_gt.images.is_some(), &[("--depth-dir", args.depth_dir.is_some())])?;
+    only_with("--pair", args.pair.is_some(), &[("--depth", args.depth.is_some())])?;
     if !(args.ransac_threshold.is_finite() && args.ransac_threshold > 0.0) {
         bail!("--ransac-threshold {} must be a positive number of pixels", args.ransac_threshold);
     }
@@ -168,16 +172,19 @@ pub fn run_ground_truth(
     for (sample, target) in frames.iter().zip(&targets) {
         bar.inc(1);
         let stem = file_stem(&sample.rgb);
-        let frame =
-            match read_rgb(&sample.rgb).map_err(anyhow::Error::from).and_then(|rgb| Ok(FrameFeatures::detect(&rgb)?)) {
-                Ok(f) => f,
-                Err(e) => {
-                    progress::warn(&bar, &format!("{stem}: skipped: {e:#}"));
-                    skipped += 1;
-                    previous = None;
-                    continue;
-                }
-            };
+        let frame = match read_rgb(&sample.rgb)
+            .map_err(anyhow::Error::from)
+            .and_then(|rgb| Ok(((rgb.width(), rgb.height()), FrameFeatures::detect(&rgb)?)))
+        {
+            Ok(f) => f,
+            Err(e) => {
+                progress::warn(&bar, &format!("{stem}: skipped: {e:#}"));
+                skipped += 1;
+                previous = None;
+                continue;
+            }
+        };
+        let (rgb_size, frame) = frame;
         let prev = previous.as_ref().filter(|(seq, _)| *seq == sample.sequence).map(|(_, f)| f);
         let chosen = select_points(&frame, prev, options);
         previous = Some((sample.sequence.clone(), frame));
@@ -192,8 +199,10 @@ pub fn run_ground_truth(
                 continue;
             }
         };
-        let grid = match read_depth(depth_path).map_err(anyhow::Error::from).and_then(|d| Ok(GroundTruthGrid::new(&d)?))
-        {
+        let grid = match read_depth(depth_path).map_err(anyhow::Error::from).and_then(|d| {
+            check_depth_fits_image(depth_path, (d.width(), d.height()), &sample.rgb, rgb_size)?;
+            Ok(GroundTruthGrid::new(&d)?)
+        }) {
             Ok(g) => g,
             Err(e) => {
                 progress::warn(&bar, &format!("{stem}: skipped: {e:#}"));
@@ -320,6 +329,29 @@ fn depth_for(stem: &str, depths: &[PathBuf]) -> Result<PathBuf, String> {
     exact.or_else(flsea).or_else(suffixed).map_or_else(prefixed, Ok)
 }
 
+/// The largest row difference of a stereo match by default (pixels).
+const DEFAULT_MAX_ROW_DIFF_PX: f64 = 1.0;
+
+impl NoGroundTruthArgs {
+    /// Options of one mode given without that mode fail instead of being ignored (clap drops `requires` when an
+    /// argument that conflicts with the required one is present, e.g. `--dataset X --focal-px 5`).
+    fn check_mode_options(&self) -> Result<()> {
+        let stereo_only = [
+            ("--focal-px", self.focal_px.is_some()),
+            ("--baseline-m", self.baseline_m.is_some()),
+            ("--doffs-px", self.doffs_px.is_some()),
+            ("--max-row-diff", self.max_row_diff.is_some()),
+        ];
+        only_with("--stereo", self.stereo.is_some(), &stereo_only)?;
+        let images_only = [
+            ("--poses", self.poses.is_some()),
+            ("--intrinsics", self.intrinsics.is_some()),
+            ("--gap", self.gap.is_some()),
+        ];
+        only_with("--images", self.images.is_some(), &images_only)
+    }
+}
+
 /// Priors without ground truth: `--stereo` or `--images` with `--poses`.
 #[derive(clap::Args, Debug)]
 pub struct NoGroundTruthArgs {
@@ -333,12 +365,12 @@ pub struct NoGroundTruthArgs {
     /// Baseline of the rectified pair (metres).
     #[arg(long, allow_negative_numbers = true, requires = "stereo")]
     pub baseline_m: Option<f64>,
-    /// Column difference of the principal points, right minus left (pixels; Middlebury's `doffs`).
-    #[arg(long, allow_negative_numbers = true, default_value_t = 0.0, requires = "stereo")]
-    pub doffs_px: f64,
-    /// Largest row difference of a stereo match (pixels).
-    #[arg(long, allow_negative_numbers = true, default_value_t = 1.0, requires = "stereo")]
-    pub max_row_diff: f64,
+    /// Column difference of the principal points, right minus left (pixels; Middlebury's `doffs`) [default: 0].
+    #[arg(long, allow_negative_numbers = true, requires = "stereo")]
+    pub doffs_px: Option<f64>,
+    /// Largest row difference of a stereo match (pixels) [default: 1].
+    #[arg(long, allow_negative_numbers = true, requires = "stereo")]
+    pub max_row_diff: Option<f64>,
     /// A folder of consecutive frames of one camera (sorted by name). With --depth-dir, depth is read from the
     /// ground truth as for --dataset; with --poses and --intrinsics, it comes from triangulation with the
     /// previous frame.
@@ -352,9 +384,9 @@ pub struct NoGroundTruthArgs {
     #[arg(long, requires = "images")]
     pub intrinsics: Option<PathBuf>,
     /// Triangulate each frame with the frame this many before it (a longer baseline: at 0.3 m/s and 10 Hz
-    /// consecutive frames are 3 cm apart, too little parallax for points beyond a few metres).
-    #[arg(long, default_value_t = 1, requires = "images", value_parser = crate::counts::parse_count)]
-    pub gap: usize,
+    /// consecutive frames are 3 cm apart, too little parallax for points beyond a few metres) [default: 1].
+    #[arg(long, requires = "images", value_parser = crate::counts::parse_count)]
+    pub gap: Option<usize>,
     /// Largest reprojection error of a triangulated point (pixels).
     #[arg(long, allow_negative_numbers = true, default_value_t = TriangulationFilter::default().max_reprojection_px)]
     pub max_reprojection_px: f64,
@@ -393,11 +425,13 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
     if !(f.is_finite() && f > 0.0 && b.is_finite() && b > 0.0) {
         bail!("--focal-px {f} and --baseline-m {b} must be positive");
     }
-    if !args.doffs_px.is_finite() {
-        bail!("--doffs-px {} must be a number of pixels", args.doffs_px);
+    let doffs_px = args.doffs_px.unwrap_or(0.0);
+    let max_row_diff = args.max_row_diff.unwrap_or(DEFAULT_MAX_ROW_DIFF_PX);
+    if !doffs_px.is_finite() {
+        bail!("--doffs-px {doffs_px} must be a number of pixels");
     }
-    if !(args.max_row_diff.is_finite() && args.max_row_diff >= 0.0) {
-        bail!("--max-row-diff {} must be a number of pixels, ≥ 0", args.max_row_diff);
+    if !(max_row_diff.is_finite() && max_row_diff >= 0.0) {
+        bail!("--max-row-diff {max_row_diff} must be a number of pixels, ≥ 0");
     }
     let pairs: Vec<(PathBuf, PathBuf)> = if pair[0].is_dir() {
         image_files(&pair[0])?
@@ -436,7 +470,7 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
             );
             continue;
         }
-        let points = match stereo_points(&fl, &fr, f, b, args.doffs_px, args.max_row_diff) {
+        let points = match stereo_points(&fl, &fr, f, b, doffs_px, max_row_diff) {
             Ok(points) => points,
             Err(e) => {
                 progress::warn(&bar, &format!("{} and {}: skipped: {e}", left.display(), right.display()));
@@ -479,7 +513,7 @@ pub fn run_poses(
     let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
     let filter =
         TriangulationFilter { max_reprojection_px: args.max_reprojection_px, min_parallax_deg: args.min_parallax_deg };
-    let gap = args.gap;
+    let gap = args.gap.unwrap_or(1);
     let targets: Vec<PathBuf> = images.iter().map(|path| output_path(path, Some(out))).collect();
     check_unique_targets(targets.iter().zip(images.iter().map(PathBuf::as_path)))?;
     let bar = progress::bar(images.len(), "triangulated priors");

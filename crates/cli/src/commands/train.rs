@@ -128,7 +128,7 @@ pub fn run(args: &Args) -> Result<()> {
         options.prior.width = w / 2;
         options.prior.height = h / 2;
     }
-    if args.data.flsea.is_some() && args.data.split == crate::input::SplitArg::All {
+    if args.data.flsea.is_some() && args.data.split() == crate::input::SplitArg::All {
         eprintln!(
             "warning: training on every FLSea location, the test locations (u_canyon, sub_pier) included; \
              --split train is the paper's split"
