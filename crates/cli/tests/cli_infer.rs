@@ -96,6 +96,39 @@ fn a_file_that_is_not_a_checkpoint_is_a_clear_error() {
     assert!(stderr.contains("model.pth") && stderr.contains("cannot read weights"), "{stderr}");
 }
 
+/// Sets every value of tensor `key` of a safetensors file to NaN (the header is JSON with byte offsets).
+fn poison_safetensors(path: &std::path::Path, key: &str) {
+    let mut bytes = std::fs::read(path).unwrap();
+    let header_len = u64::from_le_bytes(bytes[..8].try_into().unwrap()) as usize;
+    let header: serde_json::Value = serde_json::from_slice(&bytes[8..8 + header_len]).unwrap();
+    let offsets = &header[key]["data_offsets"];
+    let (start, end) = (offsets[0].as_u64().unwrap() as usize, offsets[1].as_u64().unwrap() as usize);
+    let data = 8 + header_len;
+    for value in bytes[data + start..data + end].chunks_exact_mut(4) {
+        value.copy_from_slice(&f32::NAN.to_le_bytes());
+    }
+    std::fs::write(path, bytes).unwrap();
+}
+
+#[test]
+fn nan_weights_are_an_error_naming_the_tensor_not_a_zero_depth_map() {
+    let dir = scratch("nan-weights");
+    let converted = dir.join("udfnet.safetensors");
+    let run = uwdepth(&["convert", "--weights", s(&reference_path("uw_1.pth")), "--out", s(&converted)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    poison_safetensors(&converted, "decoder.up5.convB.bias");
+    let image = examples_dir().join("rgb/0008.tiff");
+    let priors = examples_dir().join("features/0008_features.csv");
+    let out = dir.join("out");
+    let run =
+        uwdepth(&["infer", "--weights", s(&converted), "--image", s(&image), "--priors", s(&priors), "--out", s(&out)]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(!run.status.success(), "{stderr}");
+    assert!(stderr.contains("udfnet.safetensors") && stderr.contains("decoder.up5.convB.bias has"), "{stderr}");
+    assert!(stderr.contains("non-finite value(s)"), "{stderr}");
+    assert!(!out.join("0008_depth.tif").exists());
+}
+
 #[test]
 fn converted_checkpoint_gives_the_same_depth() {
     let dir = scratch("convert");

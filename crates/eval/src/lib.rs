@@ -29,6 +29,14 @@ pub use truth::GroundTruth;
 /// An evaluation error.
 #[derive(Debug, thiserror::Error)]
 pub enum EvalError {
+    /// A prediction has NaN or infinite pixels (non-finite weights or inputs); scoring it would hide them.
+    #[error("{stem}: {count} predicted pixel(s) are NaN or infinite")]
+    NonFinitePrediction {
+        /// The frame.
+        stem: String,
+        /// How many pixels.
+        count: usize,
+    },
     /// A prediction does not have the target's size.
     #[error("{stem}: prediction is {}x{}, the target {}x{}", found.0, found.1, expected.0, expected.1)]
     PredictionSize {

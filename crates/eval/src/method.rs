@@ -103,6 +103,10 @@ impl MethodAccumulator {
         if size != want {
             return Err(EvalError::PredictionSize { stem: stem.to_string(), found: size, expected: want });
         }
+        let count = pred_m.as_slice().iter().filter(|v| !v.is_finite()).count();
+        if count > 0 {
+            return Err(EvalError::NonFinitePrediction { stem: stem.to_string(), count });
+        }
         let (p, t, m) = (pred_m.as_slice(), target.depth_m.as_slice(), target.mask.as_slice());
         let mut frame = FrameReport { stem: stem.to_string(), test_py: Vec::new(), per_image: Vec::new() };
         for range in REFERENCE_RANGES_M {
@@ -242,5 +246,14 @@ mod tests {
         let mut acc = MethodAccumulator::new("m", "M", Pooling::default(), false).unwrap();
         let err = acc.add_frame("x", &Grid::filled(3, 1, 1.0).unwrap(), &t).unwrap_err();
         assert!(err.to_string().contains("x"), "{err}");
+    }
+
+    #[test]
+    fn a_non_finite_prediction_is_an_error_not_a_score() {
+        let t = truth(&[1.0, 2.0, 3.0]);
+        let mut acc = MethodAccumulator::new("m", "M", Pooling::default(), false).unwrap();
+        let pred = Grid::new(3, 1, vec![1.0, f32::NAN, f32::INFINITY]).unwrap();
+        let err = acc.add_frame("0007", &pred, &t).unwrap_err().to_string();
+        assert_eq!(err, "0007: 2 predicted pixel(s) are NaN or infinite");
     }
 }

@@ -114,6 +114,12 @@ impl StateDict {
         if t.shape != shape {
             return Err(self.architecture(format!("{key} has shape {:?}, UDFNet needs {shape:?}", t.shape)));
         }
+        // A NaN or infinite weight (a diverged run, an f64 beyond f32) makes every prediction NaN, which used to
+        // be written as an all-zero depth map.
+        let non_finite = t.data.iter().filter(|v| !v.is_finite()).count();
+        if non_finite > 0 {
+            return Err(self.architecture(format!("{key} has {non_finite} non-finite value(s) (NaN or infinite)")));
+        }
         self.used.insert(key.to_string());
         Ok(self.tensors.remove(key))
     }
@@ -189,4 +195,23 @@ fn read_safetensors(path: &Path) -> Result<BTreeMap<String, RawTensor>> {
         out.insert(name, RawTensor { shape: view.shape().to_vec(), data });
     }
     Ok(out)
+}
+
+#[cfg(test)]
+mod tests {
+    #![allow(clippy::unwrap_used)]
+    use super::*;
+
+    #[test]
+    fn a_non_finite_weight_is_an_error_naming_the_tensor() {
+        let tensor = |data: Vec<f32>| RawTensor { shape: vec![3], data };
+        let tensors = BTreeMap::from([
+            ("good".to_string(), tensor(vec![1.0, -2.0, 0.5])),
+            ("diverged".to_string(), tensor(vec![1.0, f32::NAN, f32::INFINITY])),
+        ]);
+        let mut dict = StateDict::from_tensors("ckpt.safetensors", tensors);
+        assert_eq!(dict.require("good", &[3]).unwrap().data, vec![1.0, -2.0, 0.5]);
+        let err = dict.require("diverged", &[3]).unwrap_err().to_string();
+        assert!(err.contains("ckpt.safetensors") && err.contains("diverged has 2 non-finite value(s)"), "{err}");
+    }
 }

@@ -101,10 +101,19 @@ pub fn run(args: &Args) -> Result<()> {
             drop(load_tx);
             failed
         });
-        let writer = scope.spawn(|| -> Result<usize> {
-            let mut done = 0usize;
+        let writer = scope.spawn(|| -> Result<(usize, usize)> {
+            let (mut done, mut not_finite) = (0usize, 0usize);
             for (samples, depth, secs) in write_rx {
                 for (sample, depth_m) in samples.iter().zip(&depth) {
+                    let bad = depth_m.as_slice().iter().filter(|v| !v.is_finite()).count();
+                    if bad > 0 {
+                        // Writers store invalid pixels as 0: a NaN prediction would be an all-zero map.
+                        let why = format!("{bad} predicted pixel(s) are NaN or infinite; nothing written");
+                        progress::warn(&bar, &format!("{}: skipped: {why}", sample.stem));
+                        not_finite += 1;
+                        bar.inc(1);
+                        continue;
+                    }
                     write_outputs(args, sample, depth_m)?;
                     let (near_m, far_m) = depth_m.value_range();
                     let per_image_ms = 1e3 * secs / samples.len() as f64;
@@ -118,7 +127,7 @@ pub fn run(args: &Args) -> Result<()> {
                     bar.inc(1);
                 }
             }
-            Ok(done)
+            Ok((done, not_finite))
         });
         let mut model_secs = 0.0f64;
         let mut result = Ok(());
@@ -144,8 +153,8 @@ pub fn run(args: &Args) -> Result<()> {
         }
         drop(write_tx);
         let failed = loader.join().map_err(|_| anyhow::anyhow!("the image loader thread panicked"))?;
-        let done = writer.join().map_err(|_| anyhow::anyhow!("the output writer thread panicked"))??;
-        result.map(|()| (done, failed, model_secs))
+        let (done, not_finite) = writer.join().map_err(|_| anyhow::anyhow!("the output writer thread panicked"))??;
+        result.map(|()| (done, failed + not_finite, model_secs))
     })?;
     bar.finish_and_clear();
     let fps = if model_secs > 0.0 { done as f64 / model_secs } else { 0.0 };
