@@ -42,6 +42,19 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
     assert!(state.contains("\"epochs_done\": 1") && state.contains("epoch_000.safetensors"), "{state}");
     assert!(run.join("config.json").is_file());
 
+    // A flag that contradicts the saved recipe is refused, each one named; repeating the saved values is fine.
+    let changed = uwdepth(&["train", "--resume", s(&run), "--batch-size", "1", "--seed", "4", "--no-augment"]);
+    let stderr = String::from_utf8_lossy(&changed.stderr);
+    assert!(!changed.status.success(), "{stderr}");
+    assert!(
+        stderr.contains("--batch-size 1 (the run has 2)") && stderr.contains("--seed 4 (the run has 0)"),
+        "{stderr}"
+    );
+    assert!(stderr.contains("--no-augment") && stderr.contains("only --epochs, --threads and --device"), "{stderr}");
+    let other_data = uwdepth(&["train", "--resume", s(&run), "--dataset", s(&examples_dir().join("dataset.csv"))]);
+    assert!(String::from_utf8_lossy(&other_data.stderr).contains("(the run trains on index CSV"));
+    let config = std::fs::read_to_string(run.join("config.json")).unwrap();
+    assert!(config.contains("\"input_size\": [\n    640,\n    480\n  ]") && config.contains("index.csv"), "{config}");
     let mut resume = vec!["train", "--resume", s(&run), "--epochs", "2"];
     resume.extend(common_args);
     let out = uwdepth(&resume);
@@ -124,10 +137,14 @@ fn a_run_killed_at_a_random_moment_resumes_to_the_same_weights() {
     let state = std::fs::read_to_string(killed.join("state.json")).unwrap();
     println!("killed after {} ms (finished first: {finished_before_kill}); state: {state}", nanos % 3000);
 
-    let mut args = vec!["train", "--resume", s(&killed)];
-    args.extend(shared);
-    let out = uwdepth(&args);
+    // A checkpoint write killed earlier left its temporary file; the resume removes it.
+    let stale = killed.join("checkpoints/.step_000099.safetensors.tmp-99999999");
+    std::fs::write(&stale, b"partial").unwrap();
+    // The recipe (seed, batch size, input size, step checkpoints, data) comes from the run's config.json: no flag
+    // but the thread count, which is not part of it.
+    let out = uwdepth(&["train", "--resume", s(&killed), "--threads", "1"]);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(!stale.exists() && String::from_utf8_lossy(&out.stderr).contains("left by a killed run"));
     let last = "checkpoints/epoch_001.safetensors";
     let a = std::fs::read(reference.join(last)).unwrap();
     let b = std::fs::read(killed.join(last)).unwrap();

@@ -12,6 +12,7 @@ use uwdepth_core::SparsePoint;
 use uwdepth_core::io::atomic::{write_atomic_via_path, write_bytes_atomic};
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_data::augment::Augmentation;
+use uwdepth_data::sample::{INPUT_HEIGHT, INPUT_WIDTH};
 use uwdepth_data::{Sample, sample_seed};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, prior_maps, select_priors};
 use uwdepth_metrics::pooled::PooledEvaluation;
@@ -59,6 +60,45 @@ pub struct TrainConfig {
     /// Step checkpoints kept (the newest; a step checkpoint with its AdamW state is about 190 MB). Epoch
     /// checkpoints are all kept.
     pub keep_step_checkpoints: usize,
+    /// Network input size (width, height); the target and prior grid are half of it. Recorded for resuming;
+    /// the samples given to [`train`] must have been loaded at this size.
+    #[serde(default = "reference_input_size")]
+    pub input_size: (usize, usize),
+    /// Where the training samples come from (recorded so that a resumed run reads the same data; `None` in run
+    /// folders written before it was recorded).
+    #[serde(default)]
+    pub data: Option<DataSource>,
+    /// Where the validation samples come from (`None`: no validation, or not recorded).
+    #[serde(default)]
+    pub validation: Option<DataSource>,
+}
+
+/// Where a run's samples come from, as recorded in `config.json`.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize, Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum DataSource {
+    /// An index CSV.
+    IndexCsv(PathBuf),
+    /// An FLSea root folder and the split taken from it (`train`, `test` or `all`).
+    Flsea {
+        /// The root folder.
+        root: PathBuf,
+        /// The split.
+        split: String,
+    },
+}
+
+impl std::fmt::Display for DataSource {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Self::IndexCsv(path) => write!(f, "index CSV {}", path.display()),
+            Self::Flsea { root, split } => write!(f, "FLSea {} (split {split})", root.display()),
+        }
+    }
+}
+
+fn reference_input_size() -> (usize, usize) {
+    (INPUT_WIDTH, INPUT_HEIGHT)
 }
 
 /// Step checkpoints kept by default.
@@ -80,6 +120,9 @@ impl Default for TrainConfig {
             seed: 0,
             checkpoint_every_steps: 0,
             keep_step_checkpoints: KEEP_STEP_CHECKPOINTS,
+            input_size: reference_input_size(),
+            data: None,
+            validation: None,
         }
     }
 }
@@ -246,6 +289,16 @@ pub fn read_state(run_dir: &Path) -> Result<Option<RunState>, TrainError> {
     serde_json::from_slice(&bytes).map(Some).map_err(|e| io_err(&path, e))
 }
 
+/// The configuration a run folder was trained with (`config.json`), if it has one.
+pub fn read_config(run_dir: &Path) -> Result<Option<TrainConfig>, TrainError> {
+    let path = run_dir.join(files::CONFIG);
+    if !path.exists() {
+        return Ok(None);
+    }
+    let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
+    serde_json::from_slice(&bytes).map(Some).map_err(|e| io_err(&path, e))
+}
+
 /// The sample order of `epoch`: a seeded shuffle (Fisher–Yates).
 fn epoch_order(n: usize, seed: u64, epoch: usize) -> Vec<usize> {
     let mut rng = SplitMix64::new(sample_seed(seed, epoch));
@@ -280,6 +333,16 @@ pub fn train(
     let (config, run_dir, resume, device) = (run.config, run.dir, run.resume, run.device);
     if config.batch_size == 0 || train_set.is_empty() {
         return Err(TrainError::Input { what: "training", reason: "need at least one sample and batch size 1".into() });
+    }
+    let loaded_at = |s: &Sample| (s.rgb.width(), s.rgb.height());
+    if let Some(other) = train_set.iter().map(|t| &t.sample).chain(val_set).find(|s| loaded_at(s) != config.input_size)
+    {
+        let (w, h) = loaded_at(other);
+        let (cw, ch) = config.input_size;
+        return Err(TrainError::Input {
+            what: "training",
+            reason: format!("sample {} was loaded at {w}x{h}, the configuration's input size is {cw}x{ch}", other.stem),
+        });
     }
     let ckpt_dir = run_dir.join(files::CHECKPOINTS);
     std::fs::create_dir_all(&ckpt_dir).map_err(|e| io_err(&ckpt_dir, e))?;

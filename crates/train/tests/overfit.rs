@@ -37,7 +37,14 @@ fn two_frames_are_overfitted() {
     let val: Vec<_> = set.iter().map(|s| s.sample.clone()).collect();
     let device = default_device().autodiff();
     let (model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &device).unwrap();
-    let config = TrainConfig { epochs: STEPS, batch_size: 2, lr0: 1e-3, dropout_p: 0.0, ..TrainConfig::default() };
+    let config = TrainConfig {
+        epochs: STEPS,
+        batch_size: 2,
+        lr0: 1e-3,
+        dropout_p: 0.0,
+        input_size: options.input_size,
+        ..TrainConfig::default()
+    };
     let mut losses = Vec::new();
     let run = Run { config: &config, dir: &dir, resume: None, device: &device };
     train(model, &mut set, &val, &run, |r| losses.push(r.total)).unwrap();

@@ -5,15 +5,19 @@ use std::path::PathBuf;
 use anyhow::{Context, Result, bail};
 use uwdepth_data::{LoadOptions, Sample, load_sample, load_sample_full};
 use uwdepth_model::UdfNet;
-use uwdepth_train::trainer::{
-    BATCH_SIZE, EPOCHS, Run, TrainConfig, TrainSample, checkpoint_path, files, read_state, train,
-};
+use uwdepth_train::trainer::{DataSource, Run, TrainSample, checkpoint_path, files, read_state, train};
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
 use crate::progress;
 
-/// Arguments of `uwdepth train`.
+mod recipe;
+
+/// The run folder of a new run without --out.
+const DEFAULT_RUN_DIR: &str = "out/train";
+
+/// Arguments of `uwdepth train`. The recipe options are `Option`s without clap defaults so that `--resume` can
+/// tell a flag that was given (and must agree with the saved recipe) from one that was not (the saved value is used).
 #[derive(clap::Args, Debug)]
 pub struct Args {
     #[command(flatten)]
@@ -32,24 +36,26 @@ pub struct Args {
     /// Initialise everything with PyTorch's default initialisation (seeded by --seed).
     #[arg(long, conflicts_with_all = ["weights", "resume"])]
     from_scratch: bool,
-    /// Bins of a freshly initialised model (--encoder, --from-scratch).
-    #[arg(long, default_value_t = uwdepth_model::udfnet::CHECKPOINT_BINS)]
-    n_bins: usize,
-    /// Run folder: config.json, state.json, steps.jsonl, epochs.jsonl, checkpoints/.
-    #[arg(long, default_value = "out/train")]
-    out: PathBuf,
-    /// Continue the run in DIR from its last complete checkpoint (weights, AdamW state, position).
+    /// Bins of a freshly initialised model (--encoder, --from-scratch) [default: 80].
+    #[arg(long, conflicts_with = "resume")]
+    n_bins: Option<usize>,
+    /// Run folder: config.json, state.json, steps.jsonl, epochs.jsonl, checkpoints/ [default: out/train].
+    #[arg(long, conflicts_with = "resume")]
+    out: Option<PathBuf>,
+    /// Continue the run in DIR from its last complete checkpoint (weights, AdamW state, position) with the recipe
+    /// saved in its config.json. Only --epochs, --threads and --device may change; other options may be repeated
+    /// but not changed.
     #[arg(long, value_name = "DIR", conflicts_with = "weights")]
     resume: Option<PathBuf>,
-    /// Epochs in total.
-    #[arg(long, default_value_t = EPOCHS)]
-    epochs: usize,
-    /// Samples per step.
-    #[arg(long, default_value_t = BATCH_SIZE, value_parser = crate::counts::parse_count)]
-    batch_size: usize,
-    /// Learning rate of epoch 0 (× 0.9 per epoch).
-    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_train::optim::LEARNING_RATE)]
-    lr: f64,
+    /// Epochs in total [default: 25].
+    #[arg(long)]
+    epochs: Option<usize>,
+    /// Samples per step [default: 6].
+    #[arg(long, value_parser = crate::counts::parse_count)]
+    batch_size: Option<usize>,
+    /// Learning rate of epoch 0 (× 0.9 per epoch) [default: 0.0001].
+    #[arg(long, allow_negative_numbers = true)]
+    lr: Option<f64>,
     /// Re-create AdamW every epoch, as the reference's train.py does.
     #[arg(long)]
     reset_optimizer_each_epoch: bool,
@@ -62,57 +68,51 @@ pub struct Args {
     /// No augmentations (the reference trains with ColorJitter, a depth factor and horizontal flips).
     #[arg(long)]
     no_augment: bool,
-    /// Transformer dropout.
-    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_model::transformer::TRAIN_DROPOUT)]
-    dropout: f64,
-    /// Priors per sample (a fresh seeded subset every epoch).
-    #[arg(long, default_value_t = uwdepth_dense_priors::DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
-    max_priors: usize,
-    /// Seed of shuffling and prior subsets.
-    #[arg(long, default_value_t = 0)]
-    seed: u64,
+    /// Transformer dropout [default: 0.1].
+    #[arg(long, allow_negative_numbers = true)]
+    dropout: Option<f64>,
+    /// Priors per sample (a fresh seeded subset every epoch) [default: 200].
+    #[arg(long, value_parser = crate::counts::parse_count)]
+    max_priors: Option<usize>,
+    /// Seed of shuffling and prior subsets [default: 0].
+    #[arg(long)]
+    seed: Option<u64>,
     /// Network input size WIDTHxHEIGHT (default 640x480, the reference's; the target and prior grid are half of
     /// it). Both must be multiples of 32.
     #[arg(long, value_name = "WxH", value_parser = parse_size)]
     input_size: Option<(usize, usize)>,
-    /// Also checkpoint every N steps.
-    #[arg(long, default_value_t = 0)]
-    checkpoint_every: usize,
-    /// Step checkpoints kept (the newest); each is about 190 MB with its AdamW state.
-    #[arg(long, default_value_t = uwdepth_train::trainer::KEEP_STEP_CHECKPOINTS)]
-    keep_step_checkpoints: usize,
+    /// Also checkpoint every N steps [default: 0, only at the end of each epoch].
+    #[arg(long)]
+    checkpoint_every: Option<usize>,
+    /// Step checkpoints kept (the newest); each is about 190 MB with its AdamW state [default: 2].
+    #[arg(long)]
+    keep_step_checkpoints: Option<usize>,
     #[command(flatten)]
     compute: ComputeArgs,
 }
 
 pub fn run(args: &Args) -> Result<()> {
-    let config = TrainConfig {
-        epochs: args.epochs,
-        batch_size: args.batch_size,
-        lr0: args.lr,
-        reset_optimizer_each_epoch: args.reset_optimizer_each_epoch,
-        null_priors: args.null_priors,
-        inf_guidance: !args.no_inf_guidance,
-        dropout_p: args.dropout,
-        augment: !args.no_augment,
-        max_priors: args.max_priors,
-        seed: args.seed,
-        checkpoint_every_steps: args.checkpoint_every,
-        keep_step_checkpoints: args.keep_step_checkpoints,
-    };
-    let run_dir = args.resume.clone().unwrap_or_else(|| args.out.clone());
-    let state = match &args.resume {
+    let (run_dir, state, config) = match &args.resume {
         Some(dir) => {
-            Some(read_state(dir)?.with_context(|| format!("{}: no {} to resume from", dir.display(), files::STATE))?)
+            let state =
+                read_state(dir)?.with_context(|| format!("{}: no {} to resume from", dir.display(), files::STATE))?;
+            (dir.clone(), Some(state), recipe::resumed(args, dir)?)
         }
-        None => None,
+        None => (args.out.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_RUN_DIR)), None, recipe::fresh(args)?),
     };
+    // A run killed while writing a checkpoint leaves its temporary files (up to 190 MB each); nothing else removes them.
+    for dir in [run_dir.clone(), run_dir.join(files::CHECKPOINTS)] {
+        for stale in uwdepth_core::io::atomic::remove_stale_temporaries(&dir)? {
+            eprintln!("removed {}, left by a killed run", stale.display());
+        }
+    }
     let device = args.compute.device()?.autodiff();
     let model = match (&state, &args.weights) {
         (Some(s), _) => load_model(&checkpoint_path(&run_dir, s), &device, true)?,
         (None, Some(w)) => load_model(w, &device, true)?,
         (None, None) if args.encoder.is_some() || args.from_scratch => {
-            UdfNet::init_for_training(args.encoder.as_deref(), args.n_bins, args.seed, &device)
+            let n_bins = args.n_bins.unwrap_or(uwdepth_model::udfnet::CHECKPOINT_BINS);
+            UdfNet::init_for_training(args.encoder.as_deref(), n_bins, config.seed, &device)
                 .context("initialising the model")?
                 .0
         }
@@ -122,19 +122,19 @@ pub fn run(args: &Args) -> Result<()> {
         ),
     };
 
-    let mut options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
-    if let Some((w, h)) = args.input_size {
-        options.input_size = (w, h);
-        options.prior.width = w / 2;
-        options.prior.height = h / 2;
-    }
-    if args.data.flsea.is_some() && args.data.split() == crate::input::SplitArg::All {
+    let (w, h) = config.input_size;
+    let mut options = LoadOptions { max_priors: config.max_priors, seed: config.seed, ..LoadOptions::default() };
+    options.input_size = (w, h);
+    options.prior.width = w / 2;
+    options.prior.height = h / 2;
+    let source = config.data.as_ref().context("the recipe names no training data")?;
+    if matches!(source, DataSource::Flsea { split, .. } if split == "all") {
         eprintln!(
             "warning: training on every FLSea location, the test locations (u_canyon, sub_pier) included; \
              --split train is the paper's split"
         );
     }
-    let index = args.data.load_unchecked()?;
+    let index = recipe::load_index(source)?;
     let mut train_set = Vec::new();
     let mut skipped = 0usize;
     let bar = progress::bar(index.samples.len(), "load");
@@ -155,16 +155,19 @@ pub fn run(args: &Args) -> Result<()> {
         bar.inc(1);
     }
     bar.finish_and_clear();
-    let val_set = load_validation(args, &options)?;
+    let val_set = match &config.validation {
+        Some(source) => load_validation(source, &options)?,
+        None => Vec::new(),
+    };
     println!(
         "training on {} sample(s) ({skipped} skipped), validating on {}; run folder {}",
         train_set.len(),
         val_set.len(),
         run_dir.display()
     );
-    let steps_per_epoch = train_set.len().div_ceil(args.batch_size);
+    let steps_per_epoch = train_set.len().div_ceil(config.batch_size);
     let done = state.as_ref().map_or(0, |s| s.epochs_done);
-    let total_steps = steps_per_epoch * args.epochs.saturating_sub(done);
+    let total_steps = steps_per_epoch * config.epochs.saturating_sub(done);
     let bar = progress::bar(total_steps, "train");
     let run = Run { config: &config, dir: &run_dir, resume: state.as_ref(), device: &device };
     train(model, &mut train_set, &val_set, &run, |r| {
@@ -172,7 +175,7 @@ pub fn run(args: &Args) -> Result<()> {
         bar.inc(1);
     })?;
     bar.finish_and_clear();
-    println!("done: {} epoch(s); checkpoints in {}", args.epochs, run_dir.join(files::CHECKPOINTS).display());
+    println!("done: {} epoch(s); checkpoints in {}", config.epochs, run_dir.join(files::CHECKPOINTS).display());
     Ok(())
 }
 
@@ -190,14 +193,8 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
     Ok((w, h))
 }
 
-fn load_validation(args: &Args, options: &LoadOptions) -> Result<Vec<Sample>> {
-    let index = match (&args.val_dataset, &args.data.flsea) {
-        (Some(csv), _) => {
-            uwdepth_data::index::read_index_csv(csv).with_context(|| format!("reading {}", csv.display()))?
-        }
-        (None, Some(root)) => uwdepth_data::flsea::read_flsea(root, uwdepth_data::flsea::Split::Test)?,
-        (None, None) => return Ok(Vec::new()),
-    };
+fn load_validation(source: &DataSource, options: &LoadOptions) -> Result<Vec<Sample>> {
+    let index = recipe::load_index(source)?;
     let mut set = Vec::new();
     for (i, files) in index.samples.iter().enumerate() {
         match load_sample(files, i, options) {
@@ -207,4 +204,37 @@ fn load_validation(args: &Args, options: &LoadOptions) -> Result<Vec<Sample>> {
         }
     }
     Ok(set)
+}
+
+#[cfg(test)]
+mod tests {
+    use clap::Args as _;
+
+    use super::*;
+
+    /// The recipe options have no clap defaults (see [`Args`]); their help states the defaults, which must be the
+    /// ones `recipe::fresh` uses.
+    #[test]
+    fn the_stated_defaults_are_the_ones_used() {
+        let command = Args::augment_args(clap::Command::new("train"));
+        let config = uwdepth_train::trainer::TrainConfig::default();
+        let stated = [
+            ("epochs", config.epochs.to_string()),
+            ("batch_size", config.batch_size.to_string()),
+            ("lr", config.lr0.to_string()),
+            ("dropout", config.dropout_p.to_string()),
+            ("max_priors", config.max_priors.to_string()),
+            ("seed", config.seed.to_string()),
+            ("keep_step_checkpoints", config.keep_step_checkpoints.to_string()),
+            ("checkpoint_every", config.checkpoint_every_steps.to_string()),
+            ("n_bins", uwdepth_model::udfnet::CHECKPOINT_BINS.to_string()),
+            ("out", DEFAULT_RUN_DIR.to_string()),
+        ];
+        for (id, value) in stated {
+            let arg = command.get_arguments().find(|a| a.get_id() == id).unwrap();
+            let help = arg.get_help().unwrap().to_string();
+            assert!(help.contains(&format!("[default: {value}")), "--{id}: {help}");
+        }
+        assert_eq!(config.input_size, (640, 480), "the --input-size help says 640x480");
+    }
 }

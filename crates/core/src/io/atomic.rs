@@ -51,10 +51,53 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes).map_err(|e| CoreError::io(path, "write", e)))
 }
 
+/// The marker between a temporary file's target name and its writer's process id.
+const TEMPORARY_MARKER: &str = ".tmp-";
+
 /// `<dir>/.<name>.tmp-<pid>`: hidden, in the same folder (so the rename stays on one file system).
 fn temporary_path(path: &Path) -> PathBuf {
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    path.with_file_name(format!(".{name}.tmp-{}", std::process::id()))
+    path.with_file_name(format!(".{name}{TEMPORARY_MARKER}{}", std::process::id()))
+}
+
+/// The writer's process id of a temporary file name `.<name>.tmp-<pid>`, if it is one.
+fn temporary_writer(file_name: &str) -> Option<u32> {
+    let rest = file_name.strip_prefix('.')?;
+    let (name, pid) = rest.rsplit_once(TEMPORARY_MARKER)?;
+    if name.is_empty() {
+        return None;
+    }
+    pid.parse().ok()
+}
+
+/// Removes the temporary files that killed writers left in `dir` (a run killed during a checkpoint write leaves
+/// `.step_*.tmp-<pid>` files of up to 190 MB), and returns them. A file is removed only when its writer's process
+/// no longer exists, which is known only where `/proc` lists processes (Linux); elsewhere nothing is removed. A
+/// folder that does not exist has none.
+pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>> {
+    let proc = Path::new("/proc");
+    if !proc.join("self").exists() {
+        return Ok(Vec::new());
+    }
+    let entries = match std::fs::read_dir(dir) {
+        Ok(entries) => entries,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => return Ok(Vec::new()),
+        Err(e) => return Err(CoreError::io(dir, "list", e)),
+    };
+    let mut removed = Vec::new();
+    for entry in entries.flatten() {
+        let Some(pid) = temporary_writer(&entry.file_name().to_string_lossy()) else {
+            continue;
+        };
+        if pid == std::process::id() || proc.join(pid.to_string()).exists() {
+            continue;
+        }
+        let path = entry.path();
+        std::fs::remove_file(&path).map_err(|e| CoreError::io(&path, "remove", e))?;
+        removed.push(path);
+    }
+    removed.sort();
+    Ok(removed)
 }
 
 #[cfg(test)]
@@ -73,5 +116,28 @@ mod tests {
         assert!(err.is_err());
         assert_eq!(std::fs::read(&path).unwrap(), b"old");
         assert_eq!(std::fs::read_dir(&dir).unwrap().count(), 1);
+    }
+
+    #[test]
+    fn temporaries_of_dead_writers_are_removed_live_ones_and_other_files_kept() {
+        assert_eq!(temporary_writer(".step_000010.safetensors.tmp-4242"), Some(4242));
+        assert_eq!(temporary_writer("step.tmp-1"), None);
+        assert_eq!(temporary_writer(".tmp-1"), None);
+        assert_eq!(temporary_writer(".a.tmp-x"), None);
+        let dir = uwdepth_testkit::ScratchDir::new("atomic-stale");
+        // Process ids above the kernel's limit (at most 2^22) never exist.
+        let dead = dir.join(".step_000010.safetensors.tmp-99999999");
+        let ours = dir.join(format!(".state.json.tmp-{}", std::process::id()));
+        let kept = dir.join("state.json");
+        for p in [&dead, &ours, &kept] {
+            std::fs::write(p, b"x").unwrap();
+        }
+        let removed = remove_stale_temporaries(&dir).unwrap();
+        if Path::new("/proc/self").exists() {
+            assert_eq!(removed, vec![dead.clone()]);
+            assert!(!dead.exists());
+        }
+        assert!(ours.exists() && kept.exists());
+        assert!(remove_stale_temporaries(&dir.join("no-such-folder")).unwrap().is_empty());
     }
 }
