@@ -88,13 +88,38 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
     let _ = std::fs::remove_dir_all(&dir);
 }
 
+/// Where the crash-safety test stops a run: `(UWDEPTH_KILL_AT point, visit)`. With `--checkpoint-every 1` the run's
+/// atomic writes are: 1 config.json, then per step checkpoint 2 weights, 3 their config JSON, 4 AdamW state,
+/// 5 state.json (visits 2-5: the first checkpoint, before any state exists; 6-9: the second, which replaces a
+/// state), then the epoch's curves and checkpoint.
+const KILLS: &[(&str, usize)] = &[
+    ("atomic-begin", 2),
+    ("atomic-written", 2),
+    ("atomic-fsynced", 3),
+    ("atomic-renamed", 4),
+    ("atomic-begin", 5),
+    ("atomic-renamed", 5),
+    ("atomic-written", 6),
+    ("atomic-fsynced", 7),
+    ("atomic-renamed", 8),
+    ("atomic-begin", 9),
+    ("atomic-written", 9),
+    ("atomic-fsynced", 9),
+    ("atomic-renamed", 9),
+    ("atomic-fsynced", 11),
+    ("atomic-renamed", 14),
+    ("train-step-updated", 1),
+    ("train-step-logged", 2),
+    ("train-step-updated", 3),
+];
+
 #[test]
-fn a_run_killed_at_a_random_moment_resumes_to_the_same_weights() {
+fn a_run_killed_at_every_phase_of_a_checkpoint_resumes_to_the_same_weights() {
     let dir = scratch("train-kill");
     let index = example_index(&dir, &["0002", "0003"]);
     let weights = reference_path("uw_1.pth");
     // 2 epochs of 2 steps, a checkpoint after every step; dropout stays on (it is seeded per step).
-    let shared = [
+    let recipe = [
         "--dataset",
         s(&index),
         "--batch-size",
@@ -102,53 +127,25 @@ fn a_run_killed_at_a_random_moment_resumes_to_the_same_weights() {
         "--epochs",
         "2",
         "--input-size",
-        "320x256",
+        "256x224",
         "--checkpoint-every",
-        "1",
-        "--threads",
         "1",
         "--seed",
         "5",
     ];
+    let train = |out: &std::path::Path, kill: Option<String>| {
+        let mut command = std::process::Command::new(env!("CARGO_BIN_EXE_uwdepth"));
+        command.args(["train", "--weights", s(&weights), "--out", s(out), "--threads", "1"]).args(recipe);
+        if let Some(point) = kill {
+            command.env(uwdepth_core::kill_points::ENV, point);
+        }
+        command.output().unwrap()
+    };
     let reference = dir.join("reference");
-    let mut args = vec!["train", "--weights", s(&weights), "--out", s(&reference)];
-    args.extend(shared);
-    let out = uwdepth(&args);
+    let out = train(&reference, None);
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-
-    let killed = dir.join("killed");
-    let mut args = vec!["train", "--weights", s(&weights), "--out", s(&killed)];
-    args.extend(shared);
-    let mut child = std::process::Command::new(env!("CARGO_BIN_EXE_uwdepth"))
-        .args(&args)
-        .stdout(std::process::Stdio::null())
-        .stderr(std::process::Stdio::null())
-        .spawn()
-        .unwrap();
-    // Wait for the first checkpoint, then kill (SIGKILL) after a random delay of up to 3 s.
-    while !killed.join("state.json").exists() && child.try_wait().unwrap().is_none() {
-        std::thread::sleep(std::time::Duration::from_millis(20));
-    }
-    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).unwrap().subsec_nanos();
-    std::thread::sleep(std::time::Duration::from_millis(u64::from(nanos % 3000)));
-    let finished_before_kill = child.try_wait().unwrap().is_some();
-    child.kill().unwrap_or(());
-    child.wait().unwrap();
-    let state = std::fs::read_to_string(killed.join("state.json")).unwrap();
-    println!("killed after {} ms (finished first: {finished_before_kill}); state: {state}", nanos % 3000);
-
-    // A checkpoint write killed earlier left its temporary file; the resume removes it.
-    let stale = killed.join("checkpoints/.step_000099.safetensors.tmp-99999999");
-    std::fs::write(&stale, b"partial").unwrap();
-    // The recipe (seed, batch size, input size, step checkpoints, data) comes from the run's config.json: no flag
-    // but the thread count, which is not part of it.
-    let out = uwdepth(&["train", "--resume", s(&killed), "--threads", "1"]);
-    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    assert!(!stale.exists() && String::from_utf8_lossy(&out.stderr).contains("left by a killed run"));
     let last = "checkpoints/epoch_001.safetensors";
-    let a = std::fs::read(reference.join(last)).unwrap();
-    let b = std::fs::read(killed.join(last)).unwrap();
-    assert!(a == b, "the resumed run's final weights differ from the uninterrupted run's");
+    let want = std::fs::read(reference.join(last)).unwrap();
     let losses = |run: &std::path::Path| -> Vec<String> {
         std::fs::read_to_string(run.join("steps.jsonl"))
             .unwrap()
@@ -156,8 +153,36 @@ fn a_run_killed_at_a_random_moment_resumes_to_the_same_weights() {
             .map(|l| l.split(",\"seconds\"").next().unwrap().to_string())
             .collect()
     };
-    assert_eq!(losses(&reference), losses(&killed));
-    assert_eq!(losses(&reference).len(), 4);
+    let want_losses = losses(&reference);
+    assert_eq!(want_losses.len(), 4);
+
+    for (k, (point, visit)) in KILLS.iter().enumerate() {
+        let killed = dir.join(format!("killed_{k:02}"));
+        let out = train(&killed, Some(format!("{point}:{visit}")));
+        let stderr = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success() && stderr.contains(&format!("stopping at {point}")), "{point}:{visit}: {stderr}");
+        assert!(!killed.join(last).exists(), "{point}:{visit}: the run finished before the kill");
+        // Before the first state.json there is nothing to resume: the run is started again in the same folder.
+        let again = if killed.join("state.json").exists() {
+            uwdepth(&["train", "--resume", s(&killed), "--threads", "1"])
+        } else {
+            train(&killed, None)
+        };
+        assert!(again.status.success(), "{point}:{visit}: {}", String::from_utf8_lossy(&again.stderr));
+        let got = std::fs::read(killed.join(last)).unwrap();
+        assert!(got == want, "{point}:{visit}: the final weights differ from the uninterrupted run's");
+        assert_eq!(losses(&killed), want_losses, "{point}:{visit}");
+        let leftovers: Vec<_> = std::fs::read_dir(killed.join("checkpoints"))
+            .unwrap()
+            .filter_map(|e| e.ok().map(|e| e.file_name().to_string_lossy().into_owned()))
+            .filter(|name| name.contains(".tmp-"))
+            .collect();
+        assert!(leftovers.is_empty(), "{point}:{visit}: {leftovers:?}");
+        let _ = std::fs::remove_dir_all(&killed);
+    }
+    // A new run into a folder that holds one is refused.
+    let out = train(&reference, None);
+    assert!(String::from_utf8_lossy(&out.stderr).contains("holds a run (state.json): continue it with --resume"));
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -16,6 +16,7 @@
 pub mod error;
 pub mod image;
 pub mod io;
+pub mod kill_points;
 pub mod resize;
 pub mod rng;
 pub mod validity;

@@ -10,6 +10,7 @@ use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
 use uwdepth_core::SparsePoint;
 use uwdepth_core::io::atomic::{write_atomic_via_path, write_bytes_atomic};
+use uwdepth_core::kill_points;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_data::augment::Augmentation;
 use uwdepth_data::sample::{INPUT_HEIGHT, INPUT_WIDTH};
@@ -100,6 +101,11 @@ impl std::fmt::Display for DataSource {
 fn reference_input_size() -> (usize, usize) {
     (INPUT_WIDTH, INPUT_HEIGHT)
 }
+
+/// Kill point ([`uwdepth_core::kill_points`]): a step has updated the weights in memory, nothing of it is written.
+pub const KILL_STEP_UPDATED: &str = "train-step-updated";
+/// Kill point: a step's log line is written, its checkpoint (if any) is not.
+pub const KILL_STEP_LOGGED: &str = "train-step-logged";
 
 /// Step checkpoints kept by default.
 pub const KEEP_STEP_CHECKPOINTS: usize = 2;
@@ -349,7 +355,12 @@ pub fn train(
     write_json(&run_dir.join(files::CONFIG), config)?;
     let mut optim: ModuleOptimizer = reference_adamw();
     let (first_epoch, mut step, mut skip, mut resumed_sum) = match resume {
-        None => (0, 0, 0, 0.0),
+        None => {
+            // A new run starts its logs afresh (a run killed before its first checkpoint left lines behind).
+            truncate_log(&run_dir.join(files::STEPS), 0)?;
+            truncate_log(&run_dir.join(files::EPOCHS), 0)?;
+            (0, 0, 0, 0.0)
+        }
         Some(state) => {
             model = with_param_ids(model, &state.param_ids).ok_or_else(|| TrainError::Input {
                 what: "resume",
@@ -383,6 +394,7 @@ pub fn train(
             device.seed(sample_seed(config.seed, step));
             let (next, losses): (UdfNet, StepLosses) = train_step(model, &mut optim, &batch, options)?;
             model = next;
+            kill_points::reached(KILL_STEP_UPDATED);
             step += 1;
             steps_in_epoch += 1;
             sum += losses.total;
@@ -397,6 +409,7 @@ pub fn train(
                 seconds: start.elapsed().as_secs_f64(),
             };
             append_line(&run_dir.join(files::STEPS), &record)?;
+            kill_points::reached(KILL_STEP_LOGGED);
             curves.steps.push((step as f64, losses.total));
             on_step(&record);
             if config.checkpoint_every_steps > 0 && step % config.checkpoint_every_steps == 0 {

@@ -98,7 +98,17 @@ pub fn run(args: &Args) -> Result<()> {
                 read_state(dir)?.with_context(|| format!("{}: no {} to resume from", dir.display(), files::STATE))?;
             (dir.clone(), Some(state), recipe::resumed(args, dir)?)
         }
-        None => (args.out.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_RUN_DIR)), None, recipe::fresh(args)?),
+        None => {
+            let dir = args.out.clone().unwrap_or_else(|| PathBuf::from(DEFAULT_RUN_DIR));
+            if dir.join(files::STATE).exists() {
+                bail!(
+                    "{} holds a run ({}): continue it with --resume {0}, or give another --out",
+                    dir.display(),
+                    files::STATE
+                );
+            }
+            (dir, None, recipe::fresh(args)?)
+        }
     };
     // A run killed while writing a checkpoint leaves its temporary files (up to 190 MB each); nothing else removes them.
     for dir in [run_dir.clone(), run_dir.join(files::CHECKPOINTS)] {

@@ -5,6 +5,7 @@ use std::io::{BufWriter, Write};
 use std::path::{Path, PathBuf};
 
 use crate::error::{CoreError, Result};
+use crate::kill_points;
 
 /// Writes `path` atomically: `write` fills a temporary file beside it, which is flushed, fsynced and renamed over
 /// `path`. On any error the temporary file is removed and `path` is left as it was.
@@ -13,9 +14,12 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> Res
         let file = File::create(tmp).map_err(|e| CoreError::io(tmp, "create", e))?;
         let mut writer = BufWriter::new(file);
         write(&mut writer)?;
+        kill_points::reached(kill_points::ATOMIC_WRITTEN);
         writer.flush().map_err(|e| CoreError::io(tmp, "write", e))?;
         let file = writer.into_inner().map_err(|e| CoreError::io(tmp, "write", e.into_error()))?;
-        file.sync_all().map_err(|e| CoreError::io(tmp, "fsync", e))
+        file.sync_all().map_err(|e| CoreError::io(tmp, "fsync", e))?;
+        kill_points::reached(kill_points::ATOMIC_FSYNCED);
+        Ok(())
     })
 }
 
@@ -24,8 +28,11 @@ pub fn write_atomic(path: &Path, write: impl FnOnce(&mut BufWriter<File>) -> Res
 pub fn write_atomic_via_path(path: &Path, write: impl FnOnce(&Path) -> std::result::Result<(), String>) -> Result<()> {
     replace_via_temporary(path, |tmp| {
         write(tmp).map_err(|reason| CoreError::io(tmp, "write", std::io::Error::other(reason)))?;
+        kill_points::reached(kill_points::ATOMIC_WRITTEN);
         let file = File::open(tmp).map_err(|e| CoreError::io(tmp, "open", e))?;
-        file.sync_all().map_err(|e| CoreError::io(tmp, "fsync", e))
+        file.sync_all().map_err(|e| CoreError::io(tmp, "fsync", e))?;
+        kill_points::reached(kill_points::ATOMIC_FSYNCED);
+        Ok(())
     })
 }
 
@@ -33,6 +40,7 @@ pub fn write_atomic_via_path(path: &Path, write: impl FnOnce(&Path) -> std::resu
 /// `path` and persists the rename. On any error the temporary file is removed and `path` is left as it was.
 fn replace_via_temporary(path: &Path, fill: impl FnOnce(&Path) -> Result<()>) -> Result<()> {
     let tmp = temporary_path(path);
+    kill_points::reached(kill_points::ATOMIC_BEGIN);
     let result = fill(&tmp).and_then(|()| std::fs::rename(&tmp, path).map_err(|e| CoreError::io(path, "rename", e)));
     if result.is_err() {
         // Best effort: the temporary file may not exist if creating it failed.
@@ -43,6 +51,7 @@ fn replace_via_temporary(path: &Path, fill: impl FnOnce(&Path) -> Result<()>) ->
     if let Some(Ok(d)) = path.parent().filter(|d| !d.as_os_str().is_empty()).map(File::open) {
         let _ = d.sync_all();
     }
+    kill_points::reached(kill_points::ATOMIC_RENAMED);
     Ok(())
 }
 
