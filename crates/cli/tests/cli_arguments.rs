@@ -66,6 +66,11 @@ fn an_option_of_another_mode_is_an_error_not_ignored() {
             "--priors applies only with --image",
         ),
         (&["infer", "--weights", w, "--dataset", csv, "--out", out, "--priors-dir", out], "--priors-dir applies only"),
+        // Frames that are not in the data set used to leave the panels empty without a word.
+        (
+            &["eval", "--weights", w, "--dataset", csv, "--out", out, "--panel-frames", "0003,99,nosuch"],
+            "--panel-frames: 2 name(s) no frame of",
+        ),
     ];
     for (args, message) in cases {
         let run = uwdepth(args);

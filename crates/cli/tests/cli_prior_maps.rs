@@ -59,9 +59,12 @@ fn missing_files_are_all_listed_and_a_corrupt_csv_skips_only_its_frame() {
     let ex = examples_dir();
     std::fs::write(dir.join("broken.csv"), "row,column,depth\n1,2,x\n").unwrap();
     std::fs::write(dir.join("empty.csv"), "row,column,depth\n").unwrap();
+    // One image under three names: outputs are named by stem, and one name three times would be refused.
+    for name in ["good", "broken", "empty"] {
+        std::fs::copy(ex.join("rgb/0000.tiff"), dir.join(format!("{name}.tiff"))).unwrap();
+    }
     let index = format!(
-        "{rgb},{depth},{good}\n{rgb},{depth},{broken}\n{rgb},{depth},{empty}\n",
-        rgb = s(&ex.join("rgb/0000.tiff")),
+        "good.tiff,{depth},{good}\nbroken.tiff,{depth},{broken}\nempty.tiff,{depth},{empty}\n",
         depth = s(&ex.join("depth/0000_depth.tif")),
         good = s(&ex.join("features/0000_features.csv")),
         broken = s(&dir.join("broken.csv")),

@@ -402,6 +402,8 @@ fn a_cpu_without_avx2_gets_a_clear_error_not_an_illegal_instruction() {
         .args(["-cpu", "Westmere", env!("CARGO_BIN_EXE_uwdepth"), "--version"])
         .output()
     else {
+        // `.ci/run` installs it, so in CI a missing QEMU is a failure, not a silent pass.
+        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true but qemu-x86_64 is missing (apt-get install qemu-user)");
         eprintln!("qemu-x86_64 not installed: the CPU check was not run (apt-get install qemu-user)");
         return;
     };

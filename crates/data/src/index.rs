@@ -169,5 +169,16 @@ mod tests {
         let DataError::MissingFiles { missing, .. } = &err else { panic!("{err}") };
         assert_eq!(missing.len(), 4);
         assert!(err.to_string().contains("4 file(s) missing"));
+        assert!(err.to_string().contains("x2.tiff (no such file)"), "{err}");
+        // A folder and a symlink loop are named as what they are, not as missing.
+        let dir = uwdepth_testkit::ScratchDir::new("index-not-files");
+        std::fs::create_dir(dir.join("folder.tiff")).unwrap();
+        #[cfg(unix)]
+        std::os::unix::fs::symlink(dir.join("loop.tiff"), dir.join("loop.tiff")).unwrap();
+        std::fs::write(dir.join("i.csv"), "folder.tiff,,\nloop.tiff,,\n").unwrap();
+        let err = read_index_csv(&dir.join("i.csv")).unwrap().check_files_exist().unwrap_err().to_string();
+        assert!(err.contains("folder.tiff (a folder, not a file)"), "{err}");
+        #[cfg(unix)]
+        assert!(err.contains("loop.tiff (cannot be read:"), "{err}");
     }
 }

@@ -39,7 +39,7 @@ pub enum DataError {
         reason: String,
     },
     /// Files named by a dataset do not exist (all of them are listed).
-    #[error("{source_name}: {} file(s) missing:\n  {}", missing.len(), list(missing))]
+    #[error("{source_name}: {} file(s) missing:\n  {}", missing.len(), list_with_reasons(missing))]
     MissingFiles {
         /// The index file or dataset root.
         source_name: String,
@@ -86,6 +86,14 @@ pub enum DataError {
     },
 }
 
-fn list(paths: &[PathBuf]) -> String {
-    paths.iter().map(|p| p.display().to_string()).collect::<Vec<_>>().join("\n  ")
+/// Each path with why it is not a readable file: a folder or a symlink loop used to be reported as plainly missing.
+fn list_with_reasons(paths: &[PathBuf]) -> String {
+    let why = |p: &PathBuf| match std::fs::metadata(p) {
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => "no such file".to_string(),
+        Err(e) => format!("cannot be read: {e}"),
+        Ok(m) if m.is_dir() => "a folder, not a file".to_string(),
+        Ok(m) if !m.is_file() => "not a regular file".to_string(),
+        Ok(_) => "a file now".to_string(),
+    };
+    paths.iter().map(|p| format!("{} ({})", p.display(), why(p))).collect::<Vec<_>>().join("\n  ")
 }

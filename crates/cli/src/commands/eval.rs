@@ -10,7 +10,7 @@ use sha2::{Digest, Sha256};
 use uwdepth_core::io::atomic::write_bytes_atomic;
 use uwdepth_core::io::rgb::write_rgb_png;
 use uwdepth_core::{Grid, RgbImage, SparsePoint};
-use uwdepth_data::{FullSample, LoadOptions, Sample, SampleFiles, load_sample_full, sample_seed};
+use uwdepth_data::{DatasetIndex, FullSample, LoadOptions, Sample, SampleFiles, load_sample_full, sample_seed};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMaps, prior_maps, select_priors};
 use uwdepth_eval::method::TEST_PY_BATCH;
 use uwdepth_eval::panel::{PanelFrame, render_panel};
@@ -174,6 +174,7 @@ pub fn run(args: &Args) -> Result<()> {
         args.prior_counts.iter().map(|c| Count::parse(c)).collect::<Result<_>>()?
     };
     let index = args.data.load_unchecked()?;
+    check_panel_frames(&args.panel_frames, &index)?;
     let device = args.compute.device()?;
     let main = load_model(&args.weights, &device, false)?;
     let null = args.null_weights.as_deref().map(|p| load_model(p, &device, false)).transpose()?;
@@ -356,6 +357,27 @@ fn load_frame(files: &SampleFiles, index: usize, options: &LoadOptions, needs_pr
         }
     }
     Ok(Loaded { index, sample, truth, all_priors })
+}
+
+/// Every `--panel-frames` entry must name a frame of the data set by stem or position (one that did not used to
+/// leave the panels empty without a word).
+fn check_panel_frames(wanted: &[String], index: &DatasetIndex) -> Result<()> {
+    let stems: std::collections::HashSet<String> = index.samples.iter().map(|f| f.stem()).collect();
+    let unknown: Vec<&str> = wanted
+        .iter()
+        .filter(|p| !stems.contains(*p) && !p.parse::<usize>().is_ok_and(|i| i < index.samples.len()))
+        .map(String::as_str)
+        .collect();
+    if !unknown.is_empty() {
+        bail!(
+            "--panel-frames: {} name(s) no frame of {} (give file stems or positions 0 to {}): {}",
+            unknown.len(),
+            index.source_name,
+            index.samples.len().saturating_sub(1),
+            unknown.join(", ")
+        );
+    }
+    Ok(())
 }
 
 fn wants_panel(args: &Args, l: &Loaded, evaluated_before: usize) -> bool {
