@@ -1,5 +1,5 @@
 //! `uwdepth eval` end to end: frame 0 with the reference's 200 selected priors reproduces the reference's loss
-//! terms of its own prediction (uw_1.safetensors `loss_*`, within 1e-6 relative); panels, plots and the JSON
+//! terms of its own prediction (uw_1.safetensors `loss_*`, within 3e-7 relative); panels, plots and the JSON
 //! report are written; bad frames are reported and counted while the rest is evaluated; a seed fixes the run.
 #![allow(clippy::unwrap_used)]
 
@@ -14,11 +14,13 @@ use uwdepth_core::io::depth::{DepthFormat, write_depth};
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_testkit::{Fixture, examples_dir, reference_path};
 
-const REL_TOL: f64 = 1e-6;
+/// About twice the largest measured difference (1.34e-7 relative, loss_l2_log; the README quotes 1.4e-7).
+const REL_TOL: f64 = 3e-7;
 
 fn close(got: &Value, want: f64, what: &str) {
     let got = got.as_f64().unwrap();
     let rel = (got - want).abs() / want.abs();
+    println!("{what}: {got} vs {want} (rel {rel:e})");
     assert!(rel <= REL_TOL, "{what}: got {got}, want {want} (rel {rel:e})");
 }
 

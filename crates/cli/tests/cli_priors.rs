@@ -14,8 +14,8 @@ use uwdepth_testkit::{examples_dir, project_root};
 
 /// Per-frame row counts may differ by this share (SIFT keypoints agree to 99.7 %, LMedS samples differently).
 const COUNT_TOL: f64 = 0.02;
-/// Share of OpenCV's rows we must reproduce exactly (same keypoint, same depth).
-const MIN_SAME_ROWS: f64 = 0.97;
+/// OpenCV rows we may miss (same keypoint, same depth): twice the 8 of 2749 measured; the README quotes 99.7 %.
+const MAX_MISSED_ROWS: usize = 16;
 
 #[test]
 fn example_frames_give_the_reference_extractors_priors() {
@@ -49,7 +49,7 @@ fn example_frames_give_the_reference_extractors_priors() {
     }
     let share = same as f64 / total as f64;
     eprintln!("{same} of {total} OpenCV rows reproduced ({:.2} %)", 100.0 * share);
-    assert!(share >= MIN_SAME_ROWS, "{:.2} %", 100.0 * share);
+    assert!(total - same <= MAX_MISSED_ROWS, "{same} of {total} ({:.2} %)", 100.0 * share);
 }
 
 /// The prior files of `dir`, by name.
@@ -225,7 +225,8 @@ fn stereo_priors_on_middlebury_are_metric() {
         d.is_finite().then(|| 994.978 * 0.193001 / (d + 31.086))
     });
     eprintln!("stereo priors: {n} with GT, median |relative error| {:.2} %", 100.0 * median);
-    assert!(n > 250 && median < 0.02);
+    // The README quotes 0.2 % (measured 0.21 % over 350 points); about twice that is the bound.
+    assert!(n > 250 && median <= 0.0042, "{n} points, median {median}");
 }
 
 #[test]
@@ -403,7 +404,10 @@ fn a_cpu_without_avx2_gets_a_clear_error_not_an_illegal_instruction() {
         .output()
     else {
         // `.ci/run` installs it, so in CI a missing QEMU is a failure, not a silent pass.
-        assert!(std::env::var("CI").as_deref() != Ok("true"), "CI=true but qemu-x86_64 is missing (apt-get install qemu-user)");
+        assert!(
+            std::env::var("CI").as_deref() != Ok("true"),
+            "CI=true but qemu-x86_64 is missing (apt-get install qemu-user)"
+        );
         eprintln!("qemu-x86_64 not installed: the CPU check was not run (apt-get install qemu-user)");
         return;
     };

@@ -99,6 +99,7 @@ fn motorcycle_matching_and_depth() {
     let (m_stereo, m_tri) = (median(&mut stereo_err), median(&mut tri_err));
     eprintln!("disparity depth: {n_stereo} points, median |rel error| {:.2} %", 100.0 * m_stereo);
     eprintln!("triangulated depth: {n_tri} points kept, median |rel error| {:.2} %", 100.0 * m_tri);
-    assert!(m_stereo < 0.02 && m_tri < 0.02);
+    // The README quotes 0.2 % (measured 0.21 % for both); about twice that is the bound.
+    assert!(m_stereo <= 0.0042 && m_tri <= 0.0042, "{m_stereo} {m_tri}");
     assert!(n_tri > 200, "{n_tri} points");
 }

@@ -12,8 +12,9 @@ use uwdepth_testkit::{examples_dir, project_root};
 
 /// Position tolerance of a matched keypoint (pixels of the 640x480 image).
 const POSITION_TOL_PX: f32 = 0.01;
-/// Share of OpenCV's keypoints we must reproduce.
-const MIN_MATCHED: f64 = 0.99;
+/// Share of OpenCV's keypoints we must reproduce: 99.77 % and 99.69 % measured (README: 99.7-99.8 %), so at most
+/// twice the larger miss share (0.31 %) may be missed.
+const MIN_MATCHED: f64 = 0.9938;
 /// Largest per-patch count difference.
 const MAX_COUNT_DIFF: i64 = 2;
 

@@ -45,5 +45,7 @@ fn shipped_rows_lie_on_our_keypoints_with_the_shipped_depth() {
         on_ours += frame_on;
     }
     eprintln!("all: {on_ours} of {rows} on our keypoints, {exact_depth} of them with exactly the shipped depth");
+    // The README quotes 3311 of 3313; at most twice the 2 missed rows may be missed.
+    assert!(rows - on_ours <= 4, "{on_ours} of {rows} shipped rows on our keypoints");
     assert_eq!(exact_depth, on_ours, "every reproduced row gets exactly the shipped depth");
 }

@@ -110,7 +110,8 @@ fn a_sphere_has_exact_depth_and_silhouette() {
         }
     }
     eprintln!("sphere: {inside} pixels inside, max depth error {max_err:e} m");
-    assert!(max_err < 1e-4, "max depth error {max_err} m");
+    // The README quotes 2.4e-7 m (float32 rounding of the ray parameter); twice that is the bound.
+    assert!(max_err <= 5e-7, "max depth error {max_err} m");
     assert!(inside > 10_000, "{inside}");
 }
 
@@ -245,7 +246,8 @@ fn consecutive_frames_reproject_into_each_other_through_the_written_files() {
         errors[errors.len() * 9 / 10]
     );
     assert!(errors.len() > 20_000, "{} pixels checked", errors.len());
-    assert!(median < 0.05, "median round-trip error {median} px");
+    // The README quotes a median of 6e-5 px (measured 6.17e-5); about twice that is the bound.
+    assert!(median <= 1.3e-4, "median round-trip error {median} px");
     // The frames differ (the camera moved) and the RGB files are FLSea-sized 8-bit images.
     let rgb = |f: usize| read_rgb(&out.join("imgs").join(format!("{}.tiff", frame_stem(f)))).unwrap();
     assert_ne!(rgb(0), rgb(1));

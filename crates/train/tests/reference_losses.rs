@@ -1,6 +1,7 @@
-//! The losses against `losses.safetensors` (spec §12.2): every value within 1e-5 relative, and the gradients of
-//! the train and validation objectives with respect to the prediction and the bin centres within 1e-4 of each
-//! tensor's largest magnitude.
+//! The losses against `losses.safetensors` (spec §12.2): every loss value bit-identical (as the README says), the
+//! MARE metric within 2.5e-7 relative (measured 1.2e-7), and the gradients of the train and validation objectives
+//! with respect to the prediction and the bin centres within 2e-7 of each tensor's largest magnitude (measured
+//! 9.7e-8 and 8.7e-8).
 #![allow(clippy::unwrap_used)]
 
 use burn::tensor::{Tensor, TensorData};
@@ -8,17 +9,24 @@ use uwdepth_model::{Device, default_device};
 use uwdepth_testkit::Fixture;
 use uwdepth_train::loss::{self, PixelMask, objective};
 
-const VALUE_REL_TOL: f64 = 1e-5;
-const GRAD_TOL_OF_MAX: f32 = 1e-4;
+/// Loss values are bit-identical to the fixture.
+const LOSS_REL_TOL: f64 = 0.0;
+/// MARE, a metric computed in another order than the reference's, differs in the last bit (1.2e-7 measured).
+const MARE_REL_TOL: f64 = 2.5e-7;
+const GRAD_TOL_OF_MAX: f32 = 2e-7;
 
 fn scalar(t: Tensor<1>) -> f64 {
     f64::from(t.into_scalar::<f32>())
 }
 
-fn close(got: f64, want: f64, what: &str) {
+fn close_within(got: f64, want: f64, what: &str, tol: f64) {
     let rel = (got - want).abs() / want.abs();
     println!("{what}: {got} vs {want} (rel {rel:e})");
-    assert!(rel <= VALUE_REL_TOL, "{what}: got {got}, want {want} (rel {rel:e})");
+    assert!(rel <= tol, "{what}: got {got}, want {want} (rel {rel:e})");
+}
+
+fn close(got: f64, want: f64, what: &str) {
+    close_within(got, want, what, LOSS_REL_TOL);
 }
 
 fn tensor<const D: usize>(fx: &Fixture, key: &str, device: &Device) -> Tensor<D> {
@@ -35,7 +43,7 @@ fn mask(fx: &Fixture, device: &Device) -> PixelMask {
 fn check_grad<const D: usize>(got: Tensor<D>, want: &[f32], what: &str) {
     let got = got.into_data().try_into_vec::<f32>().unwrap();
     let max = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-    let diff = got.iter().zip(want).fold(0.0f32, |m, (a, b)| m.max((a - b).abs()));
+    let diff = uwdepth_testkit::max_abs_diff(&got, want);
     println!("{what}: max |diff| {diff:e} of max {max:e}");
     assert!(diff <= GRAD_TOL_OF_MAX * max, "{what}: max |diff| {diff:e}, tensor max {max:e}");
 }
@@ -54,7 +62,7 @@ fn loss_values_match_the_reference() {
     close(silog(0.0, 1.0, &m), want("silog_c0_s1"), "silog λ=0 β=1");
     close(silog(1.0, 1.0, &m), want("silog_c1_s1"), "silog λ=1 β=1");
     close(scalar(loss::rmse(&pred, &target, &m).unwrap()), want("loss_l2"), "l2");
-    close(scalar(loss::mare(&pred, &target, &m).unwrap()), want("mare"), "mare");
+    close_within(scalar(loss::mare(&pred, &target, &m).unwrap()), want("mare"), "mare", MARE_REL_TOL);
     close(scalar(loss::chamfer(&target, &centers, &m).unwrap()), want("loss_chamfer"), "chamfer");
     let val = objective(&pred, &target, &centers, &m, false).unwrap();
     close(scalar(val.total), want("loss_objective_val"), "objective val");
