@@ -266,6 +266,20 @@ fn a_pair_given_twice_or_swapped_writes_no_priors_and_fails() {
     // A negative offset is a number, not an option (it used to need `--doffs-px=-31`).
     let negative = stereo(&left, &right, "-31");
     assert!(negative.status.success(), "{}", String::from_utf8_lossy(&negative.stderr));
+    // Folders of pairs: a left image without its right one is skipped with a warning; it used to end the run.
+    let (l_dir, r_dir) = (out.join("left"), out.join("right"));
+    std::fs::create_dir_all(&l_dir).unwrap();
+    std::fs::create_dir_all(&r_dir).unwrap();
+    for name in ["a.png", "b.png"] {
+        std::fs::copy(&left, l_dir.join(name)).unwrap();
+    }
+    std::fs::copy(&right, r_dir.join("a.png")).unwrap();
+    let folders = stereo(&l_dir, &r_dir, "31.086");
+    let (stdout, stderr) = (String::from_utf8_lossy(&folders.stdout), String::from_utf8_lossy(&folders.stderr));
+    assert!(folders.status.success(), "{stderr}");
+    assert!(stderr.contains("b.png: skipped") && stderr.contains("right image"), "{stderr}");
+    assert!(stdout.contains("1 of 2 pair(s) written"), "{stdout}");
+    assert!(out.join("a_features.csv").is_file() && !out.join("b_features.csv").exists());
 }
 
 #[test]
@@ -321,8 +335,7 @@ fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
         s(&seq.join("intrinsics.json")),
         "--gap",
         "10",
-        "--epipolar",
-        "ransac",
+        // No --epipolar: RANSAC is the default with --poses.
         "--out",
         s(&out),
     ]);

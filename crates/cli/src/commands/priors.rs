@@ -58,11 +58,13 @@ pub struct Args {
     /// Replace prior files that exist already.
     #[arg(long)]
     overwrite: bool,
-    /// Epipolar filter: lmeds (the reference) or ransac (a pixel threshold; LMedS keeps nearly everything when
-    /// most matches are wrong).
-    #[arg(long, value_enum, default_value_t = EpipolarArg::Lmeds)]
-    epipolar: EpipolarArg,
-    /// RANSAC inlier threshold in pixels of the 640x480 detection image.
+    /// Epipolar filter: lmeds or ransac (a pixel threshold; LMedS keeps nearly everything when most matches are
+    /// wrong, and wrong matches near the epipolar line, which triangulation turns into wrong depths). Default:
+    /// lmeds from ground truth (the reference), ransac with --poses.
+    #[arg(long, value_enum)]
+    epipolar: Option<EpipolarArg>,
+    /// RANSAC inlier threshold in pixels of the images the keypoints are detected in: the 640x480 resize from
+    /// ground truth (as the reference), the images' own pixels with --poses.
     #[arg(long, allow_negative_numbers = true, default_value_t = DEFAULT_RANSAC_THRESHOLD_PX)]
     ransac_threshold: f64,
     /// Fewer inliers than this and the frame uses 400 standalone keypoints instead.
@@ -113,8 +115,8 @@ pub fn run(args: &Args) -> Result<()> {
     if !(args.ransac_threshold.is_finite() && args.ransac_threshold > 0.0) {
         bail!("--ransac-threshold {} must be a positive number of pixels", args.ransac_threshold);
     }
-    let options = SelectOptions {
-        method: match args.epipolar {
+    let options = |default: EpipolarArg| SelectOptions {
+        method: match args.epipolar.unwrap_or(default) {
             EpipolarArg::Lmeds => Method::LMedS,
             EpipolarArg::Ransac => Method::Ransac { threshold_px: args.ransac_threshold },
         },
@@ -135,10 +137,10 @@ pub fn run(args: &Args) -> Result<()> {
             );
         }
         let out = args.out.as_deref().context("--images with --poses needs --out DIR")?;
-        return run_poses(&args.no_gt, dir, out, args.overwrite, &options);
+        return run_poses(&args.no_gt, dir, out, args.overwrite, &options(EpipolarArg::Ransac));
     }
     let frames = ground_truth_frames(args)?;
-    let written = run_ground_truth(&frames, args.out.as_deref(), args.overwrite, &options)?;
+    let written = run_ground_truth(&frames, args.out.as_deref(), args.overwrite, &options(EpipolarArg::Lmeds))?;
     nothing_written_is_an_error(written)
 }
 
@@ -454,8 +456,17 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
         if target.exists() && !overwrite {
             bail!("{} exists: pass --overwrite to replace it", target.display());
         }
-        let (fl, size_l) = detect_native(left).with_context(|| format!("left image {}", left.display()))?;
-        let (fr, size_r) = detect_native(right).with_context(|| format!("right image {}", right.display()))?;
+        let detected = detect_native(left)
+            .with_context(|| format!("left image {}", left.display()))
+            .and_then(|l| Ok((l, detect_native(right).with_context(|| format!("right image {}", right.display()))?)));
+        let ((fl, size_l), (fr, size_r)) = match detected {
+            Ok(both) => both,
+            // A folder pair without its right image (or with an unreadable one) is skipped, not the whole run.
+            Err(e) => {
+                progress::warn(&bar, &format!("{}: skipped: {e:#}", left.display()));
+                continue;
+            }
+        };
         if size_l != size_r {
             progress::warn(
                 &bar,
