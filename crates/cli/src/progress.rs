@@ -21,3 +21,21 @@ pub fn info(bar: &ProgressBar, line: &str) {
 pub fn warn(bar: &ProgressBar, line: &str) {
     bar.suspend(|| eprintln!("warning: {line}"));
 }
+
+/// An error and its causes joined by ": ", leaving out a cause that an earlier message already quotes (the library
+/// errors name the operating system's error and also expose it as their source, which `{:#}` printed twice).
+pub fn error_text(e: &(dyn std::error::Error + 'static)) -> String {
+    let mut message = String::new();
+    let mut next = Some(e);
+    while let Some(cause) = next {
+        let text = cause.to_string();
+        if !message.contains(&text) {
+            if !message.is_empty() {
+                message.push_str(": ");
+            }
+            message.push_str(&text);
+        }
+        next = cause.source();
+    }
+    message
+}

@@ -155,6 +155,7 @@ fn a_run_killed_at_every_phase_of_a_checkpoint_resumes_to_the_same_weights() {
     };
     let want_losses = losses(&reference);
     assert_eq!(want_losses.len(), 4);
+    assert_eq!(KILLS.len(), 18, "the README and docs/reliability.md quote 18 kill points");
 
     for (k, (point, visit)) in KILLS.iter().enumerate() {
         let killed = dir.join(format!("killed_{k:02}"));

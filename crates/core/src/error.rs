@@ -21,6 +21,18 @@ pub enum CoreError {
         /// The file.
         path: PathBuf,
     },
+    /// Encoding a file failed for a reason other than I/O (an I/O failure, a full disk included, is [`Io`]).
+    ///
+    /// [`Io`]: CoreError::Io
+    #[error("{}: cannot encode {format}: {reason}", path.display())]
+    Encode {
+        /// The file.
+        path: PathBuf,
+        /// The format.
+        format: &'static str,
+        /// What the encoder said.
+        reason: String,
+    },
     /// The file is not a valid file of its format (corrupt, truncated, wrong magic).
     #[error("{}: not a valid {format} file: {reason}", path.display())]
     Decode {
@@ -87,6 +99,23 @@ impl CoreError {
         Self::Io { path: path.into(), action, source }
     }
 
+    /// A TIFF encoder's error: an I/O error (a full disk: "No space left on device") as [`CoreError::Io`], used
+    /// to read "not a valid TIFF file".
+    pub fn tiff_encode(path: &std::path::Path, e: tiff::TiffError) -> Self {
+        match e {
+            tiff::TiffError::IoError(source) => Self::io(path, "write", source),
+            other => Self::Encode { path: path.to_path_buf(), format: "TIFF", reason: other.to_string() },
+        }
+    }
+
+    /// A PNG encoder's error, as [`CoreError::tiff_encode`].
+    pub fn png_encode(path: &std::path::Path, e: png::EncodingError) -> Self {
+        match e {
+            png::EncodingError::IoError(source) => Self::io(path, "write", source),
+            other => Self::Encode { path: path.to_path_buf(), format: "PNG", reason: other.to_string() },
+        }
+    }
+
     /// A decode error on `path` read as `format`.
     pub fn decode(path: impl Into<PathBuf>, format: &'static str, reason: impl ToString) -> Self {
         Self::Decode { path: path.into(), format, reason: reason.to_string() }
@@ -95,3 +124,20 @@ impl CoreError {
 
 /// The result type of the core crate.
 pub type Result<T, E = CoreError> = std::result::Result<T, E>;
+
+#[cfg(test)]
+mod encode_tests {
+    use super::*;
+
+    #[test]
+    fn a_full_disk_while_encoding_is_an_io_error_not_an_invalid_file() {
+        let path = std::path::Path::new("out/0000_s1.tif");
+        let full = || std::io::Error::from(std::io::ErrorKind::StorageFull);
+        let tiff = CoreError::tiff_encode(path, tiff::TiffError::IoError(full())).to_string();
+        let png = CoreError::png_encode(path, png::EncodingError::IoError(full())).to_string();
+        for text in [tiff, png] {
+            assert!(text.starts_with("out/0000_s1.tif: write failed: "), "{text}");
+            assert!(!text.contains("not a valid"), "{text}");
+        }
+    }
+}

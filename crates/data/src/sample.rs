@@ -137,8 +137,8 @@ pub fn check_depth_fits_image(
 ) -> Result<(), DataError> {
     let aspect = |(w, h): (usize, usize)| w as f64 / h as f64;
     let mismatch = (aspect(depth_size) / aspect(rgb_size) - 1.0).abs();
-    // `!(x <= limit)` also refuses a NaN ratio (a zero side).
-    if !(mismatch <= MAX_DEPTH_ASPECT_MISMATCH) {
+    // A NaN ratio (a zero side) is refused too.
+    if mismatch.is_nan() || mismatch > MAX_DEPTH_ASPECT_MISMATCH {
         return Err(DataError::DepthSize {
             depth: depth_path.to_path_buf(),
             depth_size,

@@ -78,7 +78,7 @@ fn one_training_step_matches_the_reference() {
         let want = fx.tensor(&format!("grad.{key}")).f32();
         let got = &grad_floats[key];
         let max = want.iter().fold(0.0f32, |m, v| m.max(v.abs()));
-        let diff = uwdepth_testkit::max_abs_diff(&got, &want);
+        let diff = uwdepth_testkit::max_abs_diff(got, &want);
         let norm = |v: &[f32]| v.iter().map(|x| f64::from(*x).powi(2)).sum::<f64>().sqrt();
         let err: Vec<f32> = got.iter().zip(&want).map(|(a, b)| a - b).collect();
         let rel_l2 = norm(&err) / norm(&want);

@@ -88,7 +88,10 @@ pub fn run(args: &Args) -> Result<()> {
                     match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
                         Ok(s) => samples.push(s),
                         Err(e) => {
-                            progress::warn(&bar, &format!("{}: skipped: {e:#}", f.stem()));
+                            progress::warn(
+                                &bar,
+                                &format!("{}: skipped: {}", f.stem(), crate::progress::error_text(e.as_ref())),
+                            );
                             failed += 1;
                             bar.inc(1);
                         }

@@ -180,7 +180,7 @@ pub fn run_ground_truth(
         {
             Ok(f) => f,
             Err(e) => {
-                progress::warn(&bar, &format!("{stem}: skipped: {e:#}"));
+                progress::warn(&bar, &format!("{stem}: skipped: {}", crate::progress::error_text(e.as_ref())));
                 skipped += 1;
                 previous = None;
                 continue;
@@ -207,7 +207,7 @@ pub fn run_ground_truth(
         }) {
             Ok(g) => g,
             Err(e) => {
-                progress::warn(&bar, &format!("{stem}: skipped: {e:#}"));
+                progress::warn(&bar, &format!("{stem}: skipped: {}", crate::progress::error_text(e.as_ref())));
                 skipped += 1;
                 continue;
             }
@@ -463,7 +463,10 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
             Ok(both) => both,
             // A folder pair without its right image (or with an unreadable one) is skipped, not the whole run.
             Err(e) => {
-                progress::warn(&bar, &format!("{}: skipped: {e:#}", left.display()));
+                progress::warn(
+                    &bar,
+                    &format!("{}: skipped: {}", left.display(), crate::progress::error_text(e.as_ref())),
+                );
                 continue;
             }
         };

@@ -159,7 +159,10 @@ pub fn run(args: &Args) -> Result<()> {
             Ok(s) => train_set.push(s),
             Err(e) => {
                 skipped += 1;
-                progress::warn(&bar, &format!("{}: skipped: {e:#}", files.stem()));
+                progress::warn(
+                    &bar,
+                    &format!("{}: skipped: {}", files.stem(), crate::progress::error_text(e.as_ref())),
+                );
             }
         }
         bar.inc(1);
@@ -210,7 +213,7 @@ fn load_validation(source: &DataSource, options: &LoadOptions) -> Result<Vec<Sam
         match load_sample(files, i, options) {
             Ok(s) if s.target.is_some() => set.push(s),
             Ok(_) => eprintln!("warning: validation {}: no ground truth, skipped", files.stem()),
-            Err(e) => eprintln!("warning: validation {}: skipped: {e:#}", files.stem()),
+            Err(e) => eprintln!("warning: validation {}: skipped: {}", files.stem(), crate::progress::error_text(&e)),
         }
     }
     Ok(set)

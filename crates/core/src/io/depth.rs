@@ -165,7 +165,7 @@ fn write_float_tiff(
 ) -> Result<()> {
     let (w, h) = dims_u32(width, height)?;
     write_atomic(path, |out| {
-        let enc_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", format!("encoding failed: {e}"));
+        let enc_err = |e: tiff::TiffError| CoreError::tiff_encode(path, e);
         let mut encoder = tiff::encoder::TiffEncoder::new(out).map_err(enc_err)?.with_compression(compression.into());
         encoder.write_image::<tiff::encoder::colortype::Gray32Float>(w, h, data).map_err(enc_err)
     })

@@ -154,7 +154,7 @@ pub fn write_rgb_tiff(path: &Path, image: &RgbImage, compression: TiffCompressio
         tiff::tags::Predictor::Horizontal
     };
     write_atomic(path, |out| {
-        let enc_err = |e: tiff::TiffError| CoreError::decode(path, "TIFF", format!("encoding failed: {e}"));
+        let enc_err = |e: tiff::TiffError| CoreError::tiff_encode(path, e);
         let mut encoder = tiff::encoder::TiffEncoder::new(out)
             .map_err(enc_err)?
             .with_compression(compression.into())
@@ -174,7 +174,7 @@ pub(crate) fn write_png(
 ) -> Result<()> {
     let (w, h) = dims_u32(width, height)?;
     write_atomic(path, |out| {
-        let png_err = |e: png::EncodingError| CoreError::decode(path, "PNG", format!("encoding failed: {e}"));
+        let png_err = |e: png::EncodingError| CoreError::png_encode(path, e);
         let mut encoder = png::Encoder::new(out, w, h);
         encoder.set_color(colour);
         encoder.set_depth(depth);
