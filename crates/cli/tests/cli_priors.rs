@@ -325,20 +325,14 @@ fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
     let synth = uwdepth(&["synth", "--frames", "12", "--priors", "0", "--seed", "2", "--out", s(&seq)]);
     assert!(synth.status.success(), "{}", String::from_utf8_lossy(&synth.stderr));
     let out = dir.join("tri");
-    let run = uwdepth(&[
-        "priors",
-        "--images",
-        s(&seq.join("imgs")),
-        "--poses",
-        s(&seq.join("poses.txt")),
-        "--intrinsics",
-        s(&seq.join("intrinsics.json")),
-        "--gap",
-        "10",
-        // No --epipolar: RANSAC is the default with --poses.
-        "--out",
-        s(&out),
-    ]);
+    // No --epipolar: RANSAC is the default with --poses.
+    let images = seq.join("imgs");
+    let triangulate = |poses: &Path, intrinsics: &Path, gap: &str, out: &Path| {
+        let args = ["--images", s(&images), "--poses", s(poses), "--intrinsics", s(intrinsics), "--gap", gap];
+        uwdepth(&[&["priors"][..], &args, &["--out", s(out)]].concat())
+    };
+    let (poses, intrinsics) = (seq.join("poses.txt"), seq.join("intrinsics.json"));
+    let run = triangulate(&poses, &intrinsics, "10", &out);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
     assert!(String::from_utf8_lossy(&run.stdout).contains("2 prior file(s)"));
     for frame in [10, 11] {
@@ -355,17 +349,7 @@ fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
     }
     // A pose file that does not fit the images is a clear error.
     std::fs::write(dir.join("short.txt"), "0 0 0 0 0 0 0 1\n").unwrap();
-    let bad = uwdepth(&[
-        "priors",
-        "--images",
-        s(&seq.join("imgs")),
-        "--poses",
-        s(&dir.join("short.txt")),
-        "--intrinsics",
-        s(&seq.join("intrinsics.json")),
-        "--out",
-        s(&dir.join("bad")),
-    ]);
+    let bad = triangulate(&dir.join("short.txt"), &intrinsics, "1", &dir.join("bad"));
     assert!(!bad.status.success());
     assert!(
         String::from_utf8_lossy(&bad.stderr).contains("has 1 poses but"),
@@ -376,33 +360,11 @@ fn triangulated_priors_on_a_synthetic_sequence_are_metric() {
     let k = std::fs::read_to_string(seq.join("intrinsics.json")).unwrap();
     let fx = k.split("\"fx\":").nth(1).unwrap().split(',').next().unwrap().to_string();
     std::fs::write(dir.join("k0.json"), k.replacen(&format!("\"fx\":{fx}"), "\"fx\": 0", 1)).unwrap();
-    let bad = uwdepth(&[
-        "priors",
-        "--images",
-        s(&seq.join("imgs")),
-        "--poses",
-        s(&seq.join("poses.txt")),
-        "--intrinsics",
-        s(&dir.join("k0.json")),
-        "--out",
-        s(&dir.join("bad")),
-    ]);
+    let bad = triangulate(&poses, &dir.join("k0.json"), "1", &dir.join("bad"));
     let stderr = String::from_utf8_lossy(&bad.stderr);
     assert!(!bad.status.success() && stderr.contains("k0.json: fx 0 must be a focal length"), "{stderr}");
     // Fewer frames than --gap: no prior file, and the run says so with exit 1.
-    let few = uwdepth(&[
-        "priors",
-        "--images",
-        s(&seq.join("imgs")),
-        "--poses",
-        s(&seq.join("poses.txt")),
-        "--intrinsics",
-        s(&seq.join("intrinsics.json")),
-        "--gap",
-        "12",
-        "--out",
-        s(&dir.join("few")),
-    ]);
+    let few = triangulate(&poses, &intrinsics, "12", &dir.join("few"));
     assert!(!few.status.success() && String::from_utf8_lossy(&few.stderr).contains("no prior file was written"));
 }
 

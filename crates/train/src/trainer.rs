@@ -287,22 +287,20 @@ fn write_json(path: &Path, value: &impl Serialize) -> Result<(), TrainError> {
 
 /// The state of a run folder, if it has one.
 pub fn read_state(run_dir: &Path) -> Result<Option<RunState>, TrainError> {
-    let path = run_dir.join(files::STATE);
-    if !path.exists() {
-        return Ok(None);
-    }
-    let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
-    serde_json::from_slice(&bytes).map(Some).map_err(|e| io_err(&path, e))
+    read_json_if_present(&run_dir.join(files::STATE))
 }
 
 /// The configuration a run folder was trained with (`config.json`), if it has one.
 pub fn read_config(run_dir: &Path) -> Result<Option<TrainConfig>, TrainError> {
-    let path = run_dir.join(files::CONFIG);
+    read_json_if_present(&run_dir.join(files::CONFIG))
+}
+
+fn read_json_if_present<T: serde::de::DeserializeOwned>(path: &Path) -> Result<Option<T>, TrainError> {
     if !path.exists() {
         return Ok(None);
     }
-    let bytes = std::fs::read(&path).map_err(|e| io_err(&path, e))?;
-    serde_json::from_slice(&bytes).map(Some).map_err(|e| io_err(&path, e))
+    let bytes = std::fs::read(path).map_err(|e| io_err(path, e))?;
+    serde_json::from_slice(&bytes).map(Some).map_err(|e| io_err(path, e))
 }
 
 /// The sample order of `epoch`: a seeded shuffle (Fisher–Yates).
