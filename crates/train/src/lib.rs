@@ -12,6 +12,7 @@
 //! the objective, the gradients and the weights after the step.
 
 pub mod batch;
+pub mod lazy;
 pub mod loss;
 pub mod optim;
 pub mod step;

@@ -134,6 +134,7 @@ impl Default for TrainConfig {
 }
 
 /// A training sample: the loaded sample and every usable prior of its CSV (subsets are drawn per epoch).
+#[derive(Clone, Debug)]
 pub struct TrainSample {
     /// The sample (RGB, target; its prior maps are replaced per epoch).
     pub sample: Sample,
@@ -325,11 +326,72 @@ pub struct Run<'a> {
     pub device: &'a Device,
 }
 
+/// The training samples of a run: held in memory (a slice of [`TrainSample`]) or read from disk when a step needs
+/// them ([`crate::lazy::LazySamples`]), so that memory does not grow with the data set.
+pub trait TrainSamples: Sync {
+    /// How many samples.
+    fn len(&self) -> usize;
+    /// Whether there is none.
+    fn is_empty(&self) -> bool {
+        self.len() == 0
+    }
+    /// Sample `i` (0-based in this set).
+    fn sample(&self, i: usize) -> Result<TrainSample, TrainError>;
+}
+
+impl TrainSamples for [TrainSample] {
+    fn len(&self) -> usize {
+        <[TrainSample]>::len(self)
+    }
+
+    fn sample(&self, i: usize) -> Result<TrainSample, TrainError> {
+        self.get(i).cloned().ok_or_else(|| TrainError::Input {
+            what: "training",
+            reason: format!("no sample {i} in a set of {}", self.len()),
+        })
+    }
+}
+
+/// An error unless `sample` was loaded at the configuration's input size.
+fn check_loaded_size(sample: &Sample, config: &TrainConfig) -> Result<(), TrainError> {
+    let (w, h) = (sample.rgb.width(), sample.rgb.height());
+    if (w, h) != config.input_size {
+        let (cw, ch) = config.input_size;
+        return Err(TrainError::Input {
+            what: "training",
+            reason: format!(
+                "sample {} was loaded at {w}x{h}, the configuration's input size is {cw}x{ch}",
+                sample.stem
+            ),
+        });
+    }
+    Ok(())
+}
+
+/// The network inputs of the samples `chunk` in `epoch`: loaded, given their prior subset of the epoch, augmented.
+fn load_batch<S: TrainSamples + ?Sized>(
+    set: &S,
+    chunk: &[usize],
+    config: &TrainConfig,
+    epoch: usize,
+) -> Result<Vec<TrainInput>, TrainError> {
+    chunk
+        .iter()
+        .map(|&i| {
+            let mut sample = set.sample(i)?;
+            check_loaded_size(&sample.sample, config)?;
+            refresh_priors(&mut sample, config, epoch)?;
+            training_input(&sample, config, epoch)
+        })
+        .collect()
+}
+
 /// Trains `model` (loaded for training on an autodiff device) and returns it. `on_step` sees every step (for a
-/// progress bar). Checkpoints and logs go to the run folder; with a resume state the run continues after it.
-pub fn train(
+/// progress bar). The next batch is loaded on another thread while a step runs. Checkpoints and logs go to the
+/// run folder; with a resume state the run continues after it.
+pub fn train<S: TrainSamples + ?Sized>(
     mut model: UdfNet,
-    train_set: &mut [TrainSample],
+    train_set: &S,
     val_set: &[Sample],
     run: &Run,
     mut on_step: impl FnMut(&StepRecord),
@@ -338,15 +400,8 @@ pub fn train(
     if config.batch_size == 0 || train_set.is_empty() {
         return Err(TrainError::Input { what: "training", reason: "need at least one sample and batch size 1".into() });
     }
-    let loaded_at = |s: &Sample| (s.rgb.width(), s.rgb.height());
-    if let Some(other) = train_set.iter().map(|t| &t.sample).chain(val_set).find(|s| loaded_at(s) != config.input_size)
-    {
-        let (w, h) = loaded_at(other);
-        let (cw, ch) = config.input_size;
-        return Err(TrainError::Input {
-            what: "training",
-            reason: format!("sample {} was loaded at {w}x{h}, the configuration's input size is {cw}x{ch}", other.stem),
-        });
+    for sample in val_set {
+        check_loaded_size(sample, config)?;
     }
     let ckpt_dir = run_dir.join(files::CHECKPOINTS);
     std::fs::create_dir_all(&ckpt_dir).map_err(|e| io_err(&ckpt_dir, e))?;
@@ -377,20 +432,39 @@ pub fn train(
         if config.reset_optimizer_each_epoch && skip == 0 {
             optim = reference_adamw();
         }
-        refresh_priors(train_set, config, epoch)?;
         let order = epoch_order(train_set.len(), config.seed, epoch);
         let options = StepOptions { lr, inf_guidance: config.inf_guidance, dropout_p: config.dropout_p };
         let mut sum = std::mem::take(&mut resumed_sum);
         let mut steps_in_epoch = std::mem::take(&mut skip);
-        for chunk in order.chunks(config.batch_size).skip(steps_in_epoch) {
-            let inputs =
-                chunk.iter().map(|&i| training_input(&train_set[i], config, epoch)).collect::<Result<Vec<_>, _>>()?;
+        let chunks: Vec<&[usize]> = order.chunks(config.batch_size).skip(steps_in_epoch).collect();
+        let mut prefetched: Option<Vec<TrainInput>> = None;
+        for (k, chunk) in chunks.iter().enumerate() {
+            let inputs = match prefetched.take() {
+                Some(inputs) => inputs,
+                None => load_batch(train_set, chunk, config, epoch)?,
+            };
             let batch = batch_of(&inputs, device)?;
+            drop(inputs);
             let start = Instant::now();
             // Dropout draws from the device's generator: seeding it per step makes a resumed run repeat the
             // uninterrupted one.
             device.seed(sample_seed(config.seed, step));
-            let (next, losses): (UdfNet, StepLosses) = train_step(model, &mut optim, &batch, options)?;
+            let (stepped, next_batch) = std::thread::scope(|scope| {
+                let loader = chunks.get(k + 1).map(|next| scope.spawn(|| load_batch(train_set, next, config, epoch)));
+                let stepped = train_step(model, &mut optim, &batch, options);
+                (stepped, loader.map(|l| l.join()))
+            });
+            prefetched = match next_batch {
+                Some(Ok(loaded)) => Some(loaded?),
+                Some(Err(_)) => {
+                    return Err(TrainError::Input {
+                        what: "training",
+                        reason: "the sample loader thread panicked".into(),
+                    });
+                }
+                None => None,
+            };
+            let (next, losses): (UdfNet, StepLosses) = stepped?;
             model = next;
             kill_points::reached(KILL_STEP_UPDATED);
             step += 1;
@@ -517,22 +591,20 @@ fn training_input(s: &TrainSample, config: &TrainConfig, epoch: usize) -> Result
     Ok(input)
 }
 
-/// Draws each sample's prior subset for `epoch` (or the null prior) and rebuilds its maps.
-fn refresh_priors(set: &mut [TrainSample], config: &TrainConfig, epoch: usize) -> Result<(), TrainError> {
-    for s in set.iter_mut() {
-        let grid = PriorMapConfig {
-            height: s.sample.prior_maps.s1_depth_m.height(),
-            width: s.sample.prior_maps.s1_depth_m.width(),
-            ..PriorMapConfig::default()
-        };
-        let points = if config.null_priors {
-            Vec::new()
-        } else {
-            select_priors(&s.all_priors, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
-        };
-        s.sample.prior_maps = prior_maps(&points, &grid)
-            .map_err(|e| TrainError::Input { what: "prior maps", reason: format!("{}: {e}", s.sample.stem) })?;
-    }
+/// Draws the sample's prior subset for `epoch` (or the null prior) and rebuilds its maps.
+fn refresh_priors(s: &mut TrainSample, config: &TrainConfig, epoch: usize) -> Result<(), TrainError> {
+    let grid = PriorMapConfig {
+        height: s.sample.prior_maps.s1_depth_m.height(),
+        width: s.sample.prior_maps.s1_depth_m.width(),
+        ..PriorMapConfig::default()
+    };
+    let points = if config.null_priors {
+        Vec::new()
+    } else {
+        select_priors(&s.all_priors, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
+    };
+    s.sample.prior_maps = prior_maps(&points, &grid)
+        .map_err(|e| TrainError::Input { what: "prior maps", reason: format!("{}: {e}", s.sample.stem) })?;
     Ok(())
 }
 

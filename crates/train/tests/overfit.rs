@@ -26,7 +26,7 @@ fn two_frames_are_overfitted() {
         prior: PriorMapConfig { height: 128, width: 160, ..PriorMapConfig::default() },
         ..LoadOptions::default()
     };
-    let mut set: Vec<TrainSample> = (0..2)
+    let set: Vec<TrainSample> = (0..2)
         .map(|i| {
             let files = &index.samples[i];
             let sample = load_sample(files, i, &options).unwrap();
@@ -47,7 +47,7 @@ fn two_frames_are_overfitted() {
     };
     let mut losses = Vec::new();
     let run = Run { config: &config, dir: &dir, resume: None, device: &device };
-    train(model, &mut set, &val, &run, |r| losses.push(r.total)).unwrap();
+    train(model, set.as_slice(), &val, &run, |r| losses.push(r.total)).unwrap();
     println!("objective per step: {losses:?}");
     assert_eq!(losses.len(), STEPS);
     let (first, last) = (losses[0], losses[STEPS - 1]);

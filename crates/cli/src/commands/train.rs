@@ -3,9 +3,10 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use uwdepth_data::{LoadOptions, Sample, load_sample, load_sample_full};
+use uwdepth_data::{LoadOptions, Sample, load_sample};
 use uwdepth_model::UdfNet;
-use uwdepth_train::trainer::{DataSource, Run, TrainSample, checkpoint_path, files, read_state, train};
+use uwdepth_train::lazy::LazySamples;
+use uwdepth_train::trainer::{DataSource, Run, TrainSamples, checkpoint_path, files, read_state, train};
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
@@ -145,28 +146,17 @@ pub fn run(args: &Args) -> Result<()> {
         );
     }
     let index = recipe::load_index(source)?;
-    let mut train_set = Vec::new();
+    // Samples are read again when a step needs them (and the next batch while a step runs): memory stays flat
+    // over any data set size. The scan reads each once now, so bad files are reported before training.
     let mut skipped = 0usize;
-    let bar = progress::bar(index.samples.len(), "load");
-    for (i, files) in index.samples.iter().enumerate() {
-        let loaded = load_sample_full(files, i, &options).map_err(anyhow::Error::from).and_then(|full| {
-            if full.sample.target.is_none() {
-                bail!("no ground truth");
-            }
-            Ok(TrainSample { sample: full.sample, all_priors: full.all_priors, index: i })
-        });
-        match loaded {
-            Ok(s) => train_set.push(s),
-            Err(e) => {
-                skipped += 1;
-                progress::warn(
-                    &bar,
-                    &format!("{}: skipped: {}", files.stem(), crate::progress::error_text(e.as_ref())),
-                );
-            }
+    let bar = progress::bar(index.samples.len(), "check");
+    let train_set = LazySamples::scan(&index, options, |files, why| {
+        if let Some(why) = why {
+            skipped += 1;
+            progress::warn(&bar, &format!("{}: skipped: {}", files.stem(), progress::error_text(why)));
         }
         bar.inc(1);
-    }
+    });
     bar.finish_and_clear();
     let val_set = match &config.validation {
         Some(source) => load_validation(source, &options)?,
@@ -183,7 +173,7 @@ pub fn run(args: &Args) -> Result<()> {
     let total_steps = steps_per_epoch * config.epochs.saturating_sub(done);
     let bar = progress::bar(total_steps, "train");
     let run = Run { config: &config, dir: &run_dir, resume: state.as_ref(), device: &device };
-    train(model, &mut train_set, &val_set, &run, |r| {
+    train(model, &train_set, &val_set, &run, |r| {
         bar.set_message(format!("epoch {} loss {:.4}", r.epoch, r.total));
         bar.inc(1);
     })?;
