@@ -44,6 +44,7 @@ fn run_eval(index: &Path, out: &Path, extra: &[&str]) -> (String, Value) {
 
 #[test]
 fn frame0_matches_the_reference_losses_and_writes_panels_and_plots() {
+    uwdepth_testkit::require_shared!("frame0_matches_the_reference_losses_and_writes_panels_and_plots");
     let dir = scratch("eval-frame0");
     let fx = Fixture::load("uw_1.safetensors");
     let csv = write_reference_frame0_priors(&dir);
@@ -92,6 +93,7 @@ fn frame0_matches_the_reference_losses_and_writes_panels_and_plots() {
 
 #[test]
 fn bad_frames_are_reported_and_counted_and_the_seed_fixes_the_run() {
+    uwdepth_testkit::require_shared!("bad_frames_are_reported_and_counted_and_the_seed_fixes_the_run");
     let dir = scratch("eval-bad");
     let zero_depth = dir.join("zero_depth.tif");
     write_depth(&zero_depth, &Grid::filled(968, 608, 0.0f32).unwrap(), DepthFormat::Tiff).unwrap();
@@ -135,6 +137,7 @@ fn bad_frames_are_reported_and_counted_and_the_seed_fixes_the_run() {
 
 #[test]
 fn test_py_batching_on_the_example_frames() {
+    uwdepth_testkit::require_shared!("test_py_batching_on_the_example_frames");
     // The prior-only row on the 12 example frames: with --drop-last one batch (frames 0-7) as test.py, without it
     // a second batch of frames 8-11. The batch value is the metric of the 8 frames' valid pixels pooled.
     let dir = scratch("eval-batching");

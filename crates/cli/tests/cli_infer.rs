@@ -12,6 +12,7 @@ use uwdepth_testkit::{Fixture, examples_dir, reference_path};
 
 #[test]
 fn frame0_with_the_reference_priors_matches_the_reference_prediction() {
+    uwdepth_testkit::require_shared!("frame0_with_the_reference_priors_matches_the_reference_prediction");
     let dir = scratch("frame0");
     let fx = Fixture::load("uw_1.safetensors");
     let csv = write_reference_frame0_priors(&dir);
@@ -46,6 +47,7 @@ fn frame0_with_the_reference_priors_matches_the_reference_prediction() {
 
 #[test]
 fn folder_input_formats_and_missing_priors() {
+    uwdepth_testkit::require_shared!("folder_input_formats_and_missing_priors");
     let dir = scratch("folder");
     let imgs = dir.join("imgs");
     std::fs::create_dir_all(&imgs).unwrap();
@@ -112,6 +114,7 @@ fn poison_safetensors(path: &std::path::Path, key: &str) {
 
 #[test]
 fn nan_weights_are_an_error_naming_the_tensor_not_a_zero_depth_map() {
+    uwdepth_testkit::require_shared!("nan_weights_are_an_error_naming_the_tensor_not_a_zero_depth_map");
     let dir = scratch("nan-weights");
     let converted = dir.join("udfnet.safetensors");
     let run = uwdepth(&["convert", "--weights", s(&reference_path("uw_1.pth")), "--out", s(&converted)]);
@@ -131,6 +134,7 @@ fn nan_weights_are_an_error_naming_the_tensor_not_a_zero_depth_map() {
 
 #[test]
 fn converted_checkpoint_gives_the_same_depth() {
+    uwdepth_testkit::require_shared!("converted_checkpoint_gives_the_same_depth");
     let dir = scratch("convert");
     let weights = reference_path("uw_1.pth");
     let converted = dir.join("ckpt/udfnet.safetensors");

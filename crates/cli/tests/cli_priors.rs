@@ -200,6 +200,7 @@ fn median_rel_error(csv: &Path, depth_at: impl Fn(f64, f64) -> Option<f64>) -> (
 
 #[test]
 fn stereo_priors_on_middlebury_are_metric() {
+    uwdepth_testkit::require_shared!("stereo_priors_on_middlebury_are_metric");
     let dir = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle");
     let out = scratch("priors-stereo");
     let run = uwdepth(&[
@@ -231,6 +232,7 @@ fn stereo_priors_on_middlebury_are_metric() {
 
 #[test]
 fn a_pair_given_twice_or_swapped_writes_no_priors_and_fails() {
+    uwdepth_testkit::require_shared!("a_pair_given_twice_or_swapped_writes_no_priors_and_fails");
     let dir = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle");
     let (left, right) = (dir.join("motorcycle_left.png"), dir.join("motorcycle_right.png"));
     let out = scratch("priors-stereo-bad");

@@ -29,6 +29,7 @@ fn example_index(dir: &std::path::Path, stems: &[&str]) -> std::path::PathBuf {
 
 #[test]
 fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
+    uwdepth_testkit::require_shared!("train_checkpoints_resumes_and_infer_loads_the_checkpoint");
     let dir = scratch("train");
     let index = example_index(&dir, &["0000", "0001"]);
     let run = dir.join("run");
@@ -115,6 +116,7 @@ const KILLS: &[(&str, usize)] = &[
 
 #[test]
 fn a_run_killed_at_every_phase_of_a_checkpoint_resumes_to_the_same_weights() {
+    uwdepth_testkit::require_shared!("a_run_killed_at_every_phase_of_a_checkpoint_resumes_to_the_same_weights");
     let dir = scratch("train-kill");
     let index = example_index(&dir, &["0002", "0003"]);
     let weights = reference_path("uw_1.pth");
@@ -189,6 +191,7 @@ fn a_run_killed_at_every_phase_of_a_checkpoint_resumes_to_the_same_weights() {
 
 #[test]
 fn training_from_scratch_runs_and_a_wrong_encoder_file_is_named() {
+    uwdepth_testkit::require_shared!("training_from_scratch_runs_and_a_wrong_encoder_file_is_named");
     let dir = scratch("train-scratch");
     let index = example_index(&dir, &["0004"]);
     let run = dir.join("run");

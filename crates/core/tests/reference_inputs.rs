@@ -12,6 +12,7 @@ use uwdepth_testkit::{Fixture, examples_dir, project_root};
 
 #[test]
 fn frame0_rgb_target_and_mask_are_bit_exact() {
+    uwdepth_testkit::require_shared!("frame0_rgb_target_and_mask_are_bit_exact");
     let fx = Fixture::load("uw_1.safetensors");
     let rgb = read_rgb(&examples_dir().join("rgb/0000.tiff")).unwrap();
     assert_eq!((rgb.width(), rgb.height()), (968, 608));

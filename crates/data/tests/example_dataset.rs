@@ -26,6 +26,7 @@ fn every_example_frame_loads_with_reference_shapes() {
 
 #[test]
 fn frame0_target_matches_reference() {
+    uwdepth_testkit::require_shared!("frame0_target_matches_reference");
     let index = read_index_csv(&examples_dir().join("dataset.csv")).unwrap();
     let s = load_sample(&index.samples[0], 0, &LoadOptions::default()).unwrap();
     let fx = Fixture::load("uw_1.safetensors");

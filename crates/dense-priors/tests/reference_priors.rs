@@ -38,6 +38,7 @@ fn assert_maps_equal(pts: &[SparsePoint], want: &[f32], what: &str) {
 
 #[test]
 fn file_order_reversed_order_and_seed1_subset() {
+    uwdepth_testkit::require_shared!("file_order_reversed_order_and_seed1_subset");
     let fx = Fixture::load("prior_frame0.safetensors");
     let file = points(&fx.tensor("features_file").values);
     assert_eq!(file.len(), 410);
@@ -50,6 +51,7 @@ fn file_order_reversed_order_and_seed1_subset() {
 
 #[test]
 fn synthetic_edge_cases() {
+    uwdepth_testkit::require_shared!("synthetic_edge_cases");
     let fx = Fixture::load("prior_frame0.safetensors");
     let synth = points(&fx.tensor("features_synth").values);
     assert_maps_equal(&synth, &fx.tensor("prior_synth").f32(), "features_synth");
@@ -57,6 +59,7 @@ fn synthetic_edge_cases() {
 
 #[test]
 fn uw1_prior_from_features_selected() {
+    uwdepth_testkit::require_shared!("uw1_prior_from_features_selected");
     let fx = Fixture::load("uw_1.safetensors");
     let selected = points(&fx.tensor("features_selected").values);
     assert_maps_equal(&selected, &fx.tensor("prior").f32(), "uw_1 prior");
@@ -64,6 +67,7 @@ fn uw1_prior_from_features_selected() {
 
 #[test]
 fn s2_of_integer_distances() {
+    uwdepth_testkit::require_shared!("s2_of_integer_distances");
     let fx = Fixture::load("prior_frame0.safetensors");
     let want = fx.tensor("s2_of_distance_0_399").f32();
     // One point at the origin of a 1 x 400 grid: pixel col has distance col.

@@ -16,6 +16,7 @@ fn close(got: f64, want: f64, what: &str) {
 
 #[test]
 fn pooled_batches_match_test_py() {
+    uwdepth_testkit::require_shared!("pooled_batches_match_test_py");
     let fx = Fixture::load("metrics.safetensors");
     let mut eval = PooledEvaluation::default();
     for b in 0..3 {
@@ -50,6 +51,7 @@ fn pooled_batches_match_test_py() {
 
 #[test]
 fn frame0_losses_of_the_reference_prediction() {
+    uwdepth_testkit::require_shared!("frame0_losses_of_the_reference_prediction");
     // uw_1.safetensors holds the reference's loss terms of its own prediction on frame 0 (spec §12.1):
     // L2 = RMSE over valid pixels, "L2 close" = the same below 5 m, "L2 log" = RMSE of the logs.
     let fx = Fixture::load("uw_1.safetensors");

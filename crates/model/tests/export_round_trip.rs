@@ -13,6 +13,7 @@ use uwdepth_testkit::{Fixture, reference_path};
 
 #[test]
 fn export_has_the_reference_layout_and_reloads_identically() {
+    uwdepth_testkit::require_shared!("export_has_the_reference_layout_and_reloads_identically");
     let device = default_device();
     let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
     let dir = uwdepth_testkit::ScratchDir::new("export");

@@ -12,6 +12,7 @@ use uwdepth_testkit::reference_path;
 
 #[test]
 fn random_and_pretrained_encoder_initialisation() {
+    uwdepth_testkit::require_shared!("random_and_pretrained_encoder_initialisation");
     let device = default_device();
     let (a, report) = UdfNet::init_for_training(None, 80, 7, &device).unwrap();
     assert!(report.unexpected.is_empty());

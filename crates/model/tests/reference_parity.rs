@@ -41,12 +41,14 @@ impl Check<'_> {
 
 #[test]
 fn every_intermediate_matches_the_reference_unfolded() {
+    uwdepth_testkit::require_shared!("every_intermediate_matches_the_reference_unfolded");
     let (model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &default_device()).unwrap();
     check_every_intermediate(&model, 1e-4);
 }
 
 #[test]
 fn every_intermediate_matches_the_reference_folded() {
+    uwdepth_testkit::require_shared!("every_intermediate_matches_the_reference_folded");
     let (model, report) = UdfNet::load(&reference_path("uw_1.pth"), &default_device()).unwrap();
     assert!(report.unexpected.is_empty(), "{:?}", report.unexpected);
     let fx = Fixture::load("uw_1.safetensors");
@@ -93,6 +95,7 @@ fn check_every_intermediate(model: &UdfNet, conv1x1_tol: f32) {
 
 #[test]
 fn bad_inputs_are_errors_not_panics() {
+    uwdepth_testkit::require_shared!("bad_inputs_are_errors_not_panics");
     let device = default_device();
     let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
     // 64x64 RGB → 32x32 decoder output → 4 patches: fewer than the 49 the kernels need.
@@ -104,6 +107,7 @@ fn bad_inputs_are_errors_not_panics() {
 
 #[test]
 fn another_architecture_is_a_clear_error() {
+    uwdepth_testkit::require_shared!("another_architecture_is_a_clear_error");
     // The losses fixture is a safetensors file of other tensors: not a UDFNet checkpoint.
     let err = UdfNet::load(&reference_path("losses.safetensors"), &default_device()).unwrap_err().to_string();
     assert!(err.contains("not a UDFNet checkpoint"), "{err}");
@@ -113,6 +117,7 @@ fn another_architecture_is_a_clear_error() {
 
 #[test]
 fn a_batch_of_two_equals_two_single_passes() {
+    uwdepth_testkit::require_shared!("a_batch_of_two_equals_two_single_passes");
     // The CPU kernels split work by image; a batch must give each image what it gets alone.
     let device = default_device();
     let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();

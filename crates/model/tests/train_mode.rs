@@ -17,6 +17,7 @@ fn max_diff<const D: usize>(t: Tensor<D>, want: &[f32]) -> f32 {
 
 #[test]
 fn train_mode_batch_norm_matches_the_reference_step() {
+    uwdepth_testkit::require_shared!("train_mode_batch_norm_matches_the_reference_step");
     let fx = Fixture::load("train_step.safetensors");
     let device = default_device();
     let (mut model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &device).unwrap();
@@ -41,6 +42,7 @@ fn train_mode_batch_norm_matches_the_reference_step() {
 
 #[test]
 fn unfolded_eval_equals_folded_inference() {
+    uwdepth_testkit::require_shared!("unfolded_eval_equals_folded_inference");
     let fx = Fixture::load("uw_1.safetensors");
     let device = default_device();
     let (folded, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();

@@ -25,6 +25,7 @@ const SEEDS: u64 = 10;
 
 #[test]
 fn motorcycle_matching_and_depth() {
+    uwdepth_testkit::require_shared!("motorcycle_matching_and_depth");
     let dir = shared_dir().join("data/middlebury-motorcycle");
     let left = read_rgb(&dir.join("motorcycle_left.png")).unwrap();
     let right = read_rgb(&dir.join("motorcycle_right.png")).unwrap();

@@ -11,6 +11,7 @@ pub mod fuzz;
 mod golden;
 mod scratch;
 
+use std::io::Write as _;
 use std::path::PathBuf;
 
 pub use compare::max_abs_diff;
@@ -26,6 +27,40 @@ pub fn project_root() -> PathBuf {
 /// `../shared` beside the project root (override with `UWDEPTH_SHARED`).
 pub fn shared_dir() -> PathBuf {
     std::env::var_os("UWDEPTH_SHARED").map_or_else(|| project_root().join("../shared"), PathBuf::from)
+}
+
+/// Whether the reference fixtures (`../shared/fixtures/reference`) are here. Without them a test that needs them
+/// says by name that it is skipped and why, and returns (so `cargo test` passes on a plain clone); with `CI=true` a
+/// missing folder fails the test instead, so CI never skips one. Use [`require_shared!`].
+pub fn shared_available(test: &str) -> bool {
+    let fixtures = shared_dir().join("fixtures/reference");
+    if fixtures.is_dir() {
+        return true;
+    }
+    assert!(
+        std::env::var("CI").as_deref() != Ok("true"),
+        "{test}: CI=true, but the reference fixtures are missing: {}",
+        fixtures.display()
+    );
+    // Written to the process's stderr, not through `eprintln!`, which the test harness captures (and hides for a
+    // passing test): a skip must be visible in the `cargo test` output.
+    let _ = writeln!(
+        std::io::stderr(),
+        "SKIPPED {test}: needs the reference fixtures in {} (../shared beside the repository)",
+        fixtures.display()
+    );
+    false
+}
+
+/// Returns from the test (after saying so by name) when the reference fixtures are missing; see
+/// [`shared_available`].
+#[macro_export]
+macro_rules! require_shared {
+    ($test:expr) => {
+        if !$crate::shared_available(concat!(module_path!(), "::", $test)) {
+            return;
+        }
+    };
 }
 
 /// A file under `../shared/fixtures/reference/`.

@@ -18,6 +18,7 @@ const REQUIRED_FALL: f64 = 0.7;
 
 #[test]
 fn two_frames_are_overfitted() {
+    uwdepth_testkit::require_shared!("two_frames_are_overfitted");
     let scratch = uwdepth_testkit::ScratchDir::new("train-overfit");
     let dir = scratch.join("run");
     let index = read_index_csv(&examples_dir().join("dataset.csv")).unwrap();

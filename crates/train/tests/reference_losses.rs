@@ -50,6 +50,7 @@ fn check_grad<const D: usize>(got: Tensor<D>, want: &[f32], what: &str) {
 
 #[test]
 fn loss_values_match_the_reference() {
+    uwdepth_testkit::require_shared!("loss_values_match_the_reference");
     let fx = Fixture::load("losses.safetensors");
     let device = default_device();
     let pred: Tensor<4> = tensor(&fx, "pred", &device);
@@ -74,6 +75,7 @@ fn loss_values_match_the_reference() {
 
 #[test]
 fn objective_gradients_match_the_reference() {
+    uwdepth_testkit::require_shared!("objective_gradients_match_the_reference");
     let fx = Fixture::load("losses.safetensors");
     let device = default_device().autodiff();
     for (inf_guidance, name) in [(true, "train"), (false, "val")] {

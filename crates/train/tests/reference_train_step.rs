@@ -40,6 +40,7 @@ fn floats(model: &UdfNet) -> BTreeMap<String, Vec<f32>> {
 
 #[test]
 fn one_training_step_matches_the_reference() {
+    uwdepth_testkit::require_shared!("one_training_step_matches_the_reference");
     let fx = Fixture::load("train_step.safetensors");
     let device = default_device().autodiff();
     let (model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &device).unwrap();

@@ -7,6 +7,7 @@ use uwdepth_viz::{Colormap, INFERNO, Normalisation, heatmap};
 
 #[test]
 fn luts_match_matplotlib() {
+    uwdepth_testkit::require_shared!("luts_match_matplotlib");
     let fx = Fixture::load("heatmap.safetensors");
     let inferno = fx.tensor("inferno_lut").values;
     let inferno_r = fx.tensor("inferno_r_lut").values;
@@ -18,6 +19,7 @@ fn luts_match_matplotlib() {
 
 #[test]
 fn minmax_heatmap_matches_reference_u8() {
+    uwdepth_testkit::require_shared!("minmax_heatmap_matches_reference_u8");
     let fx = Fixture::load("heatmap.safetensors");
     let gray = fx.tensor("gray");
     let (h, w) = (gray.shape[2], gray.shape[3]);

@@ -185,6 +185,7 @@ mod tests {
 
     #[test]
     fn npz_members_are_read_stored_or_deflated() {
+        uwdepth_testkit::require_shared!("npz_members_are_read_stored_or_deflated");
         // The shipped Middlebury disparity: np.savez_compressed, one member arr_0, float32 500x741, inf = unknown.
         let path = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle/motorcycle_disp.npz");
         let a = read_npz_2d(&path, Some("arr_0")).unwrap();
