@@ -14,12 +14,9 @@ const MAX_THREADS_PER_CORE: usize = 4;
 pub fn parse_threads(value: &str) -> std::result::Result<usize, String> {
     let cores = std::thread::available_parallelism().map_or(1, std::num::NonZeroUsize::get);
     let max = MAX_THREADS_PER_CORE * cores;
-    match value.trim().parse::<usize>() {
-        Ok(n) if (1..=max).contains(&n) => Ok(n),
-        _ => Err(format!(
-            "expected a whole number of threads from 1 to {max} ({MAX_THREADS_PER_CORE} per core, {cores} cores)"
-        )),
-    }
+    crate::counts::whole_number_in(value, 1..=max).ok_or_else(|| {
+        format!("expected a whole number of threads from 1 to {max} ({MAX_THREADS_PER_CORE} per core, {cores} cores)")
+    })
 }
 
 /// Sizes the global CPU thread pool to `threads` (all cores when `None`).

@@ -1,12 +1,17 @@
-//! The argument parser for counts that must be at least 1 (`--batch-size`, `--max-priors`, `--gap`, `--iters`):
-//! 0 and negative numbers are refused with a message instead of being replaced by 1.
+//! Argument parsers for whole numbers in a range: counts that must be at least 1 (`--batch-size`, `--max-priors`,
+//! `--gap`, `--iters`), grid sides and thread counts. 0, negative and out-of-range numbers are refused with a
+//! message instead of being replaced by 1.
+
+use std::ops::RangeInclusive;
+
+/// `value` as a whole number within `range`, or `None`.
+pub fn whole_number_in(value: &str, range: RangeInclusive<usize>) -> Option<usize> {
+    value.trim().parse::<usize>().ok().filter(|n| range.contains(n))
+}
 
 /// Parses a whole number of at least 1.
 pub fn parse_count(value: &str) -> Result<usize, String> {
-    match value.trim().parse::<usize>() {
-        Ok(n) if n >= 1 => Ok(n),
-        _ => Err("expected a whole number of at least 1".into()),
-    }
+    whole_number_in(value, 1..=usize::MAX).ok_or_else(|| "expected a whole number of at least 1".into())
 }
 
 /// The largest `prior-maps --height`/`--width`: 8192 x 8192 grids are 67 megapixels, under the image readers'
@@ -16,10 +21,8 @@ const _: () = assert!((MAX_GRID_SIDE * MAX_GRID_SIDE) as u64 <= uwdepth_core::io
 
 /// Parses a grid side of 1 to [`MAX_GRID_SIDE`] pixels.
 pub fn parse_grid_side(value: &str) -> Result<usize, String> {
-    match value.trim().parse::<usize>() {
-        Ok(n) if (1..=MAX_GRID_SIDE).contains(&n) => Ok(n),
-        _ => Err(format!("expected a whole number of pixels from 1 to {MAX_GRID_SIDE}")),
-    }
+    whole_number_in(value, 1..=MAX_GRID_SIDE)
+        .ok_or_else(|| format!("expected a whole number of pixels from 1 to {MAX_GRID_SIDE}"))
 }
 
 #[cfg(test)]

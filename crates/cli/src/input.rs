@@ -18,7 +18,7 @@ pub struct DatasetArgs {
     #[arg(long, value_name = "DIR")]
     pub flsea: Option<PathBuf>,
     /// FLSea split: the paper's 10 training locations, its test locations (u_canyon, sub_pier), or all (default).
-    // Checked in `load_unchecked` too: clap drops a `requires` when an argument that conflicts with the required
+    // Checked in `check_split` too: clap drops a `requires` when an argument that conflicts with the required
     // one is present (here --dataset), so `--dataset X --split test` used to score every frame of X.
     #[arg(long, value_enum, requires = "flsea")]
     pub split: Option<SplitArg>,
@@ -35,6 +35,26 @@ pub enum SplitArg {
     All,
 }
 
+impl SplitArg {
+    /// The split's name on the command line (`train`, `test`, `all`).
+    pub fn name(self) -> &'static str {
+        match self {
+            Self::Train => "train",
+            Self::Test => "test",
+            Self::All => "all",
+        }
+    }
+
+    /// The data crate's split.
+    pub fn split(self) -> Split {
+        match self {
+            Self::Train => Split::Train,
+            Self::Test => Split::Test,
+            Self::All => Split::All,
+        }
+    }
+}
+
 impl DatasetArgs {
     /// Reads the index and checks that every file exists (all missing files are reported together).
     pub fn load(&self) -> Result<DatasetIndex> {
@@ -45,22 +65,22 @@ impl DatasetArgs {
 
     /// Reads the index without checking the files (for commands that report and skip bad samples one by one).
     pub fn load_unchecked(&self) -> Result<DatasetIndex> {
-        if self.split.is_some() && self.flsea.is_none() {
-            bail!("--split selects FLSea locations and needs --flsea; an index CSV (--dataset) is used whole");
-        }
+        self.check_split()?;
         let index = match (&self.dataset, &self.flsea) {
             (Some(csv), None) => read_index_csv(csv).with_context(|| format!("reading index {}", csv.display()))?,
-            (None, Some(root)) => {
-                let split = match self.split() {
-                    SplitArg::Train => Split::Train,
-                    SplitArg::Test => Split::Test,
-                    SplitArg::All => Split::All,
-                };
-                read_flsea(root, split).with_context(|| format!("scanning FLSea root {}", root.display()))?
-            }
+            (None, Some(root)) => read_flsea(root, self.split().split())
+                .with_context(|| format!("scanning FLSea root {}", root.display()))?,
             _ => bail!("give one of --dataset CSV or --flsea DIR"),
         };
         Ok(index)
+    }
+
+    /// An error when `--split` is given without `--flsea` (it would be ignored).
+    pub fn check_split(&self) -> Result<()> {
+        if self.split.is_some() && self.flsea.is_none() {
+            bail!("--split selects FLSea locations and needs --flsea; an index CSV (--dataset) is used whole");
+        }
+        Ok(())
     }
 
     /// The FLSea split (all locations when `--split` is not given).
@@ -73,12 +93,7 @@ impl DatasetArgs {
         match (&self.dataset, &self.flsea) {
             (Some(csv), _) => csv.display().to_string(),
             (_, Some(root)) => {
-                let split = match self.split() {
-                    SplitArg::Train => "train",
-                    SplitArg::Test => "test",
-                    SplitArg::All => "all",
-                };
-                format!("FLSea {} (split {split})", root.display())
+                format!("FLSea {} (split {})", root.display(), self.split().name())
             }
             _ => String::new(),
         }

@@ -22,6 +22,11 @@ pub fn warn(bar: &ProgressBar, line: &str) {
     bar.suspend(|| eprintln!("warning: {line}"));
 }
 
+/// Warns that `what` (a frame, a file) was skipped because of `error`, with its causes.
+pub fn warn_skipped(bar: &ProgressBar, what: impl std::fmt::Display, error: &(dyn std::error::Error + 'static)) {
+    warn(bar, &format!("{what}: skipped: {}", error_text(error)));
+}
+
 /// An error and its causes joined by ": ", leaving out a cause that an earlier message already quotes (the library
 /// errors name the operating system's error and also expose it as their source, which `{:#}` printed twice).
 pub fn error_text(e: &(dyn std::error::Error + 'static)) -> String {

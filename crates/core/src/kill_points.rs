@@ -1,8 +1,8 @@
 //! Named points where a test can stop the process as a kill would, to prove crash safety at every phase of a write
 //! instead of at a random moment. `UWDEPTH_KILL_AT=<point>:<n>` aborts the process (no destructors, no buffered
 //! data flushed, like SIGKILL) the `n`-th time it reaches `<point>` (`n` defaults to 1). Without the variable a
-//! point costs one relaxed load. The points: [`ATOMIC_BEGIN`], [`ATOMIC_WRITTEN`], [`ATOMIC_FSYNCED`] and
-//! [`ATOMIC_RENAMED`] in every atomic write, and the trainer's own.
+//! point costs one read of the parsed variable. The points: [`ATOMIC_BEGIN`], [`ATOMIC_WRITTEN`],
+//! [`ATOMIC_FSYNCED`] and [`ATOMIC_RENAMED`] in every atomic write, and the trainer's own.
 
 use std::sync::OnceLock;
 use std::sync::atomic::{AtomicUsize, Ordering};

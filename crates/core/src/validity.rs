@@ -9,6 +9,11 @@ pub fn is_valid_depth(depth_m: f32) -> bool {
     depth_m.is_finite() && depth_m > 0.0
 }
 
+/// How many of `values` are NaN or infinite (a prediction or weights that must not be written or used as if valid).
+pub fn count_non_finite(values: &[f32]) -> usize {
+    values.iter().filter(|v| !v.is_finite()).count()
+}
+
 /// The validity mask of a depth map.
 pub fn valid_mask(depth: &DepthMap) -> Mask {
     depth.map(is_valid_depth)

@@ -103,7 +103,7 @@ impl MethodAccumulator {
         if size != want {
             return Err(EvalError::PredictionSize { stem: stem.to_string(), found: size, expected: want });
         }
-        let count = pred_m.as_slice().iter().filter(|v| !v.is_finite()).count();
+        let count = uwdepth_core::validity::count_non_finite(pred_m.as_slice());
         if count > 0 {
             return Err(EvalError::NonFinitePrediction { stem: stem.to_string(), count });
         }

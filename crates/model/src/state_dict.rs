@@ -116,7 +116,7 @@ impl StateDict {
         }
         // A NaN or infinite weight (a diverged run, an f64 beyond f32) makes every prediction NaN, which used to
         // be written as an all-zero depth map.
-        let non_finite = t.data.iter().filter(|v| !v.is_finite()).count();
+        let non_finite = uwdepth_core::validity::count_non_finite(&t.data);
         if non_finite > 0 {
             return Err(self.architecture(format!("{key} has {non_finite} non-finite value(s) (NaN or infinite)")));
         }

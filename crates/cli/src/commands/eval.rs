@@ -227,15 +227,9 @@ pub fn run(args: &Args) -> Result<()> {
             match load_frame(f, i, &options, needs_priors) {
                 Ok(l) => chunk.push(l),
                 Err(e) => {
-                    progress::warn(
-                        &bar,
-                        &format!("{}: skipped: {}", f.stem(), crate::progress::error_text(e.as_ref())),
-                    );
-                    skipped.push(SkippedFrame {
-                        index: i,
-                        stem: f.stem(),
-                        reason: crate::progress::error_text(e.as_ref()),
-                    });
+                    let reason = progress::error_text(e.as_ref());
+                    progress::warn(&bar, &format!("{}: skipped: {reason}", f.stem()));
+                    skipped.push(SkippedFrame { index: i, stem: f.stem(), reason });
                     bar.inc(1);
                 }
             }

@@ -88,10 +88,7 @@ pub fn run(args: &Args) -> Result<()> {
                     match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
                         Ok(s) => samples.push(s),
                         Err(e) => {
-                            progress::warn(
-                                &bar,
-                                &format!("{}: skipped: {}", f.stem(), crate::progress::error_text(e.as_ref())),
-                            );
+                            progress::warn_skipped(&bar, f.stem(), e.as_ref());
                             failed += 1;
                             bar.inc(1);
                         }
@@ -108,7 +105,7 @@ pub fn run(args: &Args) -> Result<()> {
             let (mut done, mut not_finite) = (0usize, 0usize);
             for (samples, depth, secs) in write_rx {
                 for (sample, depth_m) in samples.iter().zip(&depth) {
-                    let bad = depth_m.as_slice().iter().filter(|v| !v.is_finite()).count();
+                    let bad = uwdepth_core::validity::count_non_finite(depth_m.as_slice());
                     if bad > 0 {
                         // Writers store invalid pixels as 0: a NaN prediction would be an all-zero map.
                         let why = format!("{bad} predicted pixel(s) are NaN or infinite; nothing written");

@@ -116,7 +116,7 @@ pub fn run(args: &Args) -> Result<()> {
                 progress::info(&bar, &line);
             }
             Err(e) => {
-                progress::warn(&bar, &format!("{stem}: skipped: {}", crate::progress::error_text(e.as_ref())));
+                progress::warn_skipped(&bar, &stem, e.as_ref());
                 failed.push(stem);
             }
         }

@@ -174,19 +174,18 @@ pub fn run_ground_truth(
     for (sample, target) in frames.iter().zip(&targets) {
         bar.inc(1);
         let stem = file_stem(&sample.rgb);
-        let frame = match read_rgb(&sample.rgb)
+        let (rgb_size, frame) = match read_rgb(&sample.rgb)
             .map_err(anyhow::Error::from)
             .and_then(|rgb| Ok(((rgb.width(), rgb.height()), FrameFeatures::detect(&rgb)?)))
         {
             Ok(f) => f,
             Err(e) => {
-                progress::warn(&bar, &format!("{stem}: skipped: {}", crate::progress::error_text(e.as_ref())));
+                progress::warn_skipped(&bar, &stem, e.as_ref());
                 skipped += 1;
                 previous = None;
                 continue;
             }
         };
-        let (rgb_size, frame) = frame;
         let prev = previous.as_ref().filter(|(seq, _)| *seq == sample.sequence).map(|(_, f)| f);
         let chosen = select_points(&frame, prev, options);
         previous = Some((sample.sequence.clone(), frame));
@@ -207,7 +206,7 @@ pub fn run_ground_truth(
         }) {
             Ok(g) => g,
             Err(e) => {
-                progress::warn(&bar, &format!("{stem}: skipped: {}", crate::progress::error_text(e.as_ref())));
+                progress::warn_skipped(&bar, &stem, e.as_ref());
                 skipped += 1;
                 continue;
             }
@@ -450,9 +449,8 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
     check_unique_targets(targets.iter().zip(pairs.iter().map(|(left, _)| left.as_path())))?;
     let bar = progress::bar(pairs.len(), "stereo priors");
     let (mut total, mut written) = (0, 0);
-    for (left, right) in &pairs {
+    for ((left, right), target) in pairs.iter().zip(&targets) {
         bar.inc(1);
-        let target = output_path(left, Some(out));
         if target.exists() && !overwrite {
             bail!("{} exists: pass --overwrite to replace it", target.display());
         }
@@ -463,10 +461,7 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
             Ok(both) => both,
             // A folder pair without its right image (or with an unreadable one) is skipped, not the whole run.
             Err(e) => {
-                progress::warn(
-                    &bar,
-                    &format!("{}: skipped: {}", left.display(), crate::progress::error_text(e.as_ref())),
-                );
+                progress::warn_skipped(&bar, left.display(), e.as_ref());
                 continue;
             }
         };
@@ -491,7 +486,7 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
                 continue;
             }
         };
-        write_points(&target, &points, size_l)?;
+        write_points(target, &points, size_l)?;
         total += points.len();
         written += 1;
         progress::info(&bar, &format!("{}: {} priors by disparity", left.display(), points.len()));
@@ -534,9 +529,8 @@ pub fn run_poses(
     // The features of the last `gap` frames only: memory stays flat over any number of frames.
     let mut history: std::collections::VecDeque<Features> = std::collections::VecDeque::with_capacity(gap);
     let (mut total, mut written) = (0, 0);
-    for (i, path) in images.iter().enumerate() {
+    for (i, (path, target)) in images.iter().zip(&targets).enumerate() {
         bar.inc(1);
-        let target = output_path(path, Some(out));
         if target.exists() && !overwrite {
             bail!("{} exists: pass --overwrite to replace it", target.display());
         }
@@ -563,7 +557,7 @@ pub fn run_poses(
                 translation: [t.x, t.y, t.z],
             };
             let points = triangulated_points(&features, prev, &pinhole, &pose, options.method, &filter, options.seed);
-            write_points(&target, &points, size)?;
+            write_points(target, &points, size)?;
             total += points.len();
             written += 1;
             progress::info(&bar, &format!("{}: {} priors triangulated", path.display(), points.len()));

@@ -153,7 +153,7 @@ pub fn run(args: &Args) -> Result<()> {
     let train_set = LazySamples::scan(&index, options, |files, why| {
         if let Some(why) = why {
             skipped += 1;
-            progress::warn(&bar, &format!("{}: skipped: {}", files.stem(), progress::error_text(why)));
+            progress::warn_skipped(&bar, files.stem(), why);
         }
         bar.inc(1);
     });

@@ -6,14 +6,15 @@
 use std::path::{Path, PathBuf};
 
 use anyhow::{Context, Result, bail};
+use clap::ValueEnum as _;
 use uwdepth_data::DatasetIndex;
-use uwdepth_data::flsea::{Split, read_flsea};
+use uwdepth_data::flsea::read_flsea;
 use uwdepth_data::index::read_index_csv;
 use uwdepth_train::optim::LEARNING_RATE;
 use uwdepth_train::trainer::{BATCH_SIZE, DataSource, EPOCHS, KEEP_STEP_CHECKPOINTS, TrainConfig, files, read_config};
 
 use super::Args;
-use crate::input::{DatasetArgs, SplitArg, only_with};
+use crate::input::{DatasetArgs, SplitArg};
 
 /// The recipe of a new run: the flags given, the reference's values for the others.
 pub fn fresh(args: &Args) -> Result<TrainConfig> {
@@ -106,30 +107,20 @@ pub fn load_index(source: &DataSource) -> Result<DatasetIndex> {
     match source {
         DataSource::IndexCsv(csv) => read_index_csv(csv).with_context(|| format!("reading index {}", csv.display())),
         DataSource::Flsea { root, split } => {
-            let split = match split.as_str() {
-                "train" => Split::Train,
-                "test" => Split::Test,
-                "all" => Split::All,
-                other => bail!("unknown FLSea split {other:?} in the run's config (expected train, test or all)"),
+            let Ok(split) = SplitArg::from_str(split, false) else {
+                bail!("unknown FLSea split {split:?} in the run's config (expected train, test or all)");
             };
-            read_flsea(root, split).with_context(|| format!("scanning FLSea root {}", root.display()))
+            read_flsea(root, split.split()).with_context(|| format!("scanning FLSea root {}", root.display()))
         }
     }
 }
 
 /// The training data the flags name, with absolute paths (a resumed run may start from another folder).
 fn data_from_flags(data: &DatasetArgs) -> Result<Option<DataSource>> {
-    only_with("--flsea", data.flsea.is_some(), &[("--split", data.split.is_some())])?;
+    data.check_split()?;
     Ok(match (&data.dataset, &data.flsea) {
         (Some(csv), _) => Some(DataSource::IndexCsv(absolute(csv)?)),
-        (None, Some(root)) => {
-            let split = match data.split() {
-                SplitArg::Train => "train",
-                SplitArg::Test => "test",
-                SplitArg::All => "all",
-            };
-            Some(DataSource::Flsea { root: absolute(root)?, split: split.into() })
-        }
+        (None, Some(root)) => Some(DataSource::Flsea { root: absolute(root)?, split: data.split().name().into() }),
         (None, None) => None,
     })
 }
@@ -138,7 +129,7 @@ fn data_from_flags(data: &DatasetArgs) -> Result<Option<DataSource>> {
 fn validation_from_flags(args: &Args) -> Result<Option<DataSource>> {
     Ok(match (&args.val_dataset, &args.data.flsea) {
         (Some(csv), _) => Some(DataSource::IndexCsv(absolute(csv)?)),
-        (None, Some(root)) => Some(DataSource::Flsea { root: absolute(root)?, split: "test".into() }),
+        (None, Some(root)) => Some(DataSource::Flsea { root: absolute(root)?, split: SplitArg::Test.name().into() }),
         (None, None) => None,
     })
 }
