@@ -56,6 +56,30 @@ impl BinHead {
     /// # Shapes
     /// features `[channels, pixels]`, centres `[n_bins]` → `[pixels]`
     pub fn forward(&self, features: &[f32], pixels: usize, centers: &[f32]) -> Result<Vec<f32>, KernelError> {
+        Ok(self.run(features, pixels, centers, false)?.0)
+    }
+
+    /// [`forward`](Self::forward) and the spread of each pixel's bin distribution,
+    /// `σ = sqrt(Σ_b p_b (c_b − d)²)` with `d = Σ_b p_b c_b` (in the centres' unit), a per-pixel uncertainty.
+    ///
+    /// # Shapes
+    /// features `[channels, pixels]`, centres `[n_bins]` → depth `[pixels]`, σ `[pixels]`
+    pub fn forward_with_spread(
+        &self,
+        features: &[f32],
+        pixels: usize,
+        centers: &[f32],
+    ) -> Result<(Vec<f32>, Vec<f32>), KernelError> {
+        self.run(features, pixels, centers, true)
+    }
+
+    fn run(
+        &self,
+        features: &[f32],
+        pixels: usize,
+        centers: &[f32],
+        spread: bool,
+    ) -> Result<(Vec<f32>, Vec<f32>), KernelError> {
         let (n_bins, channels) = (self.weight.rows(), self.weight.depth());
         if features.len() != channels * pixels || centers.len() != n_bins {
             return Err(KernelError::Shape(format!(
@@ -65,9 +89,16 @@ impl BinHead {
             )));
         }
         let mut depth = vec![0f32; pixels];
-        depth.par_chunks_mut(PIXELS).enumerate().for_each_init(
+        let mut sigma = vec![0f32; if spread { pixels } else { 0 }];
+        // Without σ, every block gets an empty σ slice.
+        let sigma_blocks: Vec<&mut [f32]> = if spread {
+            sigma.chunks_mut(PIXELS).collect()
+        } else {
+            (0..pixels.div_ceil(PIXELS)).map(|_| &mut [][..]).collect()
+        };
+        depth.par_chunks_mut(PIXELS).zip(sigma_blocks).enumerate().for_each_init(
             || (vec![0f32; self.weight.padded_rows() * PIXELS], Vec::new()),
-            |(logits, block), (i, out)| {
+            |(logits, block), (i, (out, sigma_out))| {
                 let p0 = i * PIXELS;
                 let width = out.len();
                 let ncols = width.div_ceil(COL_ALIGN) * COL_ALIGN;
@@ -82,15 +113,16 @@ impl BinHead {
                     }
                     gemm(&self.weight, block, ncols, ncols, logits, ncols);
                 }
-                self.mixture(&logits[..n_bins * ncols], ncols, centers, out);
+                self.mixture(&logits[..n_bins * ncols], ncols, centers, out, sigma_out);
             },
         );
-        Ok(depth)
+        Ok((depth, sigma))
     }
 
     /// Softmax over the bins of `logits` (`[n_bins][ncols]`, bias not yet added) and the centre mixture, into
-    /// `out` (the block's first `out.len()` columns).
-    fn mixture(&self, logits: &[f32], ncols: usize, centers: &[f32], out: &mut [f32]) {
+    /// `out` (the block's first `out.len()` columns); the distribution's spread into `sigma_out` unless it is
+    /// empty (a second pass over the probabilities, so σ does not lose digits to `E[c²] − d²`).
+    fn mixture(&self, logits: &[f32], ncols: usize, centers: &[f32], out: &mut [f32], sigma_out: &mut [f32]) {
         let mut max = vec![f32::NEG_INFINITY; ncols];
         for (row, &b) in logits.chunks_exact(ncols).zip(&self.bias) {
             max.iter_mut().zip(row).for_each(|(m, &l)| *m = m.max(l + b));
@@ -106,6 +138,20 @@ impl BinHead {
         }
         for ((o, &s), &w) in out.iter_mut().zip(&sum).zip(&weighted) {
             *o = w / s;
+        }
+        if sigma_out.is_empty() {
+            return;
+        }
+        let depth: Vec<f32> = weighted.iter().zip(&sum).map(|(&w, &s)| w / s).collect();
+        let mut spread = vec![0f32; ncols];
+        for ((row, &b), &c) in logits.chunks_exact(ncols).zip(&self.bias).zip(centers) {
+            for (((v, &m), &l), &d) in spread.iter_mut().zip(&max).zip(row).zip(&depth) {
+                let e = exp_f32(l + b - m);
+                *v += e * (c - d) * (c - d);
+            }
+        }
+        for ((o, &v), &s) in sigma_out.iter_mut().zip(&spread).zip(&sum) {
+            *o = (v / s).sqrt();
         }
     }
 }
@@ -123,5 +169,38 @@ mod tests {
             x += 0.013;
         }
         assert!(exp_f32(-200.0) < 1e-37 && exp_f32(-200.0) >= 0.0);
+    }
+
+    /// A head whose logits are set by the bias alone (zero weights): every pixel gets the same distribution, so
+    /// depth and σ have closed forms.
+    #[test]
+    fn spread_is_the_standard_deviation_of_the_bin_distribution() {
+        let (n_bins, channels, pixels) = (4, 3, PIXELS + 5); // a full block and a partial one
+        let weight = vec![0f32; n_bins * channels];
+        // p ∝ exp(bias) = [1, 2, 3, 4] / 10
+        let bias: Vec<f32> = [1f32, 2.0, 3.0, 4.0].iter().map(|p| p.ln()).collect();
+        let centers = [1f32, 2.0, 4.0, 8.0];
+        let head = BinHead::new(n_bins, channels, &weight, &bias).unwrap();
+        let features: Vec<f32> = (0..channels * pixels).map(|i| (i % 7) as f32 - 3.0).collect();
+        let (depth, sigma) = head.forward_with_spread(&features, pixels, &centers).unwrap();
+        // d = (1·1 + 2·2 + 3·4 + 4·8) / 10 = 4.9; σ² = (1·3.9² + 2·2.9² + 3·0.9² + 4·3.1²) / 10 = 7.29
+        let (want_d, want_sigma) = (4.9f32, 7.29f32.sqrt());
+        assert_eq!(depth.len(), pixels);
+        assert_eq!(sigma.len(), pixels);
+        for (&d, &s) in depth.iter().zip(&sigma) {
+            assert!((d - want_d).abs() <= 2e-6 * want_d, "depth {d}, want {want_d}");
+            assert!((s - want_sigma).abs() <= 4e-6 * want_sigma, "sigma {s}, want {want_sigma}");
+        }
+        assert_eq!(head.forward(&features, pixels, &centers).unwrap(), depth);
+    }
+
+    #[test]
+    fn one_certain_bin_has_no_spread_to_speak_of() {
+        let bias = [0f32, 200.0, 0.0];
+        let head = BinHead::new(3, 1, &[0.0; 3], &bias).unwrap();
+        let (depth, sigma) = head.forward_with_spread(&[0.5; 10], 10, &[1.0, 3.0, 9.0]).unwrap();
+        assert!(depth.iter().all(|&d| d == 3.0), "{depth:?}");
+        // The other bins keep exp(-87) ≈ 1e-38 of the mass.
+        assert!(sigma.iter().all(|&s| (0.0..1e-15).contains(&s)), "{sigma:?}");
     }
 }

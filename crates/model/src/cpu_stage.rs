@@ -125,17 +125,26 @@ impl CpuHead {
         Ok(Self { weight: w.iter().map(|&v| f64::from(v)).collect(), bias, n_bins })
     }
 
-    /// `x` holds the mViT input's values, `[N, C, H, W]` with `dims`.
+    /// `x` holds the mViT input's values, `[N, C, H, W]` with `dims`. With `spread`, also the spread σ of each
+    /// pixel's bin distribution ([`BinHead::forward_with_spread`]).
     ///
     /// # Shapes
-    /// x `[N, C, H, W]`, kernels `[N, C, C]`, centres `[N, n_bins]` → depth `[N, 1, H, W]`
-    pub fn forward(&self, x: &[f32], dims: [usize; 4], kernels: Tensor<3>, centers: Tensor<2>) -> Result<Tensor<4>> {
+    /// x `[N, C, H, W]`, kernels `[N, C, C]`, centres `[N, n_bins]` → depth `[N, 1, H, W]`, σ `[N, 1, H, W]`
+    pub fn forward(
+        &self,
+        x: &[f32],
+        dims: [usize; 4],
+        kernels: Tensor<3>,
+        centers: Tensor<2>,
+        spread: bool,
+    ) -> Result<(Tensor<4>, Option<Tensor<4>>)> {
         let [n, c, h, w] = dims;
         let device = centers.device();
         let kernels = values(kernels)?;
         let centers = values(centers)?;
         let nb = self.n_bins;
         let mut depth = Vec::with_capacity(n * h * w);
+        let mut sigma = Vec::with_capacity(if spread { n * h * w } else { 0 });
         let images = x.chunks_exact(c * h * w).zip(kernels.chunks_exact(c * c)).zip(centers.chunks_exact(nb));
         for ((features, k), centers) in images {
             // W'[b][j] = Σ_i W[b][i]·K[i][j]
@@ -146,9 +155,16 @@ impl CpuHead {
                 }
             }
             let head = BinHead::new(nb, c, &fused, &self.bias).map_err(kernel)?;
-            depth.extend(head.forward(features, h * w, centers).map_err(kernel)?);
+            if spread {
+                let (d, s) = head.forward_with_spread(features, h * w, centers).map_err(kernel)?;
+                depth.extend(d);
+                sigma.extend(s);
+            } else {
+                depth.extend(head.forward(features, h * w, centers).map_err(kernel)?);
+            }
         }
-        Ok(Tensor::from_data(TensorData::new(depth, [n, 1, h, w]), &device))
+        let tensor = |v: Vec<f32>| Tensor::from_data(TensorData::new(v, [n, 1, h, w]), &device);
+        Ok((tensor(depth), spread.then(|| tensor(sigma))))
     }
 }
 

@@ -102,6 +102,18 @@ pub fn bin_head(conv_out: &Conv2d, x: Tensor<4>, centers: Tensor<2>) -> Tensor<4
     }
 }
 
+/// The spread of each pixel's bin distribution, `σ = sqrt(Σ_b p_b (c_b − d)²)` with `p = softmax(conv_out(x))`
+/// and `d` the depth [`bin_head`] returned: a per-pixel uncertainty in metres (inference only, no gradient).
+///
+/// # Shapes
+/// x `[N, 48, H, W]`, centres `[N, n_bins]`, depth `[N, 1, H, W]` → `[N, 1, H, W]`
+pub fn bin_spread(conv_out: &Conv2d, x: Tensor<4>, centers: Tensor<2>, depth: Tensor<4>) -> Tensor<4> {
+    let [n, n_bins] = centers.dims();
+    let probs = burn::tensor::activation::softmax(conv_out.forward(x), 1); // [N, n_bins, H, W]
+    let offset = centers.reshape([n, n_bins, 1, 1]) - depth; // [N, n_bins, H, W]
+    (probs * offset.clone() * offset).sum_dim(1).sqrt()
+}
+
 /// [`conv_forward`] followed by LeakyReLU with `slope` (fused into the 3x3 convolution on the training kernels).
 pub fn conv_leaky_forward(conv: &Conv2d, x: Tensor<4>, slope: f64) -> Tensor<4> {
     #[cfg(feature = "train")]

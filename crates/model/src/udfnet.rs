@@ -12,7 +12,7 @@ use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, config_path};
-use crate::layers::{ConvSpec, bin_head, conv2d_from};
+use crate::layers::{ConvSpec, bin_head, bin_spread, conv2d_from};
 use crate::mvit::{MiniVit, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
@@ -41,6 +41,9 @@ pub struct UdfNetOutput {
     pub depth_m: Tensor<4>,
     /// Bin edges in metres, `[N, n_bins + 1]`.
     pub bin_edges_m: Tensor<2>,
+    /// The spread of each pixel's bin distribution in metres, `[N, 1, H/2, W/2]`
+    /// ([`forward_with_uncertainty`](UdfNet::forward_with_uncertainty) only).
+    pub sigma_m: Option<Tensor<4>>,
 }
 
 /// Every intermediate the reference fixture records (spec §12.1).
@@ -195,7 +198,18 @@ impl UdfNet {
     /// rgb `[N, 3, H, W]` in [0, 1], prior `[N, 2, H/2, W/2]` (S1 metres, S2) → depth `[N, 1, H/2, W/2]`
     pub fn forward(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
-        self.run(rgb, prior, None, None, 0.0)
+        self.run(rgb, prior, None, None, 0.0, false)
+    }
+
+    /// [`forward`](Self::forward) with the per-pixel uncertainty `sigma_m`: the standard deviation of the depth
+    /// under the pixel's probability over the bins (the range-attention softmax), `σ = sqrt(Σ_i p_i (c_i − d)²)`,
+    /// as bin-based methods (AdaBins, IEBins) read it. The depth is the same as `forward`'s.
+    ///
+    /// # Shapes
+    /// rgb `[N, 3, H, W]`, prior `[N, 2, H/2, W/2]` → depth and σ `[N, 1, H/2, W/2]`
+    pub fn forward_with_uncertainty(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetOutput> {
+        Self::check_inputs(rgb.dims(), prior.dims())?;
+        self.run(rgb, prior, None, None, 0.0, true)
     }
 
     /// Train-mode forward pass: BatchNorm normalises with the batch statistics, which are returned for
@@ -214,7 +228,7 @@ impl UdfNet {
             return Err(ModelError::Input(format!("dropout probability {dropout_p} is not in [0, 1)")));
         }
         let mut stats = Vec::new();
-        let output = self.run(rgb, prior, None, Some(&mut stats), dropout_p)?;
+        let output = self.run(rgb, prior, None, Some(&mut stats), dropout_p, false)?;
         if stats.is_empty() {
             return Err(ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into()));
         }
@@ -230,7 +244,7 @@ impl UdfNet {
     pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
         let mut parts = TraceParts::default();
-        let output = self.run(rgb, prior, Some(&mut parts), None, 0.0)?;
+        let output = self.run(rgb, prior, Some(&mut parts), None, 0.0, false)?;
         let missing = || ModelError::Input("tracing recorded no intermediates".into());
         let (bins, bin_centers_m) = parts.bins.ok_or_else(missing)?;
         Ok(UdfNetTrace {
@@ -255,6 +269,7 @@ impl UdfNet {
         mut trace: Option<&mut TraceParts>,
         stats: Option<&mut Vec<BatchStats>>,
         dropout_p: f64,
+        spread: bool,
     ) -> Result<UdfNetOutput> {
         let encoder = self.encoder.forward(rgb, stats, trace.as_deref_mut().map(|t| &mut t.times_s))?;
         let dec_trace = trace.as_deref_mut().map(|t| {
@@ -290,15 +305,19 @@ impl UdfNet {
         if let Some(t) = trace.as_deref_mut() {
             t.bins = Some((bins.clone(), centers.clone()));
         }
-        let depth = match (cpu_head.zip(x_values.as_deref()), bins.range_attention_maps) {
-            (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers)?,
-            (None, Some(ram)) => bin_head(&self.conv_out, ram, centers), // [N, 1, h, w]
+        let (depth, sigma_m) = match (cpu_head.zip(x_values.as_deref()), bins.range_attention_maps) {
+            (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers, spread)?,
+            (None, Some(ram)) => {
+                let depth = bin_head(&self.conv_out, ram.clone(), centers.clone()); // [N, 1, h, w]
+                let sigma = spread.then(|| bin_spread(&self.conv_out, ram, centers, depth.clone()));
+                (depth, sigma)
+            }
             (None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),
         };
         if let Some(t) = trace {
             t.times_s.push(("bins and head (conv_out, softmax, mixture)".into(), clock.elapsed().as_secs_f64()));
         }
-        Ok(UdfNetOutput { depth_m: depth, bin_edges_m: edges })
+        Ok(UdfNetOutput { depth_m: depth, bin_edges_m: edges, sigma_m })
     }
 }
 
