@@ -85,6 +85,14 @@ pub enum CoreError {
         /// Rows.
         height: usize,
     },
+    /// Camera intrinsics (a file or values) that cannot be used, or an image they do not fit.
+    #[error("{source_name}: {reason}")]
+    Camera {
+        /// The intrinsics file, or what the values are for.
+        source_name: String,
+        /// What is wrong.
+        reason: String,
+    },
     /// A depth map has no valid pixel (every value is 0, negative or non-finite).
     #[error("{what}: no valid depth pixel (all values are 0, negative or non-finite)")]
     NoValidDepth {

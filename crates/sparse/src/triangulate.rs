@@ -1,42 +1,18 @@
 //! Sparse depth without ground truth: two-view linear triangulation with cheirality, reprojection and parallax
 //! filters, and metric depth from the disparity of a rectified stereo pair.
 //!
-//! Camera conventions (OpenCV's): x right, y down, z forward; pixel centres at integer coordinates. A point
-//! `X1` in the first camera's frame is `X2 = R · X1 + t` in the second's.
+//! Camera conventions (OpenCV's, [`uwdepth_core::camera`]): x right, y down, z forward; pixel centres at integer
+//! coordinates. The two views are related by a [`Pose`] of the first camera in the second's frame: a point `X1`
+//! in the first camera's frame is `X2 = pose.camera_to_world(X1) = R · X1 + t` in the second's.
+
+use uwdepth_core::camera::{CameraIntrinsics, Pose};
+use uwdepth_core::geometry::Vec3;
 
 use crate::SparseError;
 use crate::fundamental::{Method, estimate};
 use crate::linalg::{eigenvectors_ascending, gram};
 use crate::matching::mutual_matches;
 use crate::sift::Features;
-
-/// Pinhole intrinsics in pixels.
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct Pinhole {
-    /// Focal length along x.
-    pub fx: f64,
-    /// Focal length along y.
-    pub fy: f64,
-    /// Principal point column.
-    pub cx: f64,
-    /// Principal point row.
-    pub cy: f64,
-}
-
-impl Pinhole {
-    fn project(&self, p: [f64; 3]) -> (f64, f64) {
-        (self.fx * p[0] / p[2] + self.cx, self.fy * p[1] / p[2] + self.cy)
-    }
-}
-
-/// The second camera's pose relative to the first: `X2 = R · X1 + t` (metres).
-#[derive(Clone, Copy, Debug, PartialEq)]
-pub struct RelativePose {
-    /// Rotation, row-major.
-    pub rotation: [f64; 9],
-    /// Translation (metres).
-    pub translation: [f64; 3],
-}
 
 /// Which triangulated points to keep.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -79,23 +55,36 @@ fn apply(r: &[f64; 9], p: [f64; 3]) -> [f64; 3] {
     ]
 }
 
+fn project(k: &CameraIntrinsics, p: [f64; 3]) -> (f64, f64) {
+    k.project(Vec3::new(p[0], p[1], p[2]))
+}
+
+/// A pose's rotation (row-major) and translation as arrays.
+fn rotation_translation(pose: &Pose) -> ([f64; 9], [f64; 3]) {
+    let [a, b, c] = pose.rotation.rows;
+    let t = pose.position;
+    ([a.x, a.y, a.z, b.x, b.y, b.z, c.x, c.y, c.z], [t.x, t.y, t.z])
+}
+
 fn norm(p: [f64; 3]) -> f64 {
     (p[0] * p[0] + p[1] * p[1] + p[2] * p[2]).sqrt()
 }
 
 /// Triangulates the match `p1` (first image) ↔ `p2` (second) by the linear (DLT) method; `None` when the point
-/// is behind either camera or fails `filter`.
+/// is behind either camera or fails `filter`. `pose` is the first camera's pose in the second's frame (`X2 = R ·
+/// X1 + t`).
 pub fn triangulate(
-    k1: &Pinhole,
-    k2: &Pinhole,
-    pose: &RelativePose,
+    k1: &CameraIntrinsics,
+    k2: &CameraIntrinsics,
+    pose: &Pose,
     p1: (f64, f64),
     p2: (f64, f64),
     filter: &TriangulationFilter,
 ) -> Option<Triangulated> {
     // Rows of P1 = K1 [I | 0] and P2 = K2 [R | t].
     let p1m = [[k1.fx, 0.0, k1.cx, 0.0], [0.0, k1.fy, k1.cy, 0.0], [0.0, 0.0, 1.0, 0.0]];
-    let (r, t) = (&pose.rotation, &pose.translation);
+    let (r, t) = rotation_translation(pose);
+    let (r, t) = (&r, &t);
     let rt = [[r[0], r[1], r[2], t[0]], [r[3], r[4], r[5], t[1]], [r[6], r[7], r[8], t[2]]];
     let k2m = [[k2.fx, 0.0, k2.cx], [0.0, k2.fy, k2.cy], [0.0, 0.0, 1.0]];
     let p2m: [[f64; 4]; 3] =
@@ -113,8 +102,8 @@ pub fn triangulate(
     if x1[2] <= 0.0 || x2[2] <= 0.0 {
         return None;
     }
-    let (u1, v1) = k1.project(x1);
-    let (u2, v2) = k2.project(x2);
+    let (u1, v1) = project(k1, x1);
+    let (u2, v2) = project(k2, x2);
     let reprojection_px = ((u1 - p1.0).hypot(v1 - p1.1)).max((u2 - p2.0).hypot(v2 - p2.1));
     // The rays from both centres to the point, in the first camera's frame.
     let centre2 = {
@@ -232,8 +221,8 @@ pub fn stereo_points(
 pub fn triangulated_points(
     current: &Features,
     previous: &Features,
-    k: &Pinhole,
-    pose: &RelativePose,
+    k: &CameraIntrinsics,
+    pose: &Pose,
     method: Method,
     filter: &TriangulationFilter,
     seed: u64,
@@ -266,23 +255,28 @@ mod tests {
 
     #[test]
     fn a_projected_point_triangulates_back() {
-        let k = Pinhole { fx: 700.0, fy: 700.0, cx: 320.0, cy: 240.0 };
+        let k = CameraIntrinsics { width: 640, height: 480, fx: 700.0, fy: 700.0, cx: 320.0, cy: 240.0 };
         let yaw = 0.1f64;
-        let pose = RelativePose {
-            rotation: [yaw.cos(), 0.0, yaw.sin(), 0.0, 1.0, 0.0, -yaw.sin(), 0.0, yaw.cos()],
-            translation: [-0.3, 0.02, 0.05],
+        let rotation = uwdepth_core::geometry::Mat3 {
+            rows: [
+                Vec3::new(yaw.cos(), 0.0, yaw.sin()),
+                Vec3::new(0.0, 1.0, 0.0),
+                Vec3::new(-yaw.sin(), 0.0, yaw.cos()),
+            ],
         };
+        let pose = Pose { rotation, position: Vec3::new(-0.3, 0.02, 0.05) };
+        let (r, t) = rotation_translation(&pose);
         let x = [0.4, -0.2, 4.0];
-        let x2 = apply(&pose.rotation, x);
-        let x2 = [x2[0] + pose.translation[0], x2[1] + pose.translation[1], x2[2] + pose.translation[2]];
-        let hit = triangulate(&k, &k, &pose, k.project(x), k.project(x2), &TriangulationFilter::default()).unwrap();
+        let x2 = apply(&r, x);
+        let x2 = [x2[0] + t[0], x2[1] + t[1], x2[2] + t[2]];
+        let hit = triangulate(&k, &k, &pose, project(&k, x), project(&k, x2), &TriangulationFilter::default()).unwrap();
         assert!((hit.depth_m - 4.0).abs() < 1e-9 && hit.reprojection_px < 1e-6, "{hit:?}");
         // Behind the cameras: the same rays backwards.
         let behind = [-0.4, 0.2, -4.0];
-        let b2 = apply(&pose.rotation, behind);
-        let b2 = [b2[0] + pose.translation[0], b2[1] + pose.translation[1], b2[2] + pose.translation[2]];
+        let b2 = apply(&r, behind);
+        let b2 = [b2[0] + t[0], b2[1] + t[1], b2[2] + t[2]];
         if b2[2] != 0.0 {
-            let (u1, u2) = (k.project(behind), k.project(b2));
+            let (u1, u2) = (project(&k, behind), project(&k, b2));
             assert!(
                 triangulate(&k, &k, &pose, u1, u2, &TriangulationFilter::default()).is_none_or(|t| t.depth_m > 0.0)
             );

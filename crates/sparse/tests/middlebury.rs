@@ -3,13 +3,15 @@
 //! `tools/golden_opencv_middlebury.py`), and metric depth by disparity and by two-view triangulation against GT.
 #![allow(clippy::unwrap_used)]
 
+use uwdepth_core::camera::{CameraIntrinsics, Pose};
+use uwdepth_core::geometry::Vec3;
 use uwdepth_core::io::npy::read_npz_2d;
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_sparse::GrayImage;
 use uwdepth_sparse::fundamental::{Method, estimate};
 use uwdepth_sparse::matching::mutual_matches;
 use uwdepth_sparse::sift::detect_grid;
-use uwdepth_sparse::triangulate::{Pinhole, RelativePose, TriangulationFilter, stereo_depth, triangulate};
+use uwdepth_sparse::triangulate::{TriangulationFilter, stereo_depth, triangulate};
 use uwdepth_testkit::{csv_record, median, project_root, shared_dir};
 
 /// Calibration of the downsampled pair (the data's README).
@@ -81,10 +83,10 @@ fn motorcycle_matching_and_depth() {
 
     // Depth of the RANSAC inliers that lie on one row (a rectified pair), by disparity and by triangulation.
     let fit = estimate(&a, &b, Method::Ransac { threshold_px: 3.0 }, 0).unwrap();
-    let k_left = Pinhole { fx: FOCAL_PX, fy: FOCAL_PX, cx: 370.0, cy: 250.0 };
-    let k_right = Pinhole { cx: 370.0 + DOFFS_PX, ..k_left };
-    let pose =
-        RelativePose { rotation: [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0], translation: [-BASELINE_M, 0.0, 0.0] };
+    let (width, height) = (left.width(), left.height());
+    let k_left = CameraIntrinsics { width, height, fx: FOCAL_PX, fy: FOCAL_PX, cx: 370.0, cy: 250.0 };
+    let k_right = CameraIntrinsics { cx: 370.0 + DOFFS_PX, ..k_left };
+    let pose = Pose { position: Vec3::new(-BASELINE_M, 0.0, 0.0), ..Pose::IDENTITY };
     let filter = TriangulationFilter::default();
     let (mut stereo_err, mut tri_err) = (Vec::new(), Vec::new());
     for i in (0..a.len()).filter(|&i| fit.inliers[i] && known[i] && (b[i].1 - a[i].1).abs() <= 1.0) {

@@ -54,14 +54,6 @@ pub enum SynthError {
         /// The cause.
         source: std::io::Error,
     },
-    /// An intrinsics file is not `{"width", "height", "fx", "fy", "cx", "cy"}` with usable values.
-    #[error("{path}: {reason}")]
-    BadIntrinsicsFile {
-        /// The file.
-        path: PathBuf,
-        /// What is wrong.
-        reason: String,
-    },
     /// A pose file line is malformed.
     #[error("{path}, line {line}: {reason}")]
     BadPoseFile {

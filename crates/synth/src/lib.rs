@@ -10,7 +10,7 @@
 //!    down, smooth yaw, ~0.3 m/s at 10 Hz) or downward-looking lawnmower lanes.
 //! 2. [`scene`] builds a seeded procedural scene around it: a [`heightfield`] seafloor (relief, sand ripples,
 //!    boulders, canyon walls) and analytic [`shapes`] (cubes, pyramids, tables, pipes, pier pillars), kept clear
-//!    of the cameras, and gives each frame its camera-to-world [`camera::Pose`] at 1–3 m altitude.
+//!    of the cameras, and gives each frame its camera-to-world [`Pose`] at 1–3 m altitude.
 //! 3. [`render`] casts a ray through every pixel centre: the hit's ray parameter is the exact z-depth. Surface
 //!    radiance is albedo ([`material`], procedural textures fixed to the world) times downwelling light
 //!    attenuated with water depth (plus optional caustics and vehicle lights); the water column between surface
@@ -22,7 +22,6 @@
 //! Everything is a pure function of the seeds: the same configuration writes identical files on any number of
 //! threads.
 
-pub mod camera;
 pub mod error;
 pub mod heightfield;
 pub mod material;
@@ -36,10 +35,10 @@ pub mod shapes;
 pub mod trajectory;
 pub mod water;
 
-pub use camera::{Intrinsics, Pose};
 pub use error::SynthError;
 pub use render::{Frame, RenderConfig, Shot, render};
 pub use scene::{Scene, SceneConfig, SceneKind};
 pub use sequence::{SequenceConfig, SequenceSummary, read_tum_poses, write_sequence};
 pub use trajectory::Motion;
+pub use uwdepth_core::camera::{CameraIntrinsics, Pose};
 pub use water::Water;

@@ -6,12 +6,12 @@ use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 use uwdepth_core::{DepthMap, RgbImage};
 
-use crate::camera::{Intrinsics, Pose};
 use crate::error::SynthError;
 use crate::math::{Vec3, smoothstep};
 use crate::noise::{NoiseBank, hash64};
 use crate::scene::Scene;
 use crate::water::Water;
+use uwdepth_core::camera::{CameraIntrinsics, Pose};
 
 /// Side of the square pixel tiles over which objects are culled.
 const TILE_PX: usize = 16;
@@ -157,7 +157,7 @@ pub struct Frame {
 #[derive(Clone, Copy, Debug)]
 pub struct Shot<'a> {
     /// Camera intrinsics.
-    pub intrinsics: &'a Intrinsics,
+    pub intrinsics: &'a CameraIntrinsics,
     /// Camera pose.
     pub pose: &'a Pose,
     /// Time (seconds; animates caustics).
@@ -415,7 +415,7 @@ struct TileCulling {
 }
 
 impl TileCulling {
-    fn new(scene: &Scene, pose: &Pose, k: &Intrinsics, max_range_m: f64) -> Self {
+    fn new(scene: &Scene, pose: &Pose, k: &CameraIntrinsics, max_range_m: f64) -> Self {
         let tiles_x = k.width.div_ceil(TILE_PX);
         let tiles_y = k.height.div_ceil(TILE_PX);
         let mut lists = vec![Vec::new(); tiles_x * tiles_y];
@@ -447,7 +447,7 @@ impl TileCulling {
 /// out of range, the whole plane when the camera is near or inside it.
 fn screen_rect(
     pose: &Pose,
-    k: &Intrinsics,
+    k: &CameraIntrinsics,
     center: Vec3,
     radius: f64,
     max_range_m: f64,
@@ -490,7 +490,7 @@ mod tests {
     }
 
     fn head_on(distance_m: f64, config: &RenderConfig) -> [f64; 3] {
-        let k = Intrinsics::from_hfov(8, 8, 60.0).unwrap();
+        let k = CameraIntrinsics::from_hfov(8, 8, 60.0).unwrap();
         let pose = Pose::looking(Vec3::ZERO, Vec3::new(0.0, 1.0, 0.0));
         let shot = Shot { intrinsics: &k, pose: &pose, time_s: 0.0, noise_seed: 0, exposure: 1.0 };
         let noise = NoiseBank::new(1, 2);
@@ -527,7 +527,7 @@ mod tests {
     fn caustics_modulate_upward_faces_in_space_and_time() {
         let mut config = RenderConfig::new(Water::preset("jerlov-i").unwrap()).ideal();
         config.caustics = Some(Caustics::default());
-        let k = Intrinsics::from_hfov(8, 8, 60.0).unwrap();
+        let k = CameraIntrinsics::from_hfov(8, 8, 60.0).unwrap();
         let pose = Pose::looking_down(Vec3::new(0.0, 0.0, -3.0), 0.0);
         let noise = NoiseBank::new(0xca75_71c5, 2);
         let radiance = |config: &RenderConfig, x: f64, t: f64| {

@@ -4,7 +4,6 @@
 
 use serde::{Deserialize, Serialize};
 
-use crate::camera::Pose;
 use crate::error::SynthError;
 use crate::heightfield::Heightfield;
 use crate::material::{Material, Textures};
@@ -12,6 +11,7 @@ use crate::math::{Ray, Vec3, smoothstep};
 use crate::noise::{NoiseBank, hash_unit, hash64};
 use crate::shapes::Shape;
 use crate::trajectory::{Motion, Track};
+use uwdepth_core::camera::Pose;
 
 /// Default height-field vertex spacing (metres): fine enough for sand ripples of ~15 cm wavelength.
 pub const DEFAULT_GRID_SPACING_M: f64 = 0.03;

@@ -31,13 +31,13 @@ use uwdepth_core::validity::is_valid_depth;
 
 use uwdepth_core::DepthMap;
 
-use crate::camera::{Intrinsics, Pose};
 use crate::error::SynthError;
 use crate::noise::hash64;
 use crate::priors::sample_depth_priors;
 use crate::render::{RenderConfig, Shot, auto_exposure, expose, render_radiance};
 use crate::scene::{Scene, SceneConfig};
 use crate::trajectory::{Motion, Track};
+use uwdepth_core::camera::{CameraIntrinsics, Pose};
 
 /// Suffix of depth files (FLSea's).
 pub const DEPTH_SUFFIX: &str = "_SeaErra_abs_depth.tif";
@@ -58,7 +58,7 @@ pub struct SequenceConfig {
     /// Frame rate (Hz).
     pub rate_hz: f64,
     /// Camera intrinsics.
-    pub intrinsics: Intrinsics,
+    pub intrinsics: CameraIntrinsics,
     /// Image formation.
     pub render: RenderConfig,
     /// Priors per frame sampled from the rendered depth (0 = no prior files).
@@ -279,8 +279,7 @@ pub fn read_tum_poses(path: &Path) -> Result<Vec<(f64, Pose)>, SynthError> {
         if values.iter().any(|v| !v.is_finite()) || !(0.5..2.0).contains(&norm) {
             return Err(bad(format!("non-finite value or quaternion of norm {norm} (expected about 1)")));
         }
-        let rotation = crate::math::Mat3::from_quaternion([qw, qx, qy, qz]);
-        poses.push((t, Pose { rotation, position: crate::math::Vec3::new(x, y, z) }));
+        poses.push((t, Pose::from_tum([x, y, z], [qx, qy, qz, qw])));
     }
     Ok(poses)
 }

@@ -32,12 +32,12 @@ fn tilted_pose() -> Pose {
     Pose::looking(Vec3::new(0.0, 0.0, -8.0), Vec3::new(0.0, pitch.cos(), -pitch.sin()))
 }
 
-fn shot<'a>(k: &'a Intrinsics, pose: &'a Pose) -> Shot<'a> {
+fn shot<'a>(k: &'a CameraIntrinsics, pose: &'a Pose) -> Shot<'a> {
     Shot { intrinsics: k, pose, time_s: 0.0, noise_seed: 0, exposure: 1.0 }
 }
 
 /// z-depth of the ray through `(u, v)` to the plane `n · p = c`, or `None` if it does not reach it.
-fn plane_depth(k: &Intrinsics, pose: &Pose, u: f64, v: f64, n: Vec3, c: f64) -> Option<f64> {
+fn plane_depth(k: &CameraIntrinsics, pose: &Pose, u: f64, v: f64, n: Vec3, c: f64) -> Option<f64> {
     let dir = pose.rotation.apply(k.unproject(u, v));
     let t = (c - n.dot(pose.position)) / n.dot(dir);
     (t > 0.0).then_some(t)
@@ -45,7 +45,7 @@ fn plane_depth(k: &Intrinsics, pose: &Pose, u: f64, v: f64, n: Vec3, c: f64) -> 
 
 #[test]
 fn a_plane_gives_the_analytic_depth_at_every_pixel() {
-    let k = Intrinsics::flsea_like();
+    let k = CameraIntrinsics::flsea_like();
     let pose = tilted_pose();
     let floor_z = -10.0;
     // The same plane as an analytic object and as a flat height field (the seafloor's code path).
@@ -83,7 +83,7 @@ fn a_plane_gives_the_analytic_depth_at_every_pixel() {
 
 #[test]
 fn a_sphere_has_exact_depth_and_silhouette() {
-    let k = Intrinsics::from_hfov(640, 480, 60.0).unwrap();
+    let k = CameraIntrinsics::from_hfov(640, 480, 60.0).unwrap();
     let pose = Pose { rotation: Mat3::IDENTITY, position: Vec3::ZERO };
     let (center, radius) = (Vec3::new(0.4, -0.3, 5.0), 1.3);
     let sphere = Object::new(Shape::Sphere { center, radius }, Material::Rock);
@@ -117,7 +117,7 @@ fn a_sphere_has_exact_depth_and_silhouette() {
 
 #[test]
 fn a_flat_patch_has_the_colour_of_the_image_formation_formula() {
-    let k = Intrinsics::from_hfov(320, 240, 70.0).unwrap();
+    let k = CameraIntrinsics::from_hfov(320, 240, 70.0).unwrap();
     let pose = tilted_pose();
     let albedo = [0.55, 0.5, 0.35];
     let floor_z = -10.0;
@@ -178,7 +178,7 @@ fn small_sequence(seed: u64, frames: usize) -> SequenceConfig {
         frames,
         speed_mps: DEFAULT_SPEED_MPS,
         rate_hz: DEFAULT_RATE_HZ,
-        intrinsics: Intrinsics::flsea_like(),
+        intrinsics: CameraIntrinsics::flsea_like(),
         render: RenderConfig { max_range_m: 12.0, ..render },
         priors_per_frame: 300,
         prior_noise: 0.0,
@@ -217,7 +217,7 @@ fn consecutive_frames_reproject_into_each_other_through_the_written_files() {
     let poses = read_tum_poses(&out.join("poses.txt")).unwrap();
     assert_eq!(poses.len(), 2);
     assert!((poses[1].0 - 0.1).abs() < 1e-9, "timestamps at 10 Hz");
-    let k: Intrinsics = serde_json::from_slice(&std::fs::read(out.join("intrinsics.json")).unwrap()).unwrap();
+    let k: CameraIntrinsics = serde_json::from_slice(&std::fs::read(out.join("intrinsics.json")).unwrap()).unwrap();
     assert_eq!(k, config.intrinsics);
     let depth_path = |f: usize| out.join("depth").join(format!("{}_SeaErra_abs_depth.tif", frame_stem(f)));
     let (da, db) = (read_depth(&depth_path(0)).unwrap(), read_depth(&depth_path(1)).unwrap());
@@ -269,7 +269,7 @@ fn a_seed_gives_identical_files_and_another_seed_different_ones() {
         all
     };
     let mut config = small_sequence(3, 2);
-    config.intrinsics = Intrinsics::from_hfov(320, 200, 70.0).unwrap();
+    config.intrinsics = CameraIntrinsics::from_hfov(320, 200, 70.0).unwrap();
     let (a, b, c) = (scratch("seed-a"), scratch("seed-b"), scratch("seed-c"));
     write_sequence(&config, &a, |_| {}).unwrap();
     rayon::ThreadPoolBuilder::new()

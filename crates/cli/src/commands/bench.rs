@@ -314,7 +314,7 @@ fn bench_synth(scene: &str, frames: usize, iters: usize) -> Result<()> {
     use uwdepth_synth::scene::{DEFAULT_GRID_SPACING_M, DEFAULT_WATER_DEPTH_M};
     use uwdepth_synth::sequence::{Compression, SequenceConfig, prepare};
     use uwdepth_synth::trajectory::{DEFAULT_RATE_HZ, DEFAULT_SPEED_MPS};
-    use uwdepth_synth::{Intrinsics, Motion, RenderConfig, SceneConfig, SceneKind, Water};
+    use uwdepth_synth::{CameraIntrinsics, Motion, RenderConfig, SceneConfig, SceneKind, Water};
 
     let render = RenderConfig::new(Water::preset("jerlov-iii")?);
     let config = SequenceConfig {
@@ -329,7 +329,7 @@ fn bench_synth(scene: &str, frames: usize, iters: usize) -> Result<()> {
         frames,
         speed_mps: DEFAULT_SPEED_MPS,
         rate_hz: DEFAULT_RATE_HZ,
-        intrinsics: Intrinsics::flsea_like(),
+        intrinsics: CameraIntrinsics::flsea_like(),
         render,
         priors_per_frame: 0,
         prior_noise: 0.0,

@@ -17,10 +17,10 @@ use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::lookup::GroundTruthGrid;
 use uwdepth_sparse::sift::{MATCH_KEYPOINTS, per_patch};
 use uwdepth_sparse::triangulate::{
-    DepthPoint, Pinhole, RelativePose, TriangulationFilter, prior_grid_position, stereo_points, triangulated_points,
+    DepthPoint, TriangulationFilter, prior_grid_position, stereo_points, triangulated_points,
 };
 use uwdepth_sparse::{Features, FrameFeatures, GrayImage, PointSource, SelectOptions, detect_grid, select_points};
-use uwdepth_synth::{Intrinsics, read_tum_poses};
+use uwdepth_synth::{CameraIntrinsics, read_tum_poses};
 
 use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files, only_with};
 use crate::progress;
@@ -381,7 +381,8 @@ pub struct NoGroundTruthArgs {
     /// (metres; camera x right, y down, z forward), as `uwdepth synth` writes them.
     #[arg(long, requires = "images")]
     pub poses: Option<PathBuf>,
-    /// Intrinsics JSON `{"width", "height", "fx", "fy", "cx", "cy"}` in pixels of the images.
+    /// Intrinsics of the images: our JSON `{"width", "height", "fx", "fy", "cx", "cy"}` (pixels), or a ROS
+    /// `camera_info` YAML (`.yaml`, camera_calibration format; distortion must be zero: rectified images).
     #[arg(long, requires = "images")]
     pub intrinsics: Option<PathBuf>,
     /// Triangulate each frame with the frame this many before it (a longer baseline: at 0.3 m/s and 10 Hz
@@ -518,8 +519,7 @@ pub fn run_poses(
             images.len()
         );
     }
-    let k = Intrinsics::read_json(k_path)?;
-    let pinhole = Pinhole { fx: k.fx, fy: k.fy, cx: k.cx, cy: k.cy };
+    let k = CameraIntrinsics::read(k_path)?;
     let filter =
         TriangulationFilter { max_reprojection_px: args.max_reprojection_px, min_parallax_deg: args.min_parallax_deg };
     let gap = args.gap.unwrap_or(1);
@@ -547,16 +547,9 @@ pub fn run_poses(
             );
         }
         if let Some(prev) = history.front().filter(|_| history.len() == gap) {
-            let (cur_pose, prev_pose) = (&poses[i].1, &poses[i - gap].1);
-            // X_prev = R_pᵀ (R_c X_cur + c_c − c_p).
-            let rp_t = prev_pose.rotation.transpose();
-            let r = rp_t.rows.map(|row| [0, 1, 2].map(|j| row.dot(cur_pose.rotation.column(j))));
-            let t = rp_t.apply(cur_pose.position - prev_pose.position);
-            let pose = RelativePose {
-                rotation: [r[0][0], r[0][1], r[0][2], r[1][0], r[1][1], r[1][2], r[2][0], r[2][1], r[2][2]],
-                translation: [t.x, t.y, t.z],
-            };
-            let points = triangulated_points(&features, prev, &pinhole, &pose, options.method, &filter, options.seed);
+            // The current camera in the previous one's frame: X_prev = R X_cur + t.
+            let pose = poses[i - gap].1.relative_to(&poses[i].1);
+            let points = triangulated_points(&features, prev, &k, &pose, options.method, &filter, options.seed);
             write_points(target, &points, size)?;
             total += points.len();
             written += 1;

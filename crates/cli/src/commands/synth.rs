@@ -15,7 +15,9 @@ use uwdepth_synth::render::{Caustics, Lights};
 use uwdepth_synth::scene::{DEFAULT_GRID_SPACING_M, DEFAULT_WATER_DEPTH_M};
 use uwdepth_synth::sequence::{Compression, DEPTH_SUFFIX, FEATURES_SUFFIX, frame_stem};
 use uwdepth_synth::trajectory::{DEFAULT_RATE_HZ, DEFAULT_SPEED_MPS};
-use uwdepth_synth::{Intrinsics, Motion, RenderConfig, SceneConfig, SceneKind, SequenceConfig, Water, write_sequence};
+use uwdepth_synth::{
+    CameraIntrinsics, Motion, RenderConfig, SceneConfig, SceneKind, SequenceConfig, Water, write_sequence,
+};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::priors;
@@ -51,7 +53,7 @@ pub struct Args {
     #[arg(long, default_value = "968x608", value_parser = parse_size)]
     size: (usize, usize),
     /// Horizontal field of view in degrees (square pixels, centred principal point).
-    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_synth::camera::DEFAULT_HFOV_DEG)]
+    #[arg(long, allow_negative_numbers = true, default_value_t = uwdepth_core::camera::DEFAULT_HFOV_DEG)]
     hfov: f64,
     /// Water type: jerlov-i, jerlov-iii (default), coastal-1c, coastal-5c, coastal-9c.
     #[arg(long)]
@@ -191,7 +193,7 @@ pub fn run(args: &Args) -> Result<()> {
         frames: args.frames,
         speed_mps: args.speed,
         rate_hz: args.rate,
-        intrinsics: Intrinsics::from_hfov(args.size.0, args.size.1, args.hfov)?,
+        intrinsics: CameraIntrinsics::from_hfov(args.size.0, args.size.1, args.hfov)?,
         render,
         priors_per_frame: if args.prior_source == PriorSourceArg::Random { args.priors } else { 0 },
         prior_noise: args.prior_noise,
