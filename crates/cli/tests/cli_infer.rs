@@ -154,3 +154,75 @@ fn converted_checkpoint_gives_the_same_depth() {
     let max = uwdepth_testkit::max_abs_diff(depths[0].as_slice(), depths[1].as_slice());
     assert!(max <= 1e-6, "{max:e}");
 }
+
+#[test]
+fn uncertainty_and_point_cloud_outputs_agree_with_the_library() {
+    uwdepth_testkit::require_shared!("uncertainty_and_point_cloud_outputs_agree_with_the_library");
+    use uwdepth_pipeline::{CameraIntrinsics, DepthEstimator, EstimatorOptions, Priors, default_device};
+    let dir = scratch("sigma-cloud");
+    let weights = reference_path("uw_1.pth");
+    let image = examples_dir().join("rgb/0000.tiff");
+    let priors = examples_dir().join("features/0000_features.csv");
+    let k = CameraIntrinsics::flsea_like();
+    let k_path = dir.join("camera.json");
+    k.write_json(&k_path).unwrap();
+    let run_infer = |out: &std::path::Path, extra: &[&str]| {
+        let mut cmd = vec!["infer", "--weights", s(&weights), "--image", s(&image), "--priors", s(&priors)];
+        cmd.extend(["--out", s(out)]);
+        cmd.extend(extra);
+        let run = uwdepth(&cmd);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    };
+    let (plain, with) = (dir.join("plain"), dir.join("with"));
+    run_infer(&plain, &[]);
+    // A limit at the median depth (the random-weight fixture's depth is nearly constant, about 0.4 m).
+    let mut sorted = read_depth(&plain.join("0000_depth.tif")).unwrap().as_slice().to_vec();
+    sorted.sort_by(f32::total_cmp);
+    let limit_m = sorted[sorted.len() / 2];
+    let limit = limit_m.to_string();
+    run_infer(&with, &["--uncertainty", "--point-cloud", "--intrinsics", s(&k_path), "--max-depth", &limit]);
+
+    // The depth is the same with or without the extra outputs, and the same as the library's.
+    let depth = read_depth(&with.join("0000_depth.tif")).unwrap();
+    assert_eq!(depth.as_slice(), read_depth(&plain.join("0000_depth.tif")).unwrap().as_slice());
+    assert!(!plain.join("0000_sigma.tif").exists() && !plain.join("0000.ply").exists());
+    let (estimator, _) = DepthEstimator::load(&weights, &default_device(), EstimatorOptions::default()).unwrap();
+    let rgb = read_rgb(&image).unwrap();
+    let points = uwdepth_core::io::prior_csv::read_sparse_priors(&priors).unwrap().points;
+    let estimate = estimator.estimate(&rgb, &Priors::Grid(points), Some(&k)).unwrap();
+    assert_eq!(depth.as_slice(), estimate.depth_m.as_slice());
+    let sigma = read_depth(&with.join("0000_sigma.tif")).unwrap();
+    assert_eq!(sigma.as_slice(), estimate.sigma_m.as_ref().unwrap().as_slice());
+    assert!(with.join("0000_sigma_heatmap.png").is_file());
+
+    // The cloud: one point per pixel up to the limit, with the header's layout.
+    let bytes = std::fs::read(with.join("0000.ply")).unwrap();
+    let end = bytes.windows(11).position(|w| w == b"end_header\n").unwrap() + 11;
+    let header = String::from_utf8_lossy(&bytes[..end]).into_owned();
+    let kept = depth.as_slice().iter().filter(|&&d| d > 0.0 && d <= limit_m).count();
+    assert!(kept > 0 && kept < depth.as_slice().len(), "the limit keeps some pixels: {kept}");
+    assert!(
+        header.contains(&format!("element vertex {kept}\n")) && header.contains("property float sigma"),
+        "{header}"
+    );
+    assert_eq!(bytes.len() - end, kept * 19);
+    // The first kept pixel, unprojected by hand through the intrinsics resized to the 320x240 grid.
+    let first = depth.as_slice().iter().position(|&d| d > 0.0 && d <= limit_m).unwrap();
+    let (row, col) = (first / 320, first % 320);
+    let small = k.resized(320, 240);
+    let z = f64::from(depth.as_slice()[first]);
+    let want = [(col as f64 - small.cx) / small.fx * z, (row as f64 - small.cy) / small.fy * z, z];
+    let body = &bytes[end..];
+    for (i, w) in want.iter().enumerate() {
+        let got = f32::from_le_bytes(body[4 * i..4 * i + 4].try_into().unwrap());
+        assert!((f64::from(got) - w).abs() <= 1e-6, "coordinate {i}: {got} vs {w}");
+    }
+
+    // --point-cloud without intrinsics, or limits without --point-cloud, are errors.
+    let run =
+        uwdepth(&["infer", "--weights", s(&weights), "--image", s(&image), "--priors", s(&priors), "--point-cloud"]);
+    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("--intrinsics"));
+    let run =
+        uwdepth(&["infer", "--weights", s(&weights), "--image", s(&image), "--priors", s(&priors), "--max-depth", "2"]);
+    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("--point-cloud"));
+}

@@ -176,6 +176,32 @@ impl CameraIntrinsics {
     }
 }
 
+/// The position in a `grid_width x grid_height` grid (the 240x320 prior grid) of image point `(u, v)` of a
+/// `width x height` image, pixel centres aligned: `row = (v + 0.5) · grid_height / height − 0.5`, likewise the
+/// column. Returns `(row, col)`.
+pub fn image_to_grid(
+    u: f64,
+    v: f64,
+    (width, height): (usize, usize),
+    (grid_width, grid_height): (usize, usize),
+) -> (f64, f64) {
+    let row = (v + 0.5) * grid_height as f64 / height as f64 - 0.5;
+    let col = (u + 0.5) * grid_width as f64 / width as f64 - 0.5;
+    (row, col)
+}
+
+/// The inverse of [`image_to_grid`]: grid `(row, col)` to image `(u, v)`.
+pub fn grid_to_image(
+    row: f64,
+    col: f64,
+    (width, height): (usize, usize),
+    (grid_width, grid_height): (usize, usize),
+) -> (f64, f64) {
+    let u = (col + 0.5) * width as f64 / grid_width as f64 - 0.5;
+    let v = (row + 0.5) * height as f64 / grid_height as f64 - 0.5;
+    (u, v)
+}
+
 /// A camera-to-world pose: `world = rotation · camera + position`.
 #[derive(Clone, Copy, Debug, PartialEq, Serialize, Deserialize)]
 pub struct Pose {
@@ -304,6 +330,16 @@ mod tests {
             let (a, b) = (k.unproject(u, v), small.unproject(us, vs));
             assert!((a - b).length() < 1e-12, "({u}, {v}): {a:?} vs {b:?}");
         }
+    }
+
+    #[test]
+    fn grid_positions_align_pixel_centres_and_invert() {
+        let (image, grid) = ((968, 608), (320, 240));
+        assert_eq!(image_to_grid(-0.5, -0.5, image, grid), (-0.5, -0.5));
+        assert_eq!(image_to_grid(967.5, 607.5, image, grid), (239.5, 319.5));
+        let (row, col) = image_to_grid(100.25, 400.75, image, grid);
+        let (u, v) = grid_to_image(row, col, image, grid);
+        assert!((u - 100.25).abs() < 1e-12 && (v - 400.75).abs() < 1e-12);
     }
 
     #[test]

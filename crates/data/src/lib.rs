@@ -19,7 +19,7 @@ use std::path::PathBuf;
 pub use index::{DatasetIndex, SampleFiles};
 pub use sample::{
     FullSample, LoadOptions, Sample, SelectedPriors, Skipped, check_depth_fits_image, load_all, load_priors,
-    load_sample, load_sample_full, sample_seed,
+    load_sample, load_sample_full, network_input, sample_seed,
 };
 
 /// An error of the data crate.

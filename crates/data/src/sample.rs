@@ -149,11 +149,25 @@ pub fn check_depth_fits_image(
     Ok(())
 }
 
+/// The network's inputs from a camera image and its usable priors (grid coordinates, file order): the image
+/// resized (Pillow bicubic, stretched) to `options.input_size`, the seeded subset of sample `index` and its prior
+/// maps. Every path from an image to the network goes through this, so files and the library agree bit for bit.
+pub fn network_input(
+    original: &RgbImage,
+    all_priors: &[SparsePoint],
+    index: usize,
+    options: &LoadOptions,
+) -> Result<(RgbImage, Vec<SparsePoint>, PriorMaps), DataError> {
+    let (w, h) = options.input_size;
+    let rgb = pillow::resize_bicubic_rgb(original, w, h)?;
+    let priors = subset(all_priors, index, options);
+    let prior_maps = prior_maps(&priors, &options.prior)?;
+    Ok((rgb, priors, prior_maps))
+}
+
 /// [`load_sample`], keeping the full-resolution depth and all priors; each file is read once.
 pub fn load_sample_full(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<FullSample, DataError> {
     let original = read_rgb(&files.rgb)?;
-    let (w, h) = options.input_size;
-    let rgb = pillow::resize_bicubic_rgb(&original, w, h)?;
     let (target, depth_m) = match &files.depth {
         Some(path) => {
             let depth = read_depth(path)?;
@@ -169,8 +183,7 @@ pub fn load_sample_full(files: &SampleFiles, index: usize, options: &LoadOptions
         None => (None, None),
     };
     let (all_priors, dropped_priors) = read_all_priors(files)?;
-    let priors = subset(&all_priors, index, options);
-    let prior_maps = prior_maps(&priors, &options.prior)?;
+    let (rgb, priors, prior_maps) = network_input(&original, &all_priors, index, options)?;
     let sample = Sample {
         stem: files.stem(),
         rgb,

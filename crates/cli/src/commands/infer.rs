@@ -6,12 +6,12 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use uwdepth_core::io::depth::{DepthFormat, write_depth};
 use uwdepth_core::io::rgb::write_rgb_png;
-use uwdepth_core::resize::{pillow, resize_bilinear_f32};
-use uwdepth_core::{Grid, RgbImage};
+use uwdepth_core::resize::pillow;
+use uwdepth_core::{CameraIntrinsics, RgbImage};
 use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
-use uwdepth_model::io::{batch_inputs, depth_grids};
+use uwdepth_pipeline::{CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef};
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
@@ -61,6 +61,23 @@ pub struct Args {
     /// Also write `<stem>_depth_full.<ext>`: the depth upsampled (bilinear) to the input image's resolution.
     #[arg(long)]
     full_res: bool,
+    /// Also write `<stem>_sigma.<ext>`, the per-pixel uncertainty in metres (the spread of the network's depth-bin
+    /// probabilities), and `<stem>_sigma_heatmap.png` (inferno: bright = uncertain).
+    #[arg(long)]
+    uncertainty: bool,
+    /// Also write `<stem>.ply`: the depth as a coloured point cloud (binary PLY, camera optical frame x right, y
+    /// down, z forward, metres; with σ per point) at the network's resolution. Needs --intrinsics.
+    #[arg(long)]
+    point_cloud: bool,
+    /// Camera intrinsics of the images (our JSON or a ROS camera_info YAML), for --point-cloud.
+    #[arg(long, value_name = "FILE")]
+    intrinsics: Option<PathBuf>,
+    /// --point-cloud: leave out points deeper than this (metres).
+    #[arg(long, value_name = "METRES", value_parser = parse_positive_m)]
+    max_depth: Option<f32>,
+    /// --point-cloud: leave out points whose uncertainty σ is above this (metres).
+    #[arg(long, value_name = "METRES", value_parser = parse_positive_m)]
+    max_sigma: Option<f32>,
     /// Images per forward pass.
     #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
     batch_size: usize,
@@ -68,18 +85,42 @@ pub struct Args {
     compute: ComputeArgs,
 }
 
+/// A positive, finite distance in metres.
+fn parse_positive_m(value: &str) -> std::result::Result<f32, String> {
+    match value.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err("expected a distance in metres, > 0".into()),
+    }
+}
+
 pub fn run(args: &Args) -> Result<()> {
     let device = args.compute.device()?;
     let index = input_index(args)?;
+    only_with(
+        "--point-cloud",
+        args.point_cloud,
+        &[
+            ("--intrinsics", args.intrinsics.is_some()),
+            ("--max-depth", args.max_depth.is_some()),
+            ("--max-sigma", args.max_sigma.is_some()),
+        ],
+    )?;
+    let camera = match (&args.intrinsics, args.point_cloud) {
+        (Some(path), true) => Some(CameraIntrinsics::read(path)?),
+        (None, true) => bail!("--point-cloud needs --intrinsics FILE (JSON or ROS camera_info YAML)"),
+        _ => None,
+    };
     let model = load_model(&args.weights, &device, false)?;
-    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let uncertainty = args.uncertainty || args.point_cloud;
+    let estimator = DepthEstimator::new(model, device, EstimatorOptions { load: options, uncertainty });
+    std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let bar = progress::bar(index.samples.len(), "infer");
     // Three stages overlap: a loader thread decodes the next batch and builds its priors, this thread runs the
     // network, a writer thread encodes and writes the previous batch's outputs.
     let (done, failed, model_secs) = std::thread::scope(|scope| -> Result<(usize, usize, f64)> {
         let (load_tx, load_rx) = std::sync::mpsc::sync_channel::<Vec<Sample>>(1);
-        let (write_tx, write_rx) = std::sync::mpsc::sync_channel::<(Vec<Sample>, Vec<Grid<f32>>, f64)>(1);
+        let (write_tx, write_rx) = std::sync::mpsc::sync_channel::<(Vec<Sample>, Vec<DepthEstimate>, f64)>(1);
         let loader = scope.spawn(|| {
             let mut failed = 0usize;
             for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
@@ -103,8 +144,9 @@ pub fn run(args: &Args) -> Result<()> {
         });
         let writer = scope.spawn(|| -> Result<(usize, usize)> {
             let (mut done, mut not_finite) = (0usize, 0usize);
-            for (samples, depth, secs) in write_rx {
-                for (sample, depth_m) in samples.iter().zip(&depth) {
+            for (samples, estimates, secs) in write_rx {
+                for (sample, estimate) in samples.iter().zip(&estimates) {
+                    let depth_m = &estimate.depth_m;
                     let bad = uwdepth_core::validity::count_non_finite(depth_m.as_slice());
                     if bad > 0 {
                         // Writers store invalid pixels as 0: a NaN prediction would be an all-zero map.
@@ -114,7 +156,7 @@ pub fn run(args: &Args) -> Result<()> {
                         bar.inc(1);
                         continue;
                     }
-                    write_outputs(args, sample, depth_m)?;
+                    write_outputs(args, sample, estimate, camera.as_ref())?;
                     let (near_m, far_m) = depth_m.value_range();
                     let per_image_ms = 1e3 * secs / samples.len() as f64;
                     let line = format!(
@@ -132,11 +174,10 @@ pub fn run(args: &Args) -> Result<()> {
         let mut model_secs = 0.0f64;
         let mut result = Ok(());
         for samples in load_rx {
-            let pairs: Vec<_> = samples.iter().map(|s| (&s.rgb, &s.prior_maps)).collect();
+            let inputs: Vec<InputRef<'_>> = samples.iter().map(InputRef::from).collect();
             let start = Instant::now();
-            let depth = batch_inputs(&pairs, &device)
-                .map_err(anyhow::Error::from)
-                .and_then(|(rgb, prior)| Ok(depth_grids(model.forward(rgb, prior)?.depth_m)?));
+            let depth = estimator.estimate_inputs(&inputs).map_err(anyhow::Error::from);
+            drop(inputs);
             let secs = start.elapsed().as_secs_f64();
             match depth {
                 Ok(depth) => {
@@ -236,9 +277,15 @@ fn load_for_inference(files: &SampleFiles, index: usize, options: &LoadOptions, 
     Ok(sample)
 }
 
-fn write_outputs(args: &Args, sample: &Sample, depth_m: &Grid<f32>) -> Result<()> {
+fn write_outputs(
+    args: &Args,
+    sample: &Sample,
+    estimate: &DepthEstimate,
+    camera: Option<&CameraIntrinsics>,
+) -> Result<()> {
     let format = DepthFormat::from(args.format);
     let stem = &sample.stem;
+    let depth_m = &estimate.depth_m;
     write_depth(&args.out.join(format!("{stem}_depth.{}", format.extension())), depth_m, format)?;
     let heat = heatmap(depth_m, Colormap::InfernoR, Normalisation::MinMax)?;
     write_rgb_png(&args.out.join(format!("{stem}_heatmap.png")), &heat)?;
@@ -246,9 +293,22 @@ fn write_outputs(args: &Args, sample: &Sample, depth_m: &Grid<f32>) -> Result<()
         write_rgb_png(&args.out.join(format!("{stem}_rgb_heatmap.png")), &side_by_side(&sample.rgb, &heat)?)?;
     }
     if args.full_res {
-        let (w, h) = sample.original_size;
-        let full = resize_bilinear_f32(depth_m, w, h)?;
+        let full = estimate.depth_at_camera_m()?;
         write_depth(&args.out.join(format!("{stem}_depth_full.{}", format.extension())), &full, format)?;
+    }
+    if let (true, Some(sigma_m)) = (args.uncertainty, &estimate.sigma_m) {
+        write_depth(&args.out.join(format!("{stem}_sigma.{}", format.extension())), sigma_m, format)?;
+        let heat = heatmap(sigma_m, Colormap::Inferno, Normalisation::MinMax)?;
+        write_rgb_png(&args.out.join(format!("{stem}_sigma_heatmap.png")), &heat)?;
+    }
+    if let Some(k) = camera {
+        let (w, h) = sample.original_size;
+        k.check_image_size(w, h, &sample.stem)?;
+        // Colours from the network's input image: the same rays through the intrinsics resized to it.
+        let k_input = k.resized(sample.rgb.width(), sample.rgb.height());
+        let options = CloudOptions { max_depth_m: args.max_depth, max_sigma_m: args.max_sigma, pose: None };
+        let cloud = uwdepth_pipeline::unproject(depth_m, estimate.sigma_m.as_ref(), &sample.rgb, &k_input, &options)?;
+        cloud.write_ply(&args.out.join(format!("{stem}.ply")))?;
     }
     Ok(())
 }

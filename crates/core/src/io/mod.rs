@@ -1,4 +1,4 @@
-//! File I/O: RGB images, depth maps, sparse-prior CSVs, `.npy` arrays, and atomic writes.
+//! File I/O: RGB images, depth maps, sparse-prior CSVs, `.npy` arrays, PLY point clouds, and atomic writes.
 //!
 //! Every reader returns a [`CoreError`](crate::CoreError) naming the file and what is wrong with it; none panics
 //! on corrupt, truncated or empty input. Every writer writes to a temporary file in the target folder, flushes
@@ -7,6 +7,7 @@
 pub mod atomic;
 pub mod depth;
 pub mod npy;
+pub mod ply;
 pub mod prior_csv;
 pub mod rgb;
 pub mod text;
