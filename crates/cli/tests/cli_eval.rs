@@ -86,9 +86,24 @@ fn frame0_matches_the_reference_losses_and_writes_panels_and_plots() {
 
     let panel = read_rgb(&out.join("panels/panel_000.png")).unwrap();
     assert!(panel.width() > 320 && panel.height() > 6 * 240, "panel {}x{}", panel.width(), panel.height());
-    for plot in ["error_vs_depth", "error_vs_priors", "predicted_vs_true"] {
+    for plot in ["error_vs_depth", "error_vs_priors", "predicted_vs_true", "sparsification"] {
         assert!(read_rgb(&out.join(format!("plots/{plot}.png"))).is_ok(), "{plot}");
     }
+
+    // σ of the model with priors (not of the prior-only baseline): a finite rank correlation, AUSE ≥ 0 (the
+    // oracle's curve is the lowest), curves of 20 points starting at the method's error over all scored pixels.
+    let sigma = report["uncertainty"].as_array().unwrap();
+    assert_eq!(sigma.len(), 1);
+    assert_eq!((sigma[0]["name"].as_str(), sigma[0]["frames"].as_u64()), (Some("udfnet_priors"), Some(1)));
+    let rho = sigma[0]["spearman_abs_error"].as_f64().unwrap();
+    assert!((-1.0..=1.0).contains(&rho), "{rho}");
+    assert!(sigma[0]["ause_rmse_m"].as_f64().unwrap() >= 0.0 && sigma[0]["ause_abs_rel"].as_f64().unwrap() >= 0.0);
+    let by_sigma = sigma[0]["rmse_by_sigma_m"].as_array().unwrap();
+    assert_eq!(by_sigma.len(), 20);
+    // Nothing removed: the same pixels, summed in another order.
+    let (a, b) = (by_sigma[0].as_f64().unwrap(), sigma[0]["rmse_oracle_m"][0].as_f64().unwrap());
+    assert!((a - b).abs() <= 1e-12 * b, "{a} vs {b}");
+    assert!(stdout.contains("| udfnet_priors | 1 |"), "{stdout}");
 }
 
 #[test]

@@ -10,7 +10,9 @@
 //! * [`bins`]: error per 0.5 m of ground-truth depth and the predicted-vs-true density histogram.
 //! * [`report`]: the JSON report (`docs/eval-json.md`) and the Markdown tables.
 //! * [`panel`]: figure panels like the paper's Fig. 4/5 (RGB / GT / S1 / S2 / prediction / |error|).
-//! * [`plots`]: PNG plots drawn with plotters (error vs depth, error vs number of priors, predicted vs true).
+//! * [`plots`]: PNG plots drawn with plotters (error vs depth, error vs number of priors, predicted vs true,
+//!   sparsification curves).
+//! * [`uncertainty`]: how well a per-pixel σ ranks the errors (Spearman ρ, sparsification curves, AUSE).
 //!
 //! Text in images uses the bundled DejaVu Sans, so nothing depends on system fonts.
 
@@ -22,9 +24,11 @@ pub mod panel;
 pub mod plots;
 pub mod report;
 mod truth;
+pub mod uncertainty;
 
 pub use method::{MethodAccumulator, Pooling};
 pub use truth::GroundTruth;
+pub use uncertainty::{UncertaintyAccumulator, UncertaintyReport};
 
 /// An evaluation error.
 #[derive(Debug, thiserror::Error)]

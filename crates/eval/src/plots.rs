@@ -11,6 +11,7 @@ use crate::bins::{DENSITY_CELL_M, DensityHistogram};
 use crate::canvas::{Canvas, plot_err};
 use crate::font::FONT_FAMILY;
 use crate::report::{MethodReport, SweepMetrics, SweepPoint};
+use crate::uncertainty::UncertaintyReport;
 
 /// Size of one chart, px.
 const CHART: (usize, usize) = (600, 450);
@@ -156,6 +157,31 @@ pub fn error_vs_priors(sweep: &[SweepPoint], path: &Path) -> Result<(), EvalErro
         let abs_rel = series(|m| m.per_image_10m.map(|v| v.abs_rel));
         line_chart(&halves[0], "RMSE (GT ≤ 10 m)", (desc, "RMSE [m]"), &rmse, Some(&labels))?;
         line_chart(&halves[1], "AbsRel (GT ≤ 10 m)", (desc, "AbsRel"), &abs_rel, Some(&labels))
+    })?;
+    canvas.write_png(path)
+}
+
+/// Sparsification curves: RMSE (left) and AbsRel (right) of the remaining pixels as the most uncertain are
+/// removed, beside the oracle that removes the largest errors, per model method.
+pub fn sparsification(reports: &[UncertaintyReport], path: &Path) -> Result<(), EvalError> {
+    let series = |curve: fn(&UncertaintyReport) -> &[f64], oracle: fn(&UncertaintyReport) -> &[f64]| {
+        let mut out = Vec::new();
+        for (i, u) in reports.iter().filter(|u| u.frames > 0).enumerate() {
+            let pts = |v: &[f64]| u.fractions.iter().map(|f| 100.0 * f).zip(v.iter().copied()).collect();
+            let (colour, oracle_colour) = (PALETTE[(2 * i) % PALETTE.len()], PALETTE[(2 * i + 1) % PALETTE.len()]);
+            out.push(Series { label: format!("{} (by σ)", u.name), colour, points: pts(curve(u)) });
+            out.push(Series { label: format!("{} (oracle)", u.name), colour: oracle_colour, points: pts(oracle(u)) });
+        }
+        out
+    };
+    let mut canvas = Canvas::new(2 * CHART.0, CHART.1);
+    canvas.draw("sparsification", |root| {
+        let halves = root.split_evenly((1, 2));
+        let desc = "pixels removed [%]";
+        let rmse = series(|u| &u.rmse_by_sigma_m, |u| &u.rmse_oracle_m);
+        let abs_rel = series(|u| &u.abs_rel_by_sigma, |u| &u.abs_rel_oracle);
+        line_chart(&halves[0], "RMSE of the remaining pixels", (desc, "RMSE [m]"), &rmse, None)?;
+        line_chart(&halves[1], "AbsRel of the remaining pixels", (desc, "AbsRel"), &abs_rel, None)
     })?;
     canvas.write_png(path)
 }

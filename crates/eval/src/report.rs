@@ -27,6 +27,8 @@ pub struct EvalReport {
     pub methods: Vec<MethodReport>,
     /// Error against the number of priors (empty when not run).
     pub prior_sweep: Vec<SweepPoint>,
+    /// How well the model's σ ranks its errors, per model method (see [`crate::uncertainty`]).
+    pub uncertainty: Vec<crate::UncertaintyReport>,
     /// Files written beside the report, relative to it.
     pub outputs: Vec<String>,
 }
@@ -327,6 +329,26 @@ impl EvalReport {
                     p.mean_priors_used,
                     pair(Some(&p.model)),
                     pair(p.prior_only.as_ref())
+                );
+            }
+        }
+        if !self.uncertainty.is_empty() {
+            let _ = writeln!(
+                s,
+                "\nUncertainty σ (spread of the depth-bin probabilities) against |error|: valid GT in (0.01 m, 10 m] \
+                 at 240x320, mean over frames; AUSE 0 = σ orders the errors as well as the errors themselves.\n"
+            );
+            let _ = writeln!(s, "| method | frames | Spearman ρ(σ, abs. error) | AUSE RMSE [m] | AUSE AbsRel |");
+            let _ = writeln!(s, "|---|---|---|---|---|");
+            for u in &self.uncertainty {
+                let _ = writeln!(
+                    s,
+                    "| {} | {} | {} | {} | {} |",
+                    u.name,
+                    u.frames,
+                    num(u.spearman_abs_error),
+                    num(u.ause_rmse_m),
+                    num(u.ause_abs_rel)
                 );
             }
         }

@@ -15,9 +15,8 @@ use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMaps, prior_maps, select_pri
 use uwdepth_eval::method::TEST_PY_BATCH;
 use uwdepth_eval::panel::{PanelFrame, render_panel};
 use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFrame, SweepPoint, WeightsId};
-use uwdepth_eval::{GroundTruth, MethodAccumulator, Pooling, plots};
-use uwdepth_model::io::{batch_inputs, depth_grids};
-use uwdepth_model::{Device, UdfNet};
+use uwdepth_eval::{GroundTruth, MethodAccumulator, Pooling, UncertaintyAccumulator, plots};
+use uwdepth_pipeline::{DepthEstimate, DepthEstimator, EstimatorOptions, InputRef};
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
@@ -147,17 +146,25 @@ struct SweepAcc {
 
 /// The models of a run.
 struct Models {
-    main: UdfNet,
+    main: DepthEstimator,
     /// A separate null-prior checkpoint (`None`: the main model takes the null prior too).
-    null: Option<UdfNet>,
-    device: Device,
+    null: Option<DepthEstimator>,
 }
 
 impl Models {
-    fn predict(&self, null_model: bool, inputs: &[(&RgbImage, &PriorMaps)]) -> Result<Vec<Grid<f32>>> {
+    /// Depth and σ of each (image, prior maps) pair; the camera size is not used by the evaluation.
+    fn predict(&self, null_model: bool, inputs: &[(&RgbImage, &PriorMaps)]) -> Result<Vec<DepthEstimate>> {
         let model = if null_model { self.null.as_ref().unwrap_or(&self.main) } else { &self.main };
-        let (rgb, prior) = batch_inputs(inputs, &self.device)?;
-        Ok(depth_grids(model.forward(rgb, prior)?.depth_m)?)
+        let refs: Vec<InputRef<'_>> = inputs
+            .iter()
+            .map(|(rgb, prior_maps)| InputRef { rgb, prior_maps, camera_size: (rgb.width(), rgb.height()) })
+            .collect();
+        Ok(model.estimate_inputs(&refs)?)
+    }
+
+    /// Depth only (the sweep).
+    fn predict_depth(&self, inputs: &[(&RgbImage, &PriorMaps)]) -> Result<Vec<Grid<f32>>> {
+        Ok(self.predict(false, inputs)?.into_iter().map(|e| e.depth_m).collect())
     }
 }
 
@@ -176,9 +183,14 @@ pub fn run(args: &Args) -> Result<()> {
     let index = args.data.load_unchecked()?;
     check_panel_frames(&args.panel_frames, &index)?;
     let device = args.compute.device()?;
-    let main = load_model(&args.weights, &device, false)?;
-    let null = args.null_weights.as_deref().map(|p| load_model(p, &device, false)).transpose()?;
-    let models = Models { main, null, device };
+    let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
+    let estimator = |path: &Path| -> Result<DepthEstimator> {
+        let model = load_model(path, &device, false)?;
+        Ok(DepthEstimator::new(model, device.clone(), EstimatorOptions { load: options, uncertainty: true }))
+    };
+    let main = estimator(&args.weights)?;
+    let null = args.null_weights.as_deref().map(estimator).transpose()?;
+    let models = Models { main, null };
     let config = RunConfig {
         weights: weights_id(&args.weights)?,
         null_weights: args.null_weights.as_deref().map(weights_id).transpose()?,
@@ -214,8 +226,13 @@ pub fn run(args: &Args) -> Result<()> {
         })
         .collect::<Result<_>>()?;
 
+    let mut uncertainty: BTreeMap<Method, UncertaintyAccumulator> = args
+        .methods
+        .iter()
+        .filter(|&&m| m != Method::PriorOnly)
+        .map(|&m| (m, UncertaintyAccumulator::new(m.key())))
+        .collect();
     let needs_priors = args.methods.iter().any(|&m| m != Method::Null) || !sweep.is_empty();
-    let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let mut panel_data: Vec<PanelData> = Vec::new();
     let mut skipped: Vec<SkippedFrame> = Vec::new();
     let mut evaluated = 0usize;
@@ -237,7 +254,8 @@ pub fn run(args: &Args) -> Result<()> {
         if chunk.is_empty() {
             continue;
         }
-        let preds = evaluate_chunk(&models, &chunk, &args.methods, &options, &mut methods, &mut sweep)?;
+        let mut accs = Accumulators { methods: &mut methods, uncertainty: &mut uncertainty, sweep: &mut sweep };
+        let preds = evaluate_chunk(&models, &chunk, &args.methods, &options, &mut accs)?;
         for (k, l) in chunk.into_iter().enumerate() {
             if wants_panel(args, &l, evaluated) {
                 let pred_m = preds.get(k).cloned().context("missing prediction")?;
@@ -267,6 +285,7 @@ pub fn run(args: &Args) -> Result<()> {
         reports.push(report);
         densities.push(density);
     }
+    let uncertainty: Vec<_> = uncertainty.into_values().map(UncertaintyAccumulator::finish).collect();
     let mut prior_sweep = Vec::new();
     for s in sweep {
         let (model, _) = s.model.finish()?;
@@ -311,6 +330,10 @@ pub fn run(args: &Args) -> Result<()> {
             plots::error_vs_priors(&prior_sweep, &args.out.join("plots/error_vs_priors.png"))?;
             outputs.push("plots/error_vs_priors.png".into());
         }
+        if uncertainty.iter().any(|u| u.frames > 0) {
+            plots::sparsification(&uncertainty, &args.out.join("plots/sparsification.png"))?;
+            outputs.push("plots/sparsification.png".into());
+        }
     }
     let report = EvalReport {
         schema: SCHEMA,
@@ -319,6 +342,7 @@ pub fn run(args: &Args) -> Result<()> {
         frames: FrameCounts { listed: index.samples.len(), evaluated, skipped },
         methods: reports,
         prior_sweep,
+        uncertainty,
         outputs,
     };
     let json_path = args.out.join("eval.json");
@@ -391,6 +415,14 @@ fn wants_panel(args: &Args, l: &Loaded, evaluated_before: usize) -> bool {
     args.panel_frames.iter().any(|p| p == &l.sample.stem || p.parse::<usize>().is_ok_and(|i| i == l.index))
 }
 
+/// What a chunk of frames is added to.
+struct Accumulators<'a> {
+    methods: &'a mut BTreeMap<Method, MethodAccumulator>,
+    /// The σ evaluation of the model's methods.
+    uncertainty: &'a mut BTreeMap<Method, UncertaintyAccumulator>,
+    sweep: &'a mut [SweepAcc],
+}
+
 /// Runs every method and sweep point on a chunk of frames; returns the prediction drawn in panels (with priors
 /// if that method runs, else the null prior's).
 fn evaluate_chunk(
@@ -398,9 +430,9 @@ fn evaluate_chunk(
     chunk: &[Loaded],
     methods: &[Method],
     options: &LoadOptions,
-    accs: &mut BTreeMap<Method, MethodAccumulator>,
-    sweep: &mut [SweepAcc],
+    accs: &mut Accumulators<'_>,
 ) -> Result<Vec<Grid<f32>>> {
+    let sweep = &mut *accs.sweep;
     let null_maps = prior_maps(&[], &options.prior)?;
     let with_priors: Vec<_> = chunk.iter().map(|l| (&l.sample.rgb, &l.sample.prior_maps)).collect();
     let with_null: Vec<_> = chunk.iter().map(|l| (&l.sample.rgb, &null_maps)).collect();
@@ -409,14 +441,19 @@ fn evaluate_chunk(
     let pred_priors = if need_priors_pred { Some(models.predict(false, &with_priors)?) } else { None };
     let pred_null = if need_null_pred { Some(models.predict(true, &with_null)?) } else { None };
 
-    for (&m, acc) in accs.iter_mut() {
+    for (&m, acc) in accs.methods.iter_mut() {
         for (k, l) in chunk.iter().enumerate() {
             let pred = match m {
                 Method::Priors => pred_priors.as_ref().map(|p| &p[k]),
                 Method::Null => pred_null.as_ref().map(|p| &p[k]),
-                Method::PriorOnly => Some(&l.sample.prior_maps.s1_depth_m),
+                Method::PriorOnly => None,
             };
-            acc.add_frame(&l.sample.stem, pred.context("prediction")?, &l.truth)?;
+            let depth_m = pred.map_or(&l.sample.prior_maps.s1_depth_m, |p| &p.depth_m);
+            acc.add_frame(&l.sample.stem, depth_m, &l.truth)?;
+            if let (Some(u), Some(p)) = (accs.uncertainty.get_mut(&m), pred) {
+                let sigma_m = p.sigma_m.as_ref().context("the estimator computed no sigma")?;
+                u.add_frame(&l.sample.stem, &p.depth_m, sigma_m, &l.truth)?;
+            }
         }
     }
 
@@ -436,22 +473,22 @@ fn evaluate_chunk(
         }
         let todo: Vec<usize> = (0..chunk.len()).filter(|&k| maps[k].is_some()).collect();
         let inputs: Vec<_> = todo.iter().filter_map(|&k| maps[k].as_ref().map(|m| (&chunk[k].sample.rgb, m))).collect();
-        let fresh = if inputs.is_empty() { Vec::new() } else { models.predict(false, &inputs)? };
+        let fresh = if inputs.is_empty() { Vec::new() } else { models.predict_depth(&inputs)? };
         let models_null_is_main = models.null.is_none();
         for (k, l) in chunk.iter().enumerate() {
             let (pred, s1, used) = if s.count.0 == Some(0) {
                 // 0 priors is the null prior through the model evaluated with priors.
                 let pred = if models_null_is_main {
-                    pred_null.as_ref().map(|p| p[k].clone()).context("null prediction")?
+                    pred_null.as_ref().map(|p| p[k].depth_m.clone()).context("null prediction")?
                 } else {
-                    models.predict(false, &[(&l.sample.rgb, &null_maps)])?.remove(0)
+                    models.predict_depth(&[(&l.sample.rgb, &null_maps)])?.remove(0)
                 };
                 (pred, None, 0)
             } else if let Some(m) = &maps[k] {
                 let pos = todo.iter().position(|&t| t == k).context("sweep prediction")?;
                 (fresh[pos].clone(), Some(&m.s1_depth_m), m.used_points)
             } else {
-                let p = pred_priors.as_ref().map(|p| p[k].clone()).context("prediction")?;
+                let p = pred_priors.as_ref().map(|p| p[k].depth_m.clone()).context("prediction")?;
                 (p, Some(&l.sample.prior_maps.s1_depth_m), l.sample.prior_maps.used_points)
             };
             s.model.add_frame(&l.sample.stem, &pred, &l.truth)?;
@@ -464,5 +501,6 @@ fn evaluate_chunk(
     }
     Ok(pred_priors
         .or(pred_null)
+        .map(|p| p.into_iter().map(|e| e.depth_m).collect())
         .unwrap_or_else(|| chunk.iter().map(|l| l.sample.prior_maps.s1_depth_m.clone()).collect()))
 }
