@@ -18,6 +18,7 @@ pub mod fundamental;
 pub mod gray;
 pub mod linalg;
 pub mod lookup;
+pub mod map_projection;
 pub mod matching;
 pub mod sift;
 pub mod triangulate;

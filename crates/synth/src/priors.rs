@@ -1,6 +1,8 @@
 //! Sparse depth priors sampled from a rendered depth map, in the reference's CSV convention (spec §2.4):
 //! sub-pixel `(row, column)` in the 240x320 prior grid, depth in metres.
 
+use uwdepth_core::camera::{CameraIntrinsics, Pose};
+use uwdepth_core::io::map_points::MapPoint;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_core::validity::is_valid_depth;
 use uwdepth_core::{DepthMap, SparsePoint};
@@ -38,6 +40,30 @@ pub fn sample_depth_priors(depth_m: &DepthMap, count: usize, relative_noise: f64
                 col: (col as f64 + 0.5) * col_scale - 0.5,
                 depth_m: depth,
             }
+        })
+        .collect()
+}
+
+/// `count` distinct valid pixels of `depth_m` (seeded) as world points: the pixel centre unprojected at its exact
+/// z-depth through `k` and `pose`: points on the rendered surfaces, as a SLAM map holds them (no uncertainty).
+pub fn sample_map_points(
+    depth_m: &DepthMap,
+    k: &CameraIntrinsics,
+    pose: &Pose,
+    count: usize,
+    seed: u64,
+) -> Vec<MapPoint> {
+    let valid: Vec<usize> =
+        depth_m.as_slice().iter().enumerate().filter(|(_, d)| is_valid_depth(**d)).map(|(i, _)| i).collect();
+    let mut rng = SplitMix64::new(seed);
+    let width = depth_m.width();
+    rng.sample_indices(valid.len(), count)
+        .into_iter()
+        .map(|j| {
+            let i = valid[j];
+            let z = f64::from(depth_m.as_slice()[i]);
+            let camera = k.unproject((i % width) as f64, (i / width) as f64) * z;
+            MapPoint { position_m: pose.camera_to_world(camera), uncertainty_m: None }
         })
         .collect()
 }

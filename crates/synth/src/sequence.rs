@@ -33,14 +33,17 @@ use uwdepth_core::DepthMap;
 
 use crate::error::SynthError;
 use crate::noise::hash64;
-use crate::priors::sample_depth_priors;
+use crate::priors::{sample_depth_priors, sample_map_points};
 use crate::render::{RenderConfig, Shot, auto_exposure, expose, render_radiance};
 use crate::scene::{Scene, SceneConfig};
 use crate::trajectory::{Motion, Track};
 use uwdepth_core::camera::{CameraIntrinsics, Pose};
+use uwdepth_core::io::map_points::write_map_points_csv;
 
 /// Suffix of depth files (FLSea's).
 pub const DEPTH_SUFFIX: &str = "_SeaErra_abs_depth.tif";
+/// The map points file of a sequence written with [`SequenceConfig::map_points_per_frame`].
+pub const MAP_POINTS_FILE: &str = "map_points.csv";
 /// Suffix of prior files.
 pub const FEATURES_SUFFIX: &str = "_features.csv";
 
@@ -65,6 +68,10 @@ pub struct SequenceConfig {
     pub priors_per_frame: usize,
     /// Relative (log-normal) noise of the prior depths.
     pub prior_noise: f64,
+    /// World points sampled per frame from the rendered surfaces into `map_points.csv` (a SLAM-like map; 0 =
+    /// no map).
+    #[serde(default)]
+    pub map_points_per_frame: usize,
     /// Exposure gain; `None` = automatic from the first frame, then fixed.
     pub exposure: Option<f64>,
     /// Seed of the trajectory, sensor noise and priors (the scene has its own in `scene.seed`).
@@ -159,7 +166,13 @@ pub fn write_sequence(
     let mut stats = Stats::default();
     let mut index = String::new();
     let mut pending = Some((0, depth0, radiance0));
+    let mut map = Vec::new();
     while let Some((frame, depth_m, radiance)) = pending.take() {
+        if config.map_points_per_frame > 0 {
+            let seed = hash64(config.seed ^ 0x6d61_7070 ^ frame as u64);
+            let k = &config.intrinsics;
+            map.extend(sample_map_points(&depth_m, k, &poses[frame], config.map_points_per_frame, seed));
+        }
         let next = frame + 1;
         let (written, rendered) = rayon::join(
             || write_frame(config, out, frame, &depth_m, &radiance, &shot(frame, exposure)),
@@ -175,6 +188,9 @@ pub fn write_sequence(
     }
     let index_path = out.join("dataset.csv");
     write_bytes_atomic(&index_path, index.as_bytes())?;
+    if config.map_points_per_frame > 0 {
+        write_map_points_csv(&out.join(MAP_POINTS_FILE), &map)?;
+    }
     Ok(SequenceSummary {
         frames: poses.len(),
         mean_valid_fraction: stats.valid_fraction_sum / poses.len() as f64,

@@ -181,6 +181,7 @@ fn small_sequence(seed: u64, frames: usize) -> SequenceConfig {
         intrinsics: CameraIntrinsics::flsea_like(),
         render: RenderConfig { max_range_m: 12.0, ..render },
         priors_per_frame: 300,
+        map_points_per_frame: 0,
         prior_noise: 0.0,
         exposure: None,
         seed,

@@ -332,6 +332,7 @@ fn bench_synth(scene: &str, frames: usize, iters: usize) -> Result<()> {
         intrinsics: CameraIntrinsics::flsea_like(),
         render,
         priors_per_frame: 0,
+        map_points_per_frame: 0,
         prior_noise: 0.0,
         exposure: None,
         seed: 0,

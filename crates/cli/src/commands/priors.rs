@@ -15,6 +15,7 @@ use uwdepth_data::check_depth_fits_image;
 use uwdepth_sparse::extract::MIN_INLIERS;
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::lookup::GroundTruthGrid;
+use uwdepth_sparse::map_projection::ZBufferOptions;
 use uwdepth_sparse::sift::{MATCH_KEYPOINTS, per_patch};
 use uwdepth_sparse::triangulate::{
     DepthPoint, TriangulationFilter, prior_grid_position, stereo_points, triangulated_points,
@@ -24,6 +25,11 @@ use uwdepth_synth::{CameraIntrinsics, read_tum_poses};
 
 use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files, only_with};
 use crate::progress;
+
+mod map;
+
+/// Default of `--max-time-diff`: 20 ms, a fifth of a frame at 10 Hz.
+const DEFAULT_MAX_TIME_DIFF_S: f64 = 0.02;
 
 /// Suffix of the written prior files (the reference's).
 const FEATURES_SUFFIX: &str = "_features.csv";
@@ -137,6 +143,9 @@ pub fn run(args: &Args) -> Result<()> {
             );
         }
         let out = args.out.as_deref().context("--images with --poses needs --out DIR")?;
+        if let Some(map_path) = &args.no_gt.map_points {
+            return map::run_map(&args.no_gt, map_path, dir, out, args.overwrite);
+        }
         return run_poses(&args.no_gt, dir, out, args.overwrite, &options(EpipolarArg::Ransac));
     }
     let frames = ground_truth_frames(args)?;
@@ -348,8 +357,19 @@ impl NoGroundTruthArgs {
             ("--poses", self.poses.is_some()),
             ("--intrinsics", self.intrinsics.is_some()),
             ("--gap", self.gap.is_some()),
+            ("--map-points", self.map_points.is_some()),
         ];
-        only_with("--images", self.images.is_some(), &images_only)
+        only_with("--images", self.images.is_some(), &images_only)?;
+        let map_only = [
+            ("--timestamps", self.timestamps.is_some()),
+            ("--max-time-diff", self.max_time_diff != DEFAULT_MAX_TIME_DIFF_S),
+            ("--splat-radius-px", self.splat_radius_px != ZBufferOptions::default().splat_radius_px),
+        ];
+        only_with("--map-points", self.map_points.is_some(), &map_only)?;
+        if self.map_points.is_some() && self.gap.is_some() {
+            bail!("--gap is for triangulation; --map-points takes the depth from the map");
+        }
+        Ok(())
     }
 }
 
@@ -389,6 +409,22 @@ pub struct NoGroundTruthArgs {
     /// consecutive frames are 3 cm apart, too little parallax for points beyond a few metres) [default: 1].
     #[arg(long, requires = "images", value_parser = crate::counts::parse_count)]
     pub gap: Option<usize>,
+    /// With --images, --poses and --intrinsics: depth from a SLAM map's 3-D points (world frame, metres; CSV
+    /// `x,y,z[,uncertainty]` or PLY, e.g. ORB-SLAM3's map points) projected into each frame, hidden ones removed
+    /// by a z-buffer, instead of triangulation. Frames are matched to poses by --timestamps, by image names that
+    /// are time stamps, or else one pose per image in name order.
+    #[arg(long, value_name = "FILE", requires = "images")]
+    pub map_points: Option<PathBuf>,
+    /// With --map-points: one time stamp (seconds) per image, in name order, to match the trajectory's.
+    #[arg(long, value_name = "FILE")]
+    pub timestamps: Option<PathBuf>,
+    /// With --map-points: the largest difference between a frame's time and its pose's (seconds).
+    #[arg(long, value_name = "SECONDS", allow_negative_numbers = true, default_value_t = DEFAULT_MAX_TIME_DIFF_S)]
+    pub max_time_diff: f64,
+    /// With --map-points: how far (pixels) a map point hides the points behind it: a point deeper than 1.2 times
+    /// a point projected within this many rows and columns of it is hidden (0: no hidden-point test).
+    #[arg(long, default_value_t = ZBufferOptions::default().splat_radius_px)]
+    pub splat_radius_px: usize,
     /// Largest reprojection error of a triangulated point (pixels).
     #[arg(long, allow_negative_numbers = true, default_value_t = TriangulationFilter::default().max_reprojection_px)]
     pub max_reprojection_px: f64,

@@ -78,6 +78,10 @@ pub struct Args {
     /// Relative (log-normal) noise of the prior depths, e.g. 0.02 for 2 %.
     #[arg(long, allow_negative_numbers = true, default_value_t = 0.0)]
     prior_noise: f64,
+    /// World points sampled per frame from the rendered surfaces, written to `map_points.csv` (`x,y,z`, metres,
+    /// the poses' world frame): a SLAM-like map for `uwdepth priors --map-points` (0: no map; at most 10000).
+    #[arg(long, default_value_t = 0, value_parser = parse_map_points)]
+    map_points: usize,
     /// Vehicle lamps beside the camera.
     #[arg(long)]
     lights: bool,
@@ -197,6 +201,7 @@ pub fn run(args: &Args) -> Result<()> {
         render,
         priors_per_frame: if args.prior_source == PriorSourceArg::Random { args.priors } else { 0 },
         prior_noise: args.prior_noise,
+        map_points_per_frame: args.map_points,
         exposure: args.exposure,
         seed: args.seed,
         compression: match args.compression {
@@ -308,4 +313,12 @@ fn check_out_dir(out: &std::path::Path, overwrite: bool) -> Result<()> {
         bail!("--out {} already holds files; pass --overwrite to write into it anyway", out.display());
     }
     Ok(())
+}
+
+/// The most map points per frame `--map-points` takes (the map is held in memory until it is written).
+const MAX_MAP_POINTS_PER_FRAME: usize = 10_000;
+
+fn parse_map_points(value: &str) -> std::result::Result<usize, String> {
+    crate::counts::whole_number_in(value, 0..=MAX_MAP_POINTS_PER_FRAME)
+        .ok_or_else(|| format!("expected a whole number of points per frame from 0 to {MAX_MAP_POINTS_PER_FRAME}"))
 }

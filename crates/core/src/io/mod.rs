@@ -6,6 +6,7 @@
 
 pub mod atomic;
 pub mod depth;
+pub mod map_points;
 pub mod npy;
 pub mod ply;
 pub mod prior_csv;
