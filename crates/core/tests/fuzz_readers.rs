@@ -63,3 +63,32 @@ fn depth_maps() {
         assert!(report.accepted > 0 && report.refused > 0, "{name}: {report:?}");
     }
 }
+
+#[test]
+fn map_point_files() {
+    use uwdepth_core::io::map_points::read_map_points;
+    use uwdepth_core::io::ply::{CloudPoint, write_ply};
+    let csv_seeds = vec![
+        b"x,y,z,uncertainty\n1.5,-2,3,0.1\n4,5,6.25,0.2\n".to_vec(),
+        b"# map\r\n0.1,0.2,0.3\r\n-7e3,1e-3,2\r\n".to_vec(),
+    ];
+    let report = fuzz_file_parser("map-points-csv", &csv_seeds, "csv", CSV_INPUTS, 8, read_map_points);
+    assert!(report.accepted > 0 && report.refused > 0, "{report:?}");
+    let dir = ScratchDir::new("fuzz-ply-seeds");
+    let ply = dir.join("m.ply");
+    let cloud: Vec<CloudPoint> =
+        (0..20).map(|i| CloudPoint { xyz_m: [i as f32, -0.5, 2.0], rgb: [1, 2, 3], sigma_m: 0.1 }).collect();
+    write_ply(&ply, &cloud, true, "map").unwrap();
+    let ascii = b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nproperty float y\nproperty float z\n\
+                  end_header\n1 2 3\n4 5 6\n"
+        .to_vec();
+    let report = fuzz_file_parser(
+        "map-points-ply",
+        &[std::fs::read(&ply).unwrap(), ascii],
+        "ply",
+        IMAGE_INPUTS,
+        9,
+        read_map_points,
+    );
+    assert!(report.accepted > 0 && report.refused > 0, "{report:?}");
+}
