@@ -113,7 +113,7 @@ impl BinHead {
                     }
                     gemm(&self.weight, block, ncols, ncols, logits, ncols);
                 }
-                self.mixture(&logits[..n_bins * ncols], ncols, centers, out, sigma_out);
+                self.mixture(&mut logits[..n_bins * ncols], ncols, centers, out, sigma_out);
             },
         );
         Ok((depth, sigma))
@@ -121,32 +121,36 @@ impl BinHead {
 
     /// Softmax over the bins of `logits` (`[n_bins][ncols]`, bias not yet added) and the centre mixture, into
     /// `out` (the block's first `out.len()` columns); the distribution's spread into `sigma_out` unless it is
-    /// empty (a second pass over the probabilities, so σ does not lose digits to `E[c²] − d²`).
-    fn mixture(&self, logits: &[f32], ncols: usize, centers: &[f32], out: &mut [f32], sigma_out: &mut [f32]) {
+    /// empty: the exponentials are kept in `logits` for a second pass over the probabilities (so σ does not lose
+    /// digits to `E[c²] − d²`).
+    fn mixture(&self, logits: &mut [f32], ncols: usize, centers: &[f32], out: &mut [f32], sigma_out: &mut [f32]) {
         let mut max = vec![f32::NEG_INFINITY; ncols];
         for (row, &b) in logits.chunks_exact(ncols).zip(&self.bias) {
             max.iter_mut().zip(row).for_each(|(m, &l)| *m = m.max(l + b));
         }
         let mut sum = vec![0f32; ncols];
         let mut weighted = vec![0f32; ncols];
-        for ((row, &b), &c) in logits.chunks_exact(ncols).zip(&self.bias).zip(centers) {
-            for (((s, wsum), &m), &l) in sum.iter_mut().zip(weighted.iter_mut()).zip(&max).zip(row) {
-                let e = exp_f32(l + b - m);
+        let keep = !sigma_out.is_empty();
+        for ((row, &b), &c) in logits.chunks_exact_mut(ncols).zip(&self.bias).zip(centers) {
+            for (((s, wsum), &m), l) in sum.iter_mut().zip(weighted.iter_mut()).zip(&max).zip(row.iter_mut()) {
+                let e = exp_f32(*l + b - m);
                 *s += e;
                 *wsum += e * c;
+                if keep {
+                    *l = e;
+                }
             }
         }
         for ((o, &s), &w) in out.iter_mut().zip(&sum).zip(&weighted) {
             *o = w / s;
         }
-        if sigma_out.is_empty() {
+        if !keep {
             return;
         }
         let depth: Vec<f32> = weighted.iter().zip(&sum).map(|(&w, &s)| w / s).collect();
         let mut spread = vec![0f32; ncols];
-        for ((row, &b), &c) in logits.chunks_exact(ncols).zip(&self.bias).zip(centers) {
-            for (((v, &m), &l), &d) in spread.iter_mut().zip(&max).zip(row).zip(&depth) {
-                let e = exp_f32(l + b - m);
+        for (row, &c) in logits.chunks_exact(ncols).zip(centers) {
+            for ((v, &e), &d) in spread.iter_mut().zip(row).zip(&depth) {
                 *v += e * (c - d) * (c - d);
             }
         }
