@@ -234,3 +234,90 @@ fn bad_map_inputs_are_clear_errors() {
         "--map-points",
     );
 }
+
+/// `infer --images --map-points` computes the priors inline, exactly as `priors --map-points` writes them.
+#[test]
+fn infer_with_map_points_equals_priors_then_infer() {
+    uwdepth_testkit::require_shared!("infer_with_map_points_equals_priors_then_infer");
+    let dir = scratch("map-infer");
+    let seq = dir.join("seq");
+    run_ok(&["synth", "--frames", "3", "--size", "320x200", "--priors", "0", "--map-points", "300", "--out", s(&seq)]);
+    let (imgs, poses, k, map) =
+        (seq.join("imgs"), seq.join("poses.txt"), seq.join("intrinsics.json"), seq.join("map_points.csv"));
+    let weights = uwdepth_testkit::reference_path("uw_1.pth");
+    let features = dir.join("features");
+    run_ok(&[
+        "priors",
+        "--images",
+        s(&imgs),
+        "--poses",
+        s(&poses),
+        "--intrinsics",
+        s(&k),
+        "--map-points",
+        s(&map),
+        "--out",
+        s(&features),
+    ]);
+    let (two_step, inline) = (dir.join("two-step"), dir.join("inline"));
+    run_ok(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&imgs),
+        "--priors-dir",
+        s(&features),
+        "--out",
+        s(&two_step),
+    ]);
+    let stdout = run_ok(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&imgs),
+        "--map-points",
+        s(&map),
+        "--poses",
+        s(&poses),
+        "--intrinsics",
+        s(&k),
+        "--out",
+        s(&inline),
+    ]);
+    assert!(stdout.contains("3 image(s) written") && stdout.contains("frames/s overall"), "{stdout}");
+    for i in 0..3 {
+        let name = format!("frame_{i:06}_depth.tif");
+        let (a, b) = (read_depth(&two_step.join(&name)).unwrap(), read_depth(&inline.join(&name)).unwrap());
+        assert_eq!(a.as_slice(), b.as_slice(), "{name}");
+    }
+    // --map-points without --poses, or with --no-priors, is an error.
+    let run = uwdepth(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&imgs),
+        "--map-points",
+        s(&map),
+        "--intrinsics",
+        s(&k),
+    ]);
+    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("--poses"));
+    let run = uwdepth(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&imgs),
+        "--map-points",
+        s(&map),
+        "--poses",
+        s(&poses),
+        "--intrinsics",
+        s(&k),
+        "--no-priors",
+    ]);
+    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("exclude each other"));
+}

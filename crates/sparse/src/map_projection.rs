@@ -9,7 +9,8 @@
 //! surface with no map point near the hidden one's pixel hides nothing), and two points of one slanted surface a
 //! few pixels apart differ by less than the tolerance, so visible points are rarely dropped.
 
-use uwdepth_core::camera::{CameraIntrinsics, Pose};
+use uwdepth_core::SparsePoint;
+use uwdepth_core::camera::{CameraIntrinsics, Pose, image_to_grid};
 use uwdepth_core::io::map_points::MapPoint;
 
 /// The z-buffer test.
@@ -134,6 +135,66 @@ pub fn poses_for_frames(poses: &[(f64, Pose)], frame_times_s: &[f64], max_diff_s
             }
         })
         .collect()
+}
+
+/// The pose of each of `stems.len()` frames from a trajectory: by `timestamps` (one per frame) when given, else
+/// by the stems when they are time stamps ([`frame_times_from_stems`]), else one pose per frame in order. Errors
+/// say what does not match.
+pub fn match_frame_poses(
+    trajectory: &[(f64, Pose)],
+    stems: &[String],
+    timestamps: Option<&[f64]>,
+    max_diff_s: f64,
+) -> Result<Vec<Pose>, String> {
+    if let Some(t) = timestamps.filter(|t| t.len() != stems.len()) {
+        return Err(format!("{} time stamps for {} frames", t.len(), stems.len()));
+    }
+    let times = timestamps.map(<[f64]>::to_vec).or_else(|| frame_times_from_stems(stems));
+    match times {
+        Some(t) => poses_for_frames(trajectory, &t, max_diff_s),
+        None if trajectory.len() == stems.len() => Ok(trajectory.iter().map(|p| p.1).collect()),
+        None => Err(format!(
+            "{} poses for {} images, and the image names are not time stamps: give time stamps (one per image, \
+             in name order) or one pose per image",
+            trajectory.len(),
+            stems.len()
+        )),
+    }
+}
+
+/// A prior in the grid and its map point's uncertainty (metres), if the map has one.
+pub type GridPrior = (SparsePoint, Option<f64>);
+
+/// A SLAM map as a prior source for a sequence: the map, each frame's pose and the camera.
+#[derive(Clone, Debug)]
+pub struct MapPriors {
+    /// The map points (world frame).
+    pub map: Vec<MapPoint>,
+    /// Camera-to-world pose of each frame.
+    pub poses: Vec<Pose>,
+    /// The camera of every frame.
+    pub camera: CameraIntrinsics,
+    /// The hidden-point test.
+    pub zbuffer: ZBufferOptions,
+}
+
+impl MapPriors {
+    /// The visible map points of frame `frame` in a `grid_size` (width, height) prior grid, and the projection's
+    /// counts; `None` for a frame without a pose.
+    pub fn frame(&self, frame: usize, grid_size: (usize, usize)) -> Option<(Vec<GridPrior>, Projection)> {
+        let pose = self.poses.get(frame)?;
+        let seen = project_map_points(&self.map, pose, &self.camera, &self.zbuffer);
+        let size = (self.camera.width, self.camera.height);
+        let points = seen
+            .points
+            .iter()
+            .map(|p| {
+                let (row, col) = image_to_grid(p.u, p.v, size, grid_size);
+                (SparsePoint { row, col, depth_m: p.depth_m }, p.uncertainty_m)
+            })
+            .collect();
+        Some((points, seen))
+    }
 }
 
 #[cfg(test)]

@@ -4,17 +4,21 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
+use uwdepth_core::SparsePoint;
 use uwdepth_core::io::depth::{DepthFormat, write_depth};
+use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_core::io::rgb::write_rgb_png;
 use uwdepth_core::resize::pillow;
 use uwdepth_core::{CameraIntrinsics, RgbImage};
 use uwdepth_data::index::read_index_csv;
-use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample};
+use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::{CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef};
+use uwdepth_sparse::map_projection::MapPriors;
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
+use crate::commands::priors::map::load_map_priors;
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::{file_stem, image_files, only_with};
 use crate::progress;
@@ -40,6 +44,20 @@ pub struct Args {
     /// Where the prior CSVs of --images are (default: the images folder).
     #[arg(long, value_name = "DIR", requires = "images")]
     priors_dir: Option<PathBuf>,
+    /// With --images: priors from a SLAM map's 3-D points (CSV or PLY, world frame) projected into each frame
+    /// with --poses and --intrinsics, as `uwdepth priors --map-points` makes them, without prior files.
+    #[arg(long, value_name = "FILE", requires = "images")]
+    map_points: Option<PathBuf>,
+    /// With --map-points: camera-to-world poses (TUM), matched to the images by --timestamps, time-stamp names or
+    /// order.
+    #[arg(long, value_name = "FILE")]
+    poses: Option<PathBuf>,
+    /// With --map-points: one time stamp (seconds) per image, in name order.
+    #[arg(long, value_name = "FILE")]
+    timestamps: Option<PathBuf>,
+    /// With --map-points: the largest difference between an image's time and its pose's (seconds).
+    #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_MAX_TIME_DIFF_S)]
+    max_time_diff: f64,
     /// Run the RGB-only model with the all-zero null prior (use with a null-prior checkpoint).
     #[arg(long)]
     no_priors: bool,
@@ -69,7 +87,7 @@ pub struct Args {
     /// down, z forward, metres; with σ per point) at the network's resolution. Needs --intrinsics.
     #[arg(long)]
     point_cloud: bool,
-    /// Camera intrinsics of the images (our JSON or a ROS camera_info YAML), for --point-cloud.
+    /// Camera intrinsics of the images (our JSON or a ROS camera_info YAML), for --point-cloud and --map-points.
     #[arg(long, value_name = "FILE")]
     intrinsics: Option<PathBuf>,
     /// --point-cloud: leave out points deeper than this (metres).
@@ -85,6 +103,9 @@ pub struct Args {
     compute: ComputeArgs,
 }
 
+/// Default of `--max-time-diff`: 20 ms, a fifth of a frame at 10 Hz (as `priors --map-points`).
+const DEFAULT_MAX_TIME_DIFF_S: f64 = 0.02;
+
 /// A positive, finite distance in metres.
 fn parse_positive_m(value: &str) -> std::result::Result<f32, String> {
     match value.trim().parse::<f32>() {
@@ -96,25 +117,44 @@ fn parse_positive_m(value: &str) -> std::result::Result<f32, String> {
 pub fn run(args: &Args) -> Result<()> {
     let device = args.compute.device()?;
     let index = input_index(args)?;
+    let map_mode = args.map_points.is_some();
     only_with(
         "--point-cloud",
         args.point_cloud,
+        &[("--max-depth", args.max_depth.is_some()), ("--max-sigma", args.max_sigma.is_some())],
+    )?;
+    if args.intrinsics.is_some() && !args.point_cloud && !map_mode {
+        bail!("--intrinsics is only used with --point-cloud or --map-points");
+    }
+    only_with(
+        "--map-points",
+        map_mode,
         &[
-            ("--intrinsics", args.intrinsics.is_some()),
-            ("--max-depth", args.max_depth.is_some()),
-            ("--max-sigma", args.max_sigma.is_some()),
+            ("--poses", args.poses.is_some()),
+            ("--timestamps", args.timestamps.is_some()),
+            ("--max-time-diff", args.max_time_diff != DEFAULT_MAX_TIME_DIFF_S),
         ],
     )?;
-    let camera = match (&args.intrinsics, args.point_cloud) {
+    let camera = match (&args.intrinsics, args.point_cloud || map_mode) {
         (Some(path), true) => Some(CameraIntrinsics::read(path)?),
-        (None, true) => bail!("--point-cloud needs --intrinsics FILE (JSON or ROS camera_info YAML)"),
+        (None, true) => bail!("--point-cloud and --map-points need --intrinsics FILE (JSON or ROS camera_info YAML)"),
         _ => None,
     };
+    let map = match (&args.map_points, &args.poses, &args.intrinsics) {
+        (Some(map), Some(poses), Some(k)) => {
+            let stems: Vec<String> = index.samples.iter().map(SampleFiles::stem).collect();
+            Some(load_map_priors(map, poses, k, &stems, args.timestamps.as_deref(), args.max_time_diff)?)
+        }
+        (Some(_), _, _) => bail!("--map-points needs --poses FILE and --intrinsics FILE"),
+        _ => None,
+    };
+    let point_cloud_camera = camera.filter(|_| args.point_cloud);
     let model = load_model(&args.weights, &device, false)?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let uncertainty = args.uncertainty || args.point_cloud;
     let estimator = DepthEstimator::new(model, device, EstimatorOptions { load: options, uncertainty });
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
+    let run_start = Instant::now();
     let bar = progress::bar(index.samples.len(), "infer");
     // Three stages overlap: a loader thread decodes the next batch and builds its priors, this thread runs the
     // network, a writer thread encodes and writes the previous batch's outputs.
@@ -126,7 +166,12 @@ pub fn run(args: &Args) -> Result<()> {
             for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
                 let mut samples: Vec<Sample> = Vec::new();
                 for (j, f) in files.iter().enumerate() {
-                    match load_for_inference(f, chunk_i * args.batch_size + j, &options, args.no_priors) {
+                    let i = chunk_i * args.batch_size + j;
+                    let loaded = match &map {
+                        Some(map) => load_with_map_priors(f, i, &options, map),
+                        None => load_for_inference(f, i, &options, args.no_priors),
+                    };
+                    match loaded {
                         Ok(s) => samples.push(s),
                         Err(e) => {
                             progress::warn_skipped(&bar, f.stem(), e.as_ref());
@@ -156,7 +201,7 @@ pub fn run(args: &Args) -> Result<()> {
                         bar.inc(1);
                         continue;
                     }
-                    write_outputs(args, sample, estimate, camera.as_ref())?;
+                    write_outputs(args, sample, estimate, point_cloud_camera.as_ref())?;
                     let (near_m, far_m) = depth_m.value_range();
                     let per_image_ms = 1e3 * secs / samples.len() as f64;
                     let line = format!(
@@ -199,8 +244,10 @@ pub fn run(args: &Args) -> Result<()> {
     })?;
     bar.finish_and_clear();
     let fps = if model_secs > 0.0 { done as f64 / model_secs } else { 0.0 };
+    let overall_fps = done as f64 / run_start.elapsed().as_secs_f64().max(1e-9);
     println!(
-        "{done} image(s) written to {}, {failed} skipped; network {:.3} s per image ({fps:.2} FPS)",
+        "{done} image(s) written to {}, {failed} skipped; network {:.3} s per image ({fps:.2} FPS), \
+         {overall_fps:.2} frames/s overall",
         args.out.display(),
         if done > 0 { model_secs / done as f64 } else { 0.0 }
     );
@@ -233,7 +280,10 @@ fn input_index(args: &Args) -> Result<DatasetIndex> {
     } else {
         bail!("give one of --image FILE, --dataset CSV or --images DIR");
     };
-    if args.no_priors {
+    if args.no_priors && args.map_points.is_some() {
+        bail!("--no-priors and --map-points exclude each other");
+    }
+    if args.no_priors || args.map_points.is_some() {
         for s in &mut index.samples {
             s.features = None;
         }
@@ -267,6 +317,33 @@ fn folder_index(dir: &Path, priors_dir: &Path) -> Result<DatasetIndex> {
         })
         .collect();
     Ok(DatasetIndex { source_name: dir.display().to_string(), samples })
+}
+
+/// A frame of --images with its priors projected from the map.
+fn load_with_map_priors(files: &SampleFiles, index: usize, options: &LoadOptions, map: &MapPriors) -> Result<Sample> {
+    let original = read_rgb(&files.rgb)?;
+    map.camera.check_image_size(original.width(), original.height(), &files.rgb.display().to_string())?;
+    let grid = (options.prior.width, options.prior.height);
+    let (points, seen) = map.frame(index, grid).context("no pose for this frame")?;
+    if points.is_empty() {
+        bail!(
+            "no map point is visible ({} behind the camera, {} outside the image, {} hidden)",
+            seen.behind,
+            seen.outside,
+            seen.hidden
+        );
+    }
+    let points: Vec<SparsePoint> = points.into_iter().map(|p| p.0).collect();
+    let (rgb, priors, prior_maps) = network_input(&original, &points, index, options)?;
+    Ok(Sample {
+        stem: files.stem(),
+        rgb,
+        original_size: (original.width(), original.height()),
+        target: None,
+        priors,
+        dropped_priors: 0,
+        prior_maps,
+    })
 }
 
 fn load_for_inference(files: &SampleFiles, index: usize, options: &LoadOptions, no_priors: bool) -> Result<Sample> {

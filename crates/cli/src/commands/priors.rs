@@ -26,7 +26,7 @@ use uwdepth_synth::{CameraIntrinsics, read_tum_poses};
 use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files, only_with};
 use crate::progress;
 
-mod map;
+pub(crate) mod map;
 
 /// Default of `--max-time-diff`: 20 ms, a fifth of a frame at 10 Hz.
 const DEFAULT_MAX_TIME_DIFF_S: f64 = 0.02;
