@@ -226,3 +226,38 @@ fn uncertainty_and_point_cloud_outputs_agree_with_the_library() {
         uwdepth(&["infer", "--weights", s(&weights), "--image", s(&image), "--priors", s(&priors), "--max-depth", "2"]);
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("--point-cloud"));
 }
+
+#[test]
+fn a_distorted_camera_is_undistorted_first_as_the_library_does() {
+    uwdepth_testkit::require_shared!("a_distorted_camera_is_undistorted_first_as_the_library_does");
+    use uwdepth_pipeline::{
+        CameraIntrinsics, DepthEstimator, EstimatorOptions, Priors, default_device, undistort_frame,
+    };
+    let dir = scratch("distorted");
+    let weights = reference_path("uw_1.pth");
+    let image = examples_dir().join("rgb/0005.tiff");
+    let priors = examples_dir().join("features/0005_features.csv");
+    // The OpenCV golden camera (plumb_bob, testdata/undistort).
+    let yaml = uwdepth_testkit::project_root().join("testdata/undistort/camera_info.yaml");
+    let (out, plain) = (dir.join("out"), dir.join("plain"));
+    let base = ["infer", "--weights", s(&weights), "--image", s(&image), "--priors", s(&priors)];
+    let run = uwdepth(&[&base[..], &["--intrinsics", s(&yaml), "--point-cloud", "--out", s(&out)]].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let run = uwdepth(&[&base[..], &["--out", s(&plain)]].concat());
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+
+    let (k, d) = CameraIntrinsics::read_calibration(&yaml).unwrap();
+    let (estimator, _) = DepthEstimator::load(&weights, &default_device(), EstimatorOptions::default()).unwrap();
+    let points = uwdepth_core::io::prior_csv::read_sparse_priors(&priors).unwrap().points;
+    let rgb = read_rgb(&image).unwrap();
+    let (undistorted, moved) = undistort_frame(&rgb, &Priors::Grid(points), &k, &d.unwrap(), (320, 240)).unwrap();
+    let want = estimator.estimate(&undistorted, &moved, Some(&k)).unwrap();
+    let got = read_depth(&out.join("0005_depth.tif")).unwrap();
+    assert_eq!(got.as_slice(), want.depth_m.as_slice());
+    assert_ne!(
+        got.as_slice(),
+        read_depth(&plain.join("0005_depth.tif")).unwrap().as_slice(),
+        "undistortion changes the input"
+    );
+    assert!(out.join("0005.ply").is_file());
+}

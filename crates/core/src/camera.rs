@@ -13,6 +13,9 @@ use crate::error::CoreError;
 use crate::geometry::{Mat3, Ray, Vec3};
 
 mod camera_info;
+pub mod distortion;
+
+pub use distortion::PlumbBob;
 
 /// The largest focal length an intrinsics file may give (pixels): a 0.1° field of view across 16384 pixels.
 pub const MAX_FOCAL_PX: f64 = 1.0e7;
@@ -93,14 +96,34 @@ impl CameraIntrinsics {
         Ok(k)
     }
 
-    /// Reads a ROS `camera_info` YAML ([`CameraIntrinsics::read`]). A distortion model other than none or all-zero
-    /// coefficients is refused: these intrinsics are for undistorted (rectified) images.
+    /// Reads a ROS `camera_info` YAML ([`CameraIntrinsics::read`]). Non-zero distortion coefficients are refused:
+    /// these intrinsics are for undistorted (rectified) images; [`CameraIntrinsics::read_calibration`] returns them.
     pub fn read_camera_info_yaml(path: &Path) -> Result<Self, CoreError> {
+        match Self::read_calibration(path)? {
+            (k, None) => Ok(k),
+            (_, Some(d)) => Err(Self::file_error(
+                path,
+                format!(
+                    "plumb_bob distortion {:?} is not zero: rectify the images first (e.g. with ROS image_proc or \
+                     OpenCV undistort), or give the file where undistortion is offered (infer --intrinsics)",
+                    [d.k1, d.k2, d.p1, d.p2, d.k3]
+                ),
+            )),
+        }
+    }
+
+    /// Reads intrinsics with their lens distortion: a ROS `camera_info` YAML (`.yaml`/`.yml`) with a `plumb_bob`
+    /// (or zero) distortion, or our JSON (no distortion). `None` when the coefficients are all zero.
+    pub fn read_calibration(path: &Path) -> Result<(Self, Option<PlumbBob>), CoreError> {
+        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
+        if !matches!(ext.as_deref(), Some("yaml" | "yml")) {
+            return Ok((Self::read_json(path)?, None));
+        }
         let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, "read", e))?;
         let text = String::from_utf8(bytes).map_err(|_| Self::file_error(path, "not UTF-8 text".into()))?;
-        let k = camera_info::parse(&text).map_err(|reason| Self::file_error(path, reason))?;
+        let (k, d) = camera_info::parse(&text).map_err(|reason| Self::file_error(path, reason))?;
         k.check().map_err(|reason| Self::file_error(path, reason))?;
-        Ok(k)
+        Ok((k, d))
     }
 
     /// Writes our intrinsics JSON atomically.

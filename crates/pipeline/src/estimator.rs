@@ -2,7 +2,8 @@
 
 use std::path::Path;
 
-use uwdepth_core::camera::{CameraIntrinsics, image_to_grid};
+use uwdepth_core::camera::distortion::{PlumbBob, undistort_image, undistort_point};
+use uwdepth_core::camera::{CameraIntrinsics, grid_to_image, image_to_grid};
 use uwdepth_core::resize::resize_bilinear_f32;
 use uwdepth_core::{DepthMap, Grid, Mask, RgbImage, SparsePoint};
 use uwdepth_data::{LoadOptions, Sample, network_input};
@@ -52,6 +53,45 @@ impl Priors {
                 .collect(),
         }
     }
+}
+
+/// A frame of a camera with lens distortion `d` as the ideal pinhole camera `k` sees it: the image undistorted
+/// (as OpenCV's `undistort`), priors in camera pixels undistorted (`undistortPoints`), and priors in the grid
+/// taken as positions in the distorted image's grid (as `uwdepth priors` writes them from the raw frames) and
+/// moved to the undistorted image's grid. Estimate on the result with `k`.
+pub fn undistort_frame(
+    image: &RgbImage,
+    priors: &Priors,
+    k: &CameraIntrinsics,
+    d: &PlumbBob,
+    grid_size: (usize, usize),
+) -> Result<(RgbImage, Priors)> {
+    let undistorted = undistort_image(image, k, d)?;
+    let size = (k.width, k.height);
+    let priors = match priors {
+        Priors::None => Priors::None,
+        Priors::Image(points) => Priors::Image(
+            points
+                .iter()
+                .map(|p| {
+                    let (u, v) = undistort_point(p.u, p.v, k, d);
+                    ImagePoint { u, v, depth_m: p.depth_m }
+                })
+                .collect(),
+        ),
+        Priors::Grid(points) => Priors::Grid(
+            points
+                .iter()
+                .map(|p| {
+                    let (u, v) = grid_to_image(p.row, p.col, size, grid_size);
+                    let (u, v) = undistort_point(u, v, k, d);
+                    let (row, col) = image_to_grid(u, v, size, grid_size);
+                    SparsePoint { row, col, depth_m: p.depth_m }
+                })
+                .collect(),
+        ),
+    };
+    Ok((undistorted, priors))
 }
 
 /// How a [`DepthEstimator`] prepares its inputs.
@@ -235,4 +275,31 @@ impl DepthEstimator {
 fn valid_mask(depth_m: &DepthMap) -> Result<Mask> {
     let flags = depth_m.as_slice().iter().map(|d| d.is_finite() && *d > 0.0).collect();
     Ok(Grid::new(depth_m.width(), depth_m.height(), flags)?)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn undistorting_a_frame_moves_image_and_grid_priors_like_undistort_point() {
+        let k = CameraIntrinsics { width: 64, height: 48, fx: 50.0, fy: 50.0, cx: 31.5, cy: 23.5 };
+        let d = PlumbBob { k1: -0.3, k2: 0.1, p1: 0.002, p2: -0.001, k3: 0.0 };
+        let image = RgbImage::new(64, 48, vec![100; 64 * 48 * 3]).unwrap();
+        let at = ImagePoint { u: 5.0, v: 40.0, depth_m: 2.0 };
+        let (_, moved) = undistort_frame(&image, &Priors::Image(vec![at]), &k, &d, (32, 24)).unwrap();
+        let (u, v) = undistort_point(5.0, 40.0, &k, &d);
+        assert_eq!(moved, Priors::Image(vec![ImagePoint { u, v, depth_m: 2.0 }]));
+        let (row, col) = image_to_grid(5.0, 40.0, (64, 48), (32, 24));
+        let grid = Priors::Grid(vec![SparsePoint { row, col, depth_m: 2.0 }]);
+        let (undistorted, moved) = undistort_frame(&image, &grid, &k, &d, (32, 24)).unwrap();
+        let (want_row, want_col) = image_to_grid(u, v, (64, 48), (32, 24));
+        let Priors::Grid(points) = moved else { panic!("grid priors stay grid priors") };
+        assert!((points[0].row - want_row).abs() < 1e-9 && (points[0].col - want_col).abs() < 1e-9);
+        // Barrel distortion (k1 < 0): every ideal pixel samples inside the raw image.
+        assert!(undistorted.as_raw().iter().all(|&v| v == 100));
+        let pincushion = PlumbBob { k1: 0.3, ..d };
+        let (undistorted, _) = undistort_frame(&image, &Priors::None, &k, &pincushion, (32, 24)).unwrap();
+        assert_eq!(undistorted.pixel(0, 0), Some([0; 3]), "pincushion: the corners see outside the raw image");
+    }
 }

@@ -51,6 +51,9 @@ pub mod estimator;
 
 pub use cloud::{CloudOptions, PointCloud, unproject};
 pub use error::{PipelineError, Result};
-pub use estimator::{DepthEstimate, DepthEstimator, EstimatorOptions, ImagePoint, InputRef, NetworkInput, Priors};
+pub use estimator::{
+    DepthEstimate, DepthEstimator, EstimatorOptions, ImagePoint, InputRef, NetworkInput, Priors, undistort_frame,
+};
+pub use uwdepth_core::camera::PlumbBob;
 pub use uwdepth_core::camera::{CameraIntrinsics, Pose};
 pub use uwdepth_model::{Device, LoadReport, default_device, device_from_name};

@@ -5,7 +5,9 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use uwdepth_core::SparsePoint;
+use uwdepth_core::camera::PlumbBob;
 use uwdepth_core::io::depth::{DepthFormat, write_depth};
+use uwdepth_core::io::prior_csv::read_sparse_priors;
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_core::io::rgb::write_rgb_png;
 use uwdepth_core::resize::pillow;
@@ -13,7 +15,9 @@ use uwdepth_core::{CameraIntrinsics, RgbImage};
 use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
-use uwdepth_pipeline::{CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef};
+use uwdepth_pipeline::{
+    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, Priors, undistort_frame,
+};
 use uwdepth_sparse::map_projection::MapPriors;
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
@@ -88,6 +92,8 @@ pub struct Args {
     #[arg(long)]
     point_cloud: bool,
     /// Camera intrinsics of the images (our JSON or a ROS camera_info YAML), for --point-cloud and --map-points.
+    /// A camera_info with plumb_bob distortion undistorts every image first (and the prior CSVs' points, taken as
+    /// positions in the raw images); the outputs are then those of the undistorted, ideal pinhole camera.
     #[arg(long, value_name = "FILE")]
     intrinsics: Option<PathBuf>,
     /// --point-cloud: leave out points deeper than this (metres).
@@ -123,9 +129,6 @@ pub fn run(args: &Args) -> Result<()> {
         args.point_cloud,
         &[("--max-depth", args.max_depth.is_some()), ("--max-sigma", args.max_sigma.is_some())],
     )?;
-    if args.intrinsics.is_some() && !args.point_cloud && !map_mode {
-        bail!("--intrinsics is only used with --point-cloud or --map-points");
-    }
     only_with(
         "--map-points",
         map_mode,
@@ -135,10 +138,19 @@ pub fn run(args: &Args) -> Result<()> {
             ("--max-time-diff", args.max_time_diff != DEFAULT_MAX_TIME_DIFF_S),
         ],
     )?;
-    let camera = match (&args.intrinsics, args.point_cloud || map_mode) {
-        (Some(path), true) => Some(CameraIntrinsics::read(path)?),
-        (None, true) => bail!("--point-cloud and --map-points need --intrinsics FILE (JSON or ROS camera_info YAML)"),
-        _ => None,
+    if args.intrinsics.is_some() && args.no_priors && !args.point_cloud {
+        bail!("--intrinsics with --no-priors is only used with --point-cloud");
+    }
+    // With a distortion (camera_info YAML, plumb_bob), every frame is undistorted before the network sees it.
+    let (camera, distortion) = match &args.intrinsics {
+        Some(path) => {
+            let (k, d) = CameraIntrinsics::read_calibration(path)?;
+            (Some(k), d)
+        }
+        None if args.point_cloud || map_mode => {
+            bail!("--point-cloud and --map-points need --intrinsics FILE (JSON or ROS camera_info YAML)")
+        }
+        None => (None, None),
     };
     let map = match (&args.map_points, &args.poses, &args.intrinsics) {
         (Some(map), Some(poses), Some(k)) => {
@@ -167,9 +179,14 @@ pub fn run(args: &Args) -> Result<()> {
                 let mut samples: Vec<Sample> = Vec::new();
                 for (j, f) in files.iter().enumerate() {
                     let i = chunk_i * args.batch_size + j;
-                    let loaded = match &map {
-                        Some(map) => load_with_map_priors(f, i, &options, map),
-                        None => load_for_inference(f, i, &options, args.no_priors),
+                    let loaded = match (&map, &camera) {
+                        (Some(map), Some(k)) => {
+                            load_with_camera(f, i, &options, k, distortion.as_ref(), &PriorSource::Map(map))
+                        }
+                        (None, Some(k)) if distortion.is_some() => {
+                            load_with_camera(f, i, &options, k, distortion.as_ref(), &PriorSource::File)
+                        }
+                        _ => load_for_inference(f, i, &options, args.no_priors),
                     };
                     match loaded {
                         Ok(s) => samples.push(s),
@@ -319,29 +336,70 @@ fn folder_index(dir: &Path, priors_dir: &Path) -> Result<DatasetIndex> {
     Ok(DatasetIndex { source_name: dir.display().to_string(), samples })
 }
 
-/// A frame of --images with its priors projected from the map.
-fn load_with_map_priors(files: &SampleFiles, index: usize, options: &LoadOptions, map: &MapPriors) -> Result<Sample> {
+/// Where a frame's priors come from when it is not read by `load_sample`.
+enum PriorSource<'a> {
+    /// The frame's prior CSV (grid coordinates of the raw image).
+    File,
+    /// Projected from a SLAM map into the ideal pinhole camera.
+    Map(&'a MapPriors),
+}
+
+/// A frame read with the camera model: priors from its CSV or the map, the image (and CSV priors) undistorted
+/// when the intrinsics have a distortion.
+fn load_with_camera(
+    files: &SampleFiles,
+    index: usize,
+    options: &LoadOptions,
+    camera: &CameraIntrinsics,
+    distortion: Option<&PlumbBob>,
+    source: &PriorSource<'_>,
+) -> Result<Sample> {
     let original = read_rgb(&files.rgb)?;
-    map.camera.check_image_size(original.width(), original.height(), &files.rgb.display().to_string())?;
+    camera.check_image_size(original.width(), original.height(), &files.rgb.display().to_string())?;
     let grid = (options.prior.width, options.prior.height);
-    let (points, seen) = map.frame(index, grid).context("no pose for this frame")?;
-    if points.is_empty() {
-        bail!(
-            "no map point is visible ({} behind the camera, {} outside the image, {} hidden)",
-            seen.behind,
-            seen.outside,
-            seen.hidden
-        );
+    let (mut points, csv_dropped) = match source {
+        PriorSource::Map(map) => {
+            let (points, seen) = map.frame(index, grid).context("no pose for this frame")?;
+            if points.is_empty() {
+                bail!(
+                    "no map point is visible ({} behind the camera, {} outside the image, {} hidden)",
+                    seen.behind,
+                    seen.outside,
+                    seen.hidden
+                );
+            }
+            (points.into_iter().map(|p| p.0).collect::<Vec<SparsePoint>>(), 0)
+        }
+        PriorSource::File => match &files.features {
+            Some(csv) => {
+                let read = read_sparse_priors(csv)?;
+                (read.points, read.dropped)
+            }
+            None => (Vec::new(), 0),
+        },
+    };
+    let mut image = original;
+    if let Some(d) = distortion {
+        // Map points project into the ideal camera already; CSV priors are positions in the raw image.
+        let priors =
+            if matches!(source, PriorSource::File) { Priors::Grid(std::mem::take(&mut points)) } else { Priors::None };
+        let (undistorted, moved) = undistort_frame(&image, &priors, camera, d, grid)?;
+        image = undistorted;
+        if let Priors::Grid(moved) = moved {
+            points = moved;
+        }
     }
-    let points: Vec<SparsePoint> = points.into_iter().map(|p| p.0).collect();
-    let (rgb, priors, prior_maps) = network_input(&original, &points, index, options)?;
+    let (rgb, priors, prior_maps) = network_input(&image, &points, index, options)?;
+    if matches!(source, PriorSource::File) && files.features.is_some() && prior_maps.is_null() {
+        bail!("no usable prior in {}", files.features.as_ref().map_or("-".into(), |p| p.display().to_string()));
+    }
     Ok(Sample {
         stem: files.stem(),
         rgb,
-        original_size: (original.width(), original.height()),
+        original_size: (image.width(), image.height()),
         target: None,
         priors,
-        dropped_priors: 0,
+        dropped_priors: csv_dropped,
         prior_maps,
     })
 }

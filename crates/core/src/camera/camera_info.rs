@@ -19,7 +19,7 @@
 
 use std::collections::HashMap;
 
-use super::CameraIntrinsics;
+use super::{CameraIntrinsics, PlumbBob};
 
 /// The file's values: top-level scalars by key, and the `data` list of each top-level mapping.
 struct Parsed {
@@ -27,8 +27,9 @@ struct Parsed {
     lists: HashMap<String, Vec<f64>>,
 }
 
-/// The intrinsics in a `camera_info` YAML text, or what is wrong with it (with the line).
-pub(super) fn parse(text: &str) -> Result<CameraIntrinsics, String> {
+/// The intrinsics and distortion (`None` when zero or absent) in a `camera_info` YAML text, or what is wrong
+/// with it (with the line).
+pub(super) fn parse(text: &str) -> Result<(CameraIntrinsics, Option<PlumbBob>), String> {
     let parsed = read(text)?;
     let side = |key: &str| -> Result<usize, String> {
         let v = parsed.scalars.get(key).ok_or_else(|| format!("no {key}"))?;
@@ -44,13 +45,19 @@ pub(super) fn parse(text: &str) -> Result<CameraIntrinsics, String> {
     }
     let model = parsed.scalars.get("distortion_model").map(String::as_str).unwrap_or("");
     let coefficients = parsed.lists.get("distortion_coefficients").cloned().unwrap_or_default();
-    if coefficients.iter().any(|&c| c != 0.0) {
+    let k = CameraIntrinsics { width, height, fx, fy, cx, cy };
+    if coefficients.iter().all(|&c| c == 0.0) {
+        return Ok((k, None));
+    }
+    if !matches!(model, "plumb_bob" | "rational_polynomial")
+        || (model == "rational_polynomial" && coefficients.get(5..).unwrap_or(&[]).iter().any(|&c| c != 0.0))
+    {
         return Err(format!(
-            "distortion ({model}) coefficients {coefficients:?} are not zero: rectify the images first (e.g. with \
-             ROS image_proc or OpenCV undistort) and give the rectified camera's intrinsics"
+            "distortion model {model:?} with coefficients {coefficients:?}: only plumb_bob (k1, k2, p1, p2, k3) is \
+             supported; rectify the images first (ROS image_proc, OpenCV undistort)"
         ));
     }
-    Ok(CameraIntrinsics { width, height, fx, fy, cx, cy })
+    Ok((k, Some(PlumbBob::from_coefficients(&coefficients[..coefficients.len().min(5)])?)))
 }
 
 fn read(text: &str) -> Result<Parsed, String> {
@@ -136,15 +143,18 @@ mod tests {
 
     #[test]
     fn a_camera_calibration_file_is_read() {
-        let k = parse(GOOD).unwrap();
+        let (k, d) = parse(GOOD).unwrap();
         assert_eq!(k, CameraIntrinsics { width: 968, height: 608, fx: 691.2, fy: 691.2, cx: 483.5, cy: 303.5 });
+        assert_eq!(d, None);
+        let (_, d) = parse(&GOOD.replace("data: [0, 0, 0, 0, 0]", "data: [-0.2, 0.05, 0.001, 0, 0.01]")).unwrap();
+        assert_eq!(d, Some(PlumbBob { k1: -0.2, k2: 0.05, p1: 0.001, p2: 0.0, k3: 0.01 }));
     }
 
     #[test]
     fn unusable_files_say_what_is_wrong() {
         let cases = [
             (GOOD.replace("image_width: 968\n", ""), "no image_width"),
-            (GOOD.replace("data: [0, 0, 0, 0, 0]", "data: [-0.2, 0.05, 0, 0, 0]"), "rectify the images first"),
+            (GOOD.replace("plumb_bob", "equidistant").replace("[0, 0, 0, 0, 0]", "[0.1, 0, 0, 0]"), "only plumb_bob"),
             (GOOD.replace("0, 0, 1]", "0, 0]"), "camera_matrix has 8 values"),
             (GOOD.replace("0, 0, 1]", "0, 0, 1"), "line 7: the `camera_matrix` data list is not closed"),
             (GOOD.replace("691.2, 0, 483.5", "691.2, 3, 483.5"), "is not [fx, 0, cx"),
