@@ -12,6 +12,9 @@ pub enum PipelineError {
     /// Preparing the network's inputs failed.
     #[error(transparent)]
     Data(#[from] uwdepth_data::DataError),
+    /// Scoring a frame failed.
+    #[error(transparent)]
+    Eval(#[from] uwdepth_eval::EvalError),
     /// The inputs of a call do not fit together (sizes, an empty batch).
     #[error("{0}")]
     Input(String),

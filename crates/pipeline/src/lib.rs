@@ -2,7 +2,8 @@
 //!
 //! uwdepth as a library: [`DepthEstimator`] loads UDFNet once, then turns one camera image and its sparse depth
 //! priors into metric depth, a per-pixel uncertainty σ and a validity mask ([`DepthEstimate`]), one frame or a
-//! batch at a time; [`cloud`] turns depth into coloured point clouds. `uwdepth infer` and `uwdepth eval` are
+//! batch at a time; [`cloud`] turns depth into coloured point clouds; [`evaluation`] runs `uwdepth eval`'s methods,
+//! protocols, σ scores and prior sweep over frames with ground truth. `uwdepth infer` and `uwdepth eval` are
 //! built on it, so a robot node or a user's program computes exactly what the command line does.
 //!
 //! ## Coordinates
@@ -48,6 +49,7 @@
 pub mod cloud;
 pub mod error;
 pub mod estimator;
+pub mod evaluation;
 
 pub use cloud::{CloudOptions, PointCloud, unproject};
 pub use error::{PipelineError, Result};
