@@ -321,3 +321,125 @@ fn infer_with_map_points_equals_priors_then_infer() {
     ]);
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("exclude each other"));
 }
+
+/// `infer --poses` (triangulation) and `infer --stereo-right` compute the priors inline, exactly as
+/// `priors --poses` and `priors --stereo` write them.
+#[test]
+fn infer_with_triangulation_and_stereo_equals_priors_then_infer() {
+    uwdepth_testkit::require_shared!("infer_with_triangulation_and_stereo_equals_priors_then_infer");
+    let dir = scratch("seq-infer");
+    let weights = uwdepth_testkit::reference_path("uw_1.pth");
+    let same_depth = |a: &std::path::Path, b: &std::path::Path, name: &str| {
+        let (x, y) = (read_depth(&a.join(name)).unwrap(), read_depth(&b.join(name)).unwrap());
+        assert_eq!(x.as_slice(), y.as_slice(), "{name}");
+    };
+    // Triangulation along a synthetic sequence, each frame with the one 2 before it.
+    let seq = dir.join("seq");
+    run_ok(&["synth", "--frames", "4", "--size", "320x200", "--priors", "0", "--out", s(&seq)]);
+    let (imgs, poses, k) = (seq.join("imgs"), seq.join("poses.txt"), seq.join("intrinsics.json"));
+    let features = dir.join("triangulated");
+    run_ok(&[
+        "priors",
+        "--images",
+        s(&imgs),
+        "--poses",
+        s(&poses),
+        "--intrinsics",
+        s(&k),
+        "--gap",
+        "2",
+        "--out",
+        s(&features),
+    ]);
+    let (two_step, inline) = (dir.join("tri-two-step"), dir.join("tri-inline"));
+    // Frames 0 and 1 have no frame 2 before them: prior files only for 2 and 3.
+    let listed = dir.join("later.csv");
+    let line = |i: usize| {
+        format!(
+            "{},,{}\n",
+            s(&imgs.join(format!("frame_{i:06}.tiff"))),
+            s(&features.join(format!("frame_{i:06}_features.csv")))
+        )
+    };
+    std::fs::write(&listed, format!("{}{}", line(2), line(3))).unwrap();
+    run_ok(&["infer", "--weights", s(&weights), "--dataset", s(&listed), "--out", s(&two_step)]);
+    let stdout = run_ok(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&imgs),
+        "--poses",
+        s(&poses),
+        "--intrinsics",
+        s(&k),
+        "--gap",
+        "2",
+        "--out",
+        s(&inline),
+    ]);
+    assert!(stdout.contains("2 image(s) written") && stdout.contains("2 skipped"), "{stdout}");
+    for i in [2, 3] {
+        same_depth(&two_step, &inline, &format!("frame_{i:06}_depth.tif"));
+    }
+
+    // A rectified stereo pair (Middlebury): the right image under the left's name in its own folder.
+    let mb = uwdepth_testkit::shared_dir().join("data/middlebury-motorcycle");
+    let (left, right) = (dir.join("left"), dir.join("right"));
+    std::fs::create_dir_all(&left).unwrap();
+    std::fs::create_dir_all(&right).unwrap();
+    std::fs::copy(mb.join("motorcycle_left.png"), left.join("pair.png")).unwrap();
+    std::fs::copy(mb.join("motorcycle_right.png"), right.join("pair.png")).unwrap();
+    let rig = ["--focal-px", "994.978", "--baseline-m", "0.193001", "--doffs-px", "31.086"];
+    let stereo_features = dir.join("stereo-features");
+    run_ok(&[&["priors", "--stereo", s(&left), s(&right), "--out", s(&stereo_features)][..], &rig].concat());
+    let (two_step, inline) = (dir.join("st-two-step"), dir.join("st-inline"));
+    run_ok(&[
+        "infer",
+        "--weights",
+        s(&weights),
+        "--images",
+        s(&left),
+        "--priors-dir",
+        s(&stereo_features),
+        "--out",
+        s(&two_step),
+    ]);
+    run_ok(
+        &[
+            &[
+                "infer",
+                "--weights",
+                s(&weights),
+                "--images",
+                s(&left),
+                "--stereo-right",
+                s(&right),
+                "--out",
+                s(&inline),
+            ][..],
+            &rig,
+        ]
+        .concat(),
+    );
+    same_depth(&two_step, &inline, "pair_depth.tif");
+    // Two prior sources at once are refused.
+    let run = uwdepth(
+        &[
+            &[
+                "infer",
+                "--weights",
+                s(&weights),
+                "--images",
+                s(&left),
+                "--stereo-right",
+                s(&right),
+                "--priors-dir",
+                s(&stereo_features),
+            ][..],
+            &rig,
+        ]
+        .concat(),
+    );
+    assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("give one prior source"));
+}

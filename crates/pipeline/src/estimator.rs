@@ -56,9 +56,7 @@ impl Priors {
 }
 
 /// A frame of a camera with lens distortion `d` as the ideal pinhole camera `k` sees it: the image undistorted
-/// (as OpenCV's `undistort`), priors in camera pixels undistorted (`undistortPoints`), and priors in the grid
-/// taken as positions in the distorted image's grid (as `uwdepth priors` writes them from the raw frames) and
-/// moved to the undistorted image's grid. Estimate on the result with `k`.
+/// (as OpenCV's `undistort`) and the priors moved by [`undistort_priors`]. Estimate on the result with `k`.
 pub fn undistort_frame(
     image: &RgbImage,
     priors: &Priors,
@@ -66,9 +64,15 @@ pub fn undistort_frame(
     d: &PlumbBob,
     grid_size: (usize, usize),
 ) -> Result<(RgbImage, Priors)> {
-    let undistorted = undistort_image(image, k, d)?;
+    Ok((undistort_image(image, k, d)?, undistort_priors(priors, k, d, grid_size)))
+}
+
+/// Priors of a distorted camera's raw image moved to the undistorted image: points in camera pixels as
+/// OpenCV's `undistortPoints`, points in the grid taken as positions in the raw image's grid (as `uwdepth
+/// priors` writes them from raw frames) and moved likewise.
+pub fn undistort_priors(priors: &Priors, k: &CameraIntrinsics, d: &PlumbBob, grid_size: (usize, usize)) -> Priors {
     let size = (k.width, k.height);
-    let priors = match priors {
+    match priors {
         Priors::None => Priors::None,
         Priors::Image(points) => Priors::Image(
             points
@@ -90,8 +94,7 @@ pub fn undistort_frame(
                 })
                 .collect(),
         ),
-    };
-    Ok((undistorted, priors))
+    }
 }
 
 /// How a [`DepthEstimator`] prepares its inputs.

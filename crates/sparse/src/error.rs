@@ -32,6 +32,9 @@ pub enum SparseError {
         /// What the matches showed.
         reason: String,
     },
+    /// An image does not have the size its camera or its stereo partner has.
+    #[error("{0}")]
+    ImageSize(String),
     /// A parameter is outside its range.
     #[error("invalid {name} {value}: expected {expected}")]
     InvalidParameter {

@@ -21,6 +21,7 @@ pub mod lookup;
 pub mod map_projection;
 pub mod matching;
 pub mod sift;
+pub mod sources;
 pub mod triangulate;
 
 pub use error::SparseError;

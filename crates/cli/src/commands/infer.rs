@@ -6,6 +6,8 @@ use std::time::Instant;
 use anyhow::{Context, Result, bail};
 use uwdepth_core::SparsePoint;
 use uwdepth_core::camera::PlumbBob;
+use uwdepth_core::camera::Pose;
+use uwdepth_core::camera::distortion::undistort_image;
 use uwdepth_core::io::depth::{DepthFormat, write_depth};
 use uwdepth_core::io::prior_csv::read_sparse_priors;
 use uwdepth_core::io::rgb::read_rgb;
@@ -16,13 +18,16 @@ use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::{
-    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, Priors, undistort_frame,
+    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, Priors, undistort_priors,
 };
+use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::map_projection::MapPriors;
+use uwdepth_sparse::sources::{DEFAULT_MAX_ROW_DIFF_PX, SequenceTriangulator, StereoRig, to_grid};
+use uwdepth_sparse::triangulate::TriangulationFilter;
 use uwdepth_viz::{Colormap, Normalisation, heatmap};
 
 use crate::commands::prior_maps::FormatArg;
-use crate::commands::priors::map::load_map_priors;
+use crate::commands::priors::map::{load_frame_poses, load_map_priors};
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::{file_stem, image_files, only_with};
 use crate::progress;
@@ -52,14 +57,35 @@ pub struct Args {
     /// with --poses and --intrinsics, as `uwdepth priors --map-points` makes them, without prior files.
     #[arg(long, value_name = "FILE", requires = "images")]
     map_points: Option<PathBuf>,
-    /// With --map-points: camera-to-world poses (TUM), matched to the images by --timestamps, time-stamp names or
-    /// order.
-    #[arg(long, value_name = "FILE")]
+    /// Camera-to-world poses (TUM) of --images, matched to the images by --timestamps, time-stamp names or order:
+    /// with --map-points to project the map; without, depth by two-view triangulation with the frame --gap
+    /// before (as `priors --poses`: SIFT, mutual matches, RANSAC, 1 px reprojection, 0.5° parallax). Needs
+    /// --intrinsics.
+    #[arg(long, value_name = "FILE", requires = "images")]
     poses: Option<PathBuf>,
-    /// With --map-points: one time stamp (seconds) per image, in name order.
+    /// With --poses and no --map-points: triangulate with the frame this many before [default: 1].
+    #[arg(long, value_parser = crate::counts::parse_count)]
+    gap: Option<usize>,
+    /// With --images: priors by disparity from the right images of a rectified stereo rig, same names in DIR (as
+    /// `priors --stereo`). Needs --focal-px and --baseline-m.
+    #[arg(long, value_name = "DIR", requires = "images")]
+    stereo_right: Option<PathBuf>,
+    /// With --stereo-right: focal length (pixels).
+    #[arg(long, allow_negative_numbers = true)]
+    focal_px: Option<f64>,
+    /// With --stereo-right: baseline (metres).
+    #[arg(long, allow_negative_numbers = true)]
+    baseline_m: Option<f64>,
+    /// With --stereo-right: principal points' column difference, right minus left (pixels) [default: 0].
+    #[arg(long, allow_negative_numbers = true)]
+    doffs_px: Option<f64>,
+    /// With --stereo-right: largest row difference of a match (pixels) [default: 1].
+    #[arg(long, allow_negative_numbers = true)]
+    max_row_diff: Option<f64>,
+    /// With --poses: one time stamp (seconds) per image, in name order.
     #[arg(long, value_name = "FILE")]
     timestamps: Option<PathBuf>,
-    /// With --map-points: the largest difference between an image's time and its pose's (seconds).
+    /// With --poses: the largest difference between an image's time and its pose's (seconds).
     #[arg(long, value_name = "SECONDS", default_value_t = DEFAULT_MAX_TIME_DIFF_S)]
     max_time_diff: f64,
     /// Run the RGB-only model with the all-zero null prior (use with a null-prior checkpoint).
@@ -129,15 +155,6 @@ pub fn run(args: &Args) -> Result<()> {
         args.point_cloud,
         &[("--max-depth", args.max_depth.is_some()), ("--max-sigma", args.max_sigma.is_some())],
     )?;
-    only_with(
-        "--map-points",
-        map_mode,
-        &[
-            ("--poses", args.poses.is_some()),
-            ("--timestamps", args.timestamps.is_some()),
-            ("--max-time-diff", args.max_time_diff != DEFAULT_MAX_TIME_DIFF_S),
-        ],
-    )?;
     if args.intrinsics.is_some() && args.no_priors && !args.point_cloud {
         bail!("--intrinsics with --no-priors is only used with --point-cloud");
     }
@@ -147,18 +164,67 @@ pub fn run(args: &Args) -> Result<()> {
             let (k, d) = CameraIntrinsics::read_calibration(path)?;
             (Some(k), d)
         }
-        None if args.point_cloud || map_mode => {
-            bail!("--point-cloud and --map-points need --intrinsics FILE (JSON or ROS camera_info YAML)")
-        }
+        None if args.point_cloud => bail!("--point-cloud needs --intrinsics FILE (JSON or ROS camera_info YAML)"),
         None => (None, None),
     };
-    let map = match (&args.map_points, &args.poses, &args.intrinsics) {
+    let triangulate = args.poses.is_some() && !map_mode;
+    let stereo = args.stereo_right.is_some();
+    only_with(
+        "--poses",
+        args.poses.is_some(),
+        &[
+            ("--timestamps", args.timestamps.is_some()),
+            ("--max-time-diff", args.max_time_diff != DEFAULT_MAX_TIME_DIFF_S),
+        ],
+    )?;
+    only_with("--poses without --map-points", triangulate, &[("--gap", args.gap.is_some())])?;
+    let stereo_flags = [
+        ("--focal-px", args.focal_px.is_some()),
+        ("--baseline-m", args.baseline_m.is_some()),
+        ("--doffs-px", args.doffs_px.is_some()),
+        ("--max-row-diff", args.max_row_diff.is_some()),
+    ];
+    only_with("--stereo-right", stereo, &stereo_flags)?;
+    let sources = [map_mode, triangulate, stereo, args.priors_dir.is_some(), args.no_priors];
+    if sources.iter().filter(|&&on| on).count() > 1 {
+        bail!("give one prior source: --priors-dir, --map-points, --poses, --stereo-right or --no-priors");
+    }
+    if (map_mode || triangulate) && args.intrinsics.is_none() {
+        bail!("--map-points and --poses need --intrinsics FILE (JSON or ROS camera_info YAML)");
+    }
+    if stereo && distortion.is_some() {
+        bail!("--stereo-right takes rectified pairs: the --intrinsics have a lens distortion");
+    }
+    let stems: Vec<String> = index.samples.iter().map(SampleFiles::stem).collect();
+    let frame_poses = |poses: &Path| load_frame_poses(poses, &stems, args.timestamps.as_deref(), args.max_time_diff);
+    let mut source = match (&args.map_points, &args.poses, &camera) {
         (Some(map), Some(poses), Some(k)) => {
-            let stems: Vec<String> = index.samples.iter().map(SampleFiles::stem).collect();
-            Some(load_map_priors(map, poses, k, &stems, args.timestamps.as_deref(), args.max_time_diff)?)
+            let k_path = args.intrinsics.as_deref().unwrap_or(Path::new(""));
+            let priors = load_map_priors(map, poses, k_path, &stems, args.timestamps.as_deref(), args.max_time_diff)?;
+            SequenceSource::Map(priors, *k)
         }
-        (Some(_), _, _) => bail!("--map-points needs --poses FILE and --intrinsics FILE"),
-        _ => None,
+        (Some(_), None, _) => bail!("--map-points needs --poses FILE and --intrinsics FILE"),
+        (None, Some(poses), Some(k)) => {
+            let filter = TriangulationFilter::default();
+            let method = Method::Ransac { threshold_px: DEFAULT_RANSAC_THRESHOLD_PX };
+            let triangulator = SequenceTriangulator::new(*k, filter, method, args.seed, args.gap.unwrap_or(1));
+            SequenceSource::Triangulate(triangulator, frame_poses(poses)?, *k)
+        }
+        _ if stereo => {
+            let (Some(focal_px), Some(baseline_m)) = (args.focal_px, args.baseline_m) else {
+                bail!("--stereo-right needs --focal-px and --baseline-m");
+            };
+            let rig = StereoRig {
+                focal_px,
+                baseline_m,
+                doffs_px: args.doffs_px.unwrap_or(0.0),
+                max_row_diff_px: args.max_row_diff.unwrap_or(DEFAULT_MAX_ROW_DIFF_PX),
+            };
+            rig.check().map_err(|e| anyhow::anyhow!("--stereo-right: {e}"))?;
+            SequenceSource::Stereo(rig, args.stereo_right.clone().unwrap_or_default())
+        }
+        (None, None, Some(k)) if distortion.is_some() => SequenceSource::Files(*k),
+        _ => SequenceSource::Reference,
     };
     let point_cloud_camera = camera.filter(|_| args.point_cloud);
     let model = load_model(&args.weights, &device, false)?;
@@ -179,14 +245,9 @@ pub fn run(args: &Args) -> Result<()> {
                 let mut samples: Vec<Sample> = Vec::new();
                 for (j, f) in files.iter().enumerate() {
                     let i = chunk_i * args.batch_size + j;
-                    let loaded = match (&map, &camera) {
-                        (Some(map), Some(k)) => {
-                            load_with_camera(f, i, &options, k, distortion.as_ref(), &PriorSource::Map(map))
-                        }
-                        (None, Some(k)) if distortion.is_some() => {
-                            load_with_camera(f, i, &options, k, distortion.as_ref(), &PriorSource::File)
-                        }
-                        _ => load_for_inference(f, i, &options, args.no_priors),
+                    let loaded = match &mut source {
+                        SequenceSource::Reference => load_for_inference(f, i, &options, args.no_priors),
+                        other => load_sequence_frame(f, i, &options, distortion.as_ref(), other),
                     };
                     match loaded {
                         Ok(s) => samples.push(s),
@@ -300,7 +361,9 @@ fn input_index(args: &Args) -> Result<DatasetIndex> {
     if args.no_priors && args.map_points.is_some() {
         bail!("--no-priors and --map-points exclude each other");
     }
-    if args.no_priors || args.map_points.is_some() {
+    // Inline prior sources need no prior files.
+    let inline = args.map_points.is_some() || args.poses.is_some() || args.stereo_right.is_some();
+    if args.no_priors || inline {
         for s in &mut index.samples {
             s.features = None;
         }
@@ -336,29 +399,71 @@ fn folder_index(dir: &Path, priors_dir: &Path) -> Result<DatasetIndex> {
     Ok(DatasetIndex { source_name: dir.display().to_string(), samples })
 }
 
-/// Where a frame's priors come from when it is not read by `load_sample`.
-enum PriorSource<'a> {
-    /// The frame's prior CSV (grid coordinates of the raw image).
-    File,
+/// Where the frames' priors come from.
+enum SequenceSource {
+    /// The prior CSVs (or none), read by `load_sample` exactly as the reference's loader.
+    Reference,
+    /// The prior CSVs of a distorted camera: image and points are undistorted first.
+    Files(CameraIntrinsics),
     /// Projected from a SLAM map into the ideal pinhole camera.
-    Map(&'a MapPriors),
+    Map(MapPriors, CameraIntrinsics),
+    /// Triangulated with an earlier frame through the frames' poses.
+    Triangulate(SequenceTriangulator, Vec<Pose>, CameraIntrinsics),
+    /// By disparity with the same-named right image in the folder.
+    Stereo(StereoRig, PathBuf),
 }
 
-/// A frame read with the camera model: priors from its CSV or the map, the image (and CSV priors) undistorted
-/// when the intrinsics have a distortion.
-fn load_with_camera(
+/// A frame whose priors are not a CSV read as the reference reads it: the image (undistorted with a
+/// distortion) and its priors from the source.
+fn load_sequence_frame(
     files: &SampleFiles,
     index: usize,
     options: &LoadOptions,
-    camera: &CameraIntrinsics,
     distortion: Option<&PlumbBob>,
-    source: &PriorSource<'_>,
+    source: &mut SequenceSource,
 ) -> Result<Sample> {
     let original = read_rgb(&files.rgb)?;
-    camera.check_image_size(original.width(), original.height(), &files.rgb.display().to_string())?;
+    let size = (original.width(), original.height());
     let grid = (options.prior.width, options.prior.height);
-    let (mut points, csv_dropped) = match source {
-        PriorSource::Map(map) => {
+    let camera = match source {
+        SequenceSource::Files(k) | SequenceSource::Map(_, k) | SequenceSource::Triangulate(_, _, k) => Some(*k),
+        SequenceSource::Reference | SequenceSource::Stereo(..) => None,
+    };
+    if let Some(k) = &camera {
+        k.check_image_size(size.0, size.1, &files.rgb.display().to_string())?;
+    }
+    let image = match (distortion, &camera) {
+        (Some(d), Some(k)) => undistort_image(&original, k, d)?,
+        _ => original,
+    };
+    let (points, dropped): (Vec<SparsePoint>, usize) = match source {
+        SequenceSource::Reference => bail!("the reference path reads its own frames"),
+        SequenceSource::Files(k) => {
+            // Without a prior file (--no-priors), the null prior.
+            let Some(csv) = &files.features else {
+                let (rgb, priors, prior_maps) = network_input(&image, &[], index, options)?;
+                return Ok(Sample {
+                    stem: files.stem(),
+                    rgb,
+                    original_size: size,
+                    target: None,
+                    priors,
+                    dropped_priors: 0,
+                    prior_maps,
+                });
+            };
+            let read = read_sparse_priors(csv)?;
+            let moved = match distortion {
+                Some(d) => undistort_priors(&Priors::Grid(read.points), k, d, grid),
+                None => Priors::Grid(read.points),
+            };
+            let Priors::Grid(points) = moved else { bail!("grid priors stay grid priors") };
+            if points.is_empty() {
+                bail!("no usable prior in {}", csv.display());
+            }
+            (points, read.dropped)
+        }
+        SequenceSource::Map(map, _) => {
             let (points, seen) = map.frame(index, grid).context("no pose for this frame")?;
             if points.is_empty() {
                 bail!(
@@ -368,38 +473,34 @@ fn load_with_camera(
                     seen.hidden
                 );
             }
-            (points.into_iter().map(|p| p.0).collect::<Vec<SparsePoint>>(), 0)
+            (points.into_iter().map(|p| p.0).collect(), 0)
         }
-        PriorSource::File => match &files.features {
-            Some(csv) => {
-                let read = read_sparse_priors(csv)?;
-                (read.points, read.dropped)
+        SequenceSource::Triangulate(triangulator, poses, _) => {
+            let pose = poses.get(index).context("no pose for this frame")?;
+            let points = triangulator.next_frame(&image, pose)?.context("no earlier frame to triangulate with")?;
+            if points.is_empty() {
+                bail!("no point could be triangulated");
             }
-            None => (Vec::new(), 0),
-        },
-    };
-    let mut image = original;
-    if let Some(d) = distortion {
-        // Map points project into the ideal camera already; CSV priors are positions in the raw image.
-        let priors =
-            if matches!(source, PriorSource::File) { Priors::Grid(std::mem::take(&mut points)) } else { Priors::None };
-        let (undistorted, moved) = undistort_frame(&image, &priors, camera, d, grid)?;
-        image = undistorted;
-        if let Priors::Grid(moved) = moved {
-            points = moved;
+            (to_grid(&points, size, grid).into_iter().map(|p| p.0).collect(), 0)
         }
-    }
+        SequenceSource::Stereo(rig, right_dir) => {
+            let right_path = right_dir.join(files.rgb.file_name().unwrap_or_default());
+            let right = read_rgb(&right_path).with_context(|| format!("right image {}", right_path.display()))?;
+            let points = rig.points(&image, &right)?;
+            if points.is_empty() {
+                bail!("no stereo match gave a depth");
+            }
+            (to_grid(&points, size, grid).into_iter().map(|p| p.0).collect(), 0)
+        }
+    };
     let (rgb, priors, prior_maps) = network_input(&image, &points, index, options)?;
-    if matches!(source, PriorSource::File) && files.features.is_some() && prior_maps.is_null() {
-        bail!("no usable prior in {}", files.features.as_ref().map_or("-".into(), |p| p.display().to_string()));
-    }
     Ok(Sample {
         stem: files.stem(),
         rgb,
-        original_size: (image.width(), image.height()),
+        original_size: size,
         target: None,
         priors,
-        dropped_priors: csv_dropped,
+        dropped_priors: dropped,
         prior_maps,
     })
 }

@@ -7,20 +7,17 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
-use uwdepth_core::SparsePoint;
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::prior_csv::{write_sparse_priors, write_sparse_priors_with_uncertainty};
 use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_data::check_depth_fits_image;
 use uwdepth_sparse::extract::MIN_INLIERS;
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
-use uwdepth_sparse::lookup::GroundTruthGrid;
+use uwdepth_sparse::lookup::{GroundTruthGrid, PRIOR_COLS, PRIOR_ROWS};
 use uwdepth_sparse::map_projection::ZBufferOptions;
-use uwdepth_sparse::sift::{MATCH_KEYPOINTS, per_patch};
-use uwdepth_sparse::triangulate::{
-    DepthPoint, TriangulationFilter, prior_grid_position, stereo_points, triangulated_points,
-};
-use uwdepth_sparse::{Features, FrameFeatures, GrayImage, PointSource, SelectOptions, detect_grid, select_points};
+use uwdepth_sparse::sources::{SequenceTriangulator, image_features, to_grid};
+use uwdepth_sparse::triangulate::{DepthPoint, TriangulationFilter, stereo_points};
+use uwdepth_sparse::{Features, FrameFeatures, PointSource, SelectOptions, select_points};
 use uwdepth_synth::{CameraIntrinsics, read_tum_poses};
 
 use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files, only_with};
@@ -436,19 +433,12 @@ pub struct NoGroundTruthArgs {
 /// Detects the 4x4-grid SIFT keypoints (1000 per frame) of an image at its own resolution.
 fn detect_native(path: &Path) -> Result<(Features, (usize, usize))> {
     let rgb = read_rgb(path)?;
-    let features = detect_grid(&GrayImage::from_rgb(&rgb), per_patch(MATCH_KEYPOINTS))?;
-    Ok((features, (rgb.width(), rgb.height())))
+    Ok((image_features(&rgb)?, (rgb.width(), rgb.height())))
 }
 
 /// Writes depth points of a `size` image as priors in the 240x320 grid, with their uncertainty.
 fn write_points(path: &Path, points: &[DepthPoint], size: (usize, usize)) -> Result<()> {
-    let rows: Vec<(SparsePoint, f64)> = points
-        .iter()
-        .map(|p| {
-            let (row, col) = prior_grid_position(p.x, p.y, size.0, size.1);
-            (SparsePoint { row, col, depth_m: p.depth_m }, p.uncertainty_m)
-        })
-        .collect();
+    let rows = to_grid(points, size, (PRIOR_COLS, PRIOR_ROWS));
     if let Some(dir) = path.parent() {
         std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
     }
@@ -562,44 +552,27 @@ pub fn run_poses(
     let targets: Vec<PathBuf> = images.iter().map(|path| output_path(path, Some(out))).collect();
     check_unique_targets(targets.iter().zip(images.iter().map(PathBuf::as_path)))?;
     let bar = progress::bar(images.len(), "triangulated priors");
-    // The features of the last `gap` frames only: memory stays flat over any number of frames.
-    let mut history: std::collections::VecDeque<Features> = std::collections::VecDeque::with_capacity(gap);
+    let mut triangulator = SequenceTriangulator::new(k, filter, options.method, options.seed, gap);
     let (mut total, mut written) = (0, 0);
     for (i, (path, target)) in images.iter().zip(&targets).enumerate() {
         bar.inc(1);
         if target.exists() && !overwrite {
             bail!("{} exists: pass --overwrite to replace it", target.display());
         }
-        let (features, size) = detect_native(path).with_context(|| format!("image {}", path.display()))?;
-        if size != (k.width, k.height) {
-            bail!(
-                "{} is {}x{}, the intrinsics {} are for {}x{}",
-                path.display(),
-                size.0,
-                size.1,
-                k_path.display(),
-                k.width,
-                k.height
-            );
-        }
-        if let Some(prev) = history.front().filter(|_| history.len() == gap) {
-            // The current camera in the previous one's frame: X_prev = R X_cur + t.
-            let pose = poses[i - gap].1.relative_to(&poses[i].1);
-            let points = triangulated_points(&features, prev, &k, &pose, options.method, &filter, options.seed);
-            write_points(target, &points, size)?;
-            total += points.len();
-            written += 1;
-            progress::info(&bar, &format!("{}: {} priors triangulated", path.display(), points.len()));
-        } else {
-            progress::warn(
+        let image = read_rgb(path)?;
+        k.check_image_size(image.width(), image.height(), &format!("{} with {}", path.display(), k_path.display()))?;
+        match triangulator.next_frame(&image, &poses[i].1)? {
+            Some(points) => {
+                write_points(target, &points, (k.width, k.height))?;
+                total += points.len();
+                written += 1;
+                progress::info(&bar, &format!("{}: {} priors triangulated", path.display(), points.len()));
+            }
+            None => progress::warn(
                 &bar,
                 &format!("{}: no frame {gap} before it to triangulate with: no prior file", path.display()),
-            );
+            ),
         }
-        if history.len() == gap {
-            history.pop_front();
-        }
-        history.push_back(features);
     }
     bar.finish_and_clear();
     println!("{written} prior file(s) in {}, {total} priors", out.display());

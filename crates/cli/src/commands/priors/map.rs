@@ -91,21 +91,31 @@ pub fn load_map_priors(
     timestamps: Option<&Path>,
     max_time_diff_s: f64,
 ) -> Result<MapPriors> {
-    if !(max_time_diff_s.is_finite() && max_time_diff_s >= 0.0) {
-        bail!("--max-time-diff {max_time_diff_s} must be a number of seconds ≥ 0");
-    }
-    let trajectory = read_tum_poses(poses_path)?;
-    let times = timestamps.map(read_timestamps).transpose()?;
-    let poses = match_frame_poses(&trajectory, stems, times.as_deref(), max_time_diff_s).map_err(|e| {
-        let with = timestamps.map_or(String::new(), |t| format!(" and {}", t.display()));
-        anyhow::anyhow!("{}{with}: {e}", poses_path.display())
-    })?;
+    let poses = load_frame_poses(poses_path, stems, timestamps, max_time_diff_s)?;
     let camera = CameraIntrinsics::read(k_path)?;
     let map = read_map_points(map_path)?;
     if map.is_empty() {
         bail!("{}: no map points", map_path.display());
     }
     Ok(MapPriors { map, poses, camera, zbuffer: ZBufferOptions::default() })
+}
+
+/// The pose of each frame `stems` from a TUM trajectory, matched by `timestamps`, time-stamp names or order.
+pub fn load_frame_poses(
+    poses_path: &Path,
+    stems: &[String],
+    timestamps: Option<&Path>,
+    max_time_diff_s: f64,
+) -> Result<Vec<uwdepth_core::camera::Pose>> {
+    if !(max_time_diff_s.is_finite() && max_time_diff_s >= 0.0) {
+        bail!("--max-time-diff {max_time_diff_s} must be a number of seconds ≥ 0");
+    }
+    let trajectory = read_tum_poses(poses_path)?;
+    let times = timestamps.map(read_timestamps).transpose()?;
+    match_frame_poses(&trajectory, stems, times.as_deref(), max_time_diff_s).map_err(|e| {
+        let with = timestamps.map_or(String::new(), |t| format!(" and {}", t.display()));
+        anyhow::anyhow!("{}{with}: {e}", poses_path.display())
+    })
 }
 
 /// One time stamp (seconds) per line (`#` comments; the first field of a line counts).
