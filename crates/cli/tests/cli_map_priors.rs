@@ -18,6 +18,11 @@ fn as_refs(v: &[String]) -> Vec<&str> {
     v.iter().map(String::as_str).collect()
 }
 
+/// `infer --weights W --images DIR` and `extra`.
+fn infer_args<'a>(weights: &'a std::path::Path, images: &'a std::path::Path, extra: &[&'a str]) -> Vec<&'a str> {
+    [&["infer", "--weights", s(weights), "--images", s(images)][..], extra].concat()
+}
+
 fn run_ok(args: &[&str]) -> String {
     let run = uwdepth(args);
     assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
@@ -260,32 +265,12 @@ fn infer_with_map_points_equals_priors_then_infer() {
         s(&features),
     ]);
     let (two_step, inline) = (dir.join("two-step"), dir.join("inline"));
-    run_ok(&[
-        "infer",
-        "--weights",
-        s(&weights),
-        "--images",
-        s(&imgs),
-        "--priors-dir",
-        s(&features),
-        "--out",
-        s(&two_step),
-    ]);
-    let stdout = run_ok(&[
-        "infer",
-        "--weights",
-        s(&weights),
-        "--images",
-        s(&imgs),
-        "--map-points",
-        s(&map),
-        "--poses",
-        s(&poses),
-        "--intrinsics",
-        s(&k),
-        "--out",
-        s(&inline),
-    ]);
+    run_ok(&infer_args(&weights, &imgs, &["--priors-dir", s(&features), "--out", s(&two_step)]));
+    let stdout = run_ok(&infer_args(
+        &weights,
+        &imgs,
+        &["--map-points", s(&map), "--poses", s(&poses), "--intrinsics", s(&k), "--out", s(&inline)],
+    ));
     assert!(stdout.contains("3 image(s) written") && stdout.contains("frames/s overall"), "{stdout}");
     for i in 0..3 {
         let name = format!("frame_{i:06}_depth.tif");
@@ -293,32 +278,13 @@ fn infer_with_map_points_equals_priors_then_infer() {
         assert_eq!(a.as_slice(), b.as_slice(), "{name}");
     }
     // --map-points without --poses, or with --no-priors, is an error.
-    let run = uwdepth(&[
-        "infer",
-        "--weights",
-        s(&weights),
-        "--images",
-        s(&imgs),
-        "--map-points",
-        s(&map),
-        "--intrinsics",
-        s(&k),
-    ]);
+    let run = uwdepth(&infer_args(&weights, &imgs, &["--map-points", s(&map), "--intrinsics", s(&k)]));
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("--poses"));
-    let run = uwdepth(&[
-        "infer",
-        "--weights",
-        s(&weights),
-        "--images",
-        s(&imgs),
-        "--map-points",
-        s(&map),
-        "--poses",
-        s(&poses),
-        "--intrinsics",
-        s(&k),
-        "--no-priors",
-    ]);
+    let run = uwdepth(&infer_args(
+        &weights,
+        &imgs,
+        &["--map-points", s(&map), "--poses", s(&poses), "--intrinsics", s(&k), "--no-priors"],
+    ));
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("exclude each other"));
 }
 
@@ -363,21 +329,11 @@ fn infer_with_triangulation_and_stereo_equals_priors_then_infer() {
     };
     std::fs::write(&listed, format!("{}{}", line(2), line(3))).unwrap();
     run_ok(&["infer", "--weights", s(&weights), "--dataset", s(&listed), "--out", s(&two_step)]);
-    let stdout = run_ok(&[
-        "infer",
-        "--weights",
-        s(&weights),
-        "--images",
-        s(&imgs),
-        "--poses",
-        s(&poses),
-        "--intrinsics",
-        s(&k),
-        "--gap",
-        "2",
-        "--out",
-        s(&inline),
-    ]);
+    let stdout = run_ok(&infer_args(
+        &weights,
+        &imgs,
+        &["--poses", s(&poses), "--intrinsics", s(&k), "--gap", "2", "--out", s(&inline)],
+    ));
     assert!(stdout.contains("2 image(s) written") && stdout.contains("2 skipped"), "{stdout}");
     for i in [2, 3] {
         same_depth(&two_step, &inline, &format!("frame_{i:06}_depth.tif"));
@@ -394,17 +350,7 @@ fn infer_with_triangulation_and_stereo_equals_priors_then_infer() {
     let stereo_features = dir.join("stereo-features");
     run_ok(&[&["priors", "--stereo", s(&left), s(&right), "--out", s(&stereo_features)][..], &rig].concat());
     let (two_step, inline) = (dir.join("st-two-step"), dir.join("st-inline"));
-    run_ok(&[
-        "infer",
-        "--weights",
-        s(&weights),
-        "--images",
-        s(&left),
-        "--priors-dir",
-        s(&stereo_features),
-        "--out",
-        s(&two_step),
-    ]);
+    run_ok(&infer_args(&weights, &left, &["--priors-dir", s(&stereo_features), "--out", s(&two_step)]));
     run_ok(
         &[
             &[

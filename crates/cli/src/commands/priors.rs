@@ -430,6 +430,23 @@ pub struct NoGroundTruthArgs {
     pub min_parallax_deg: f64,
 }
 
+/// Frame `path` of a camera with intrinsics `k` (from `k_path`) whose priors go to `target`: an error if the target
+/// exists without `overwrite` or the image does not have the intrinsics' size.
+fn read_frame_of(
+    path: &Path,
+    target: &Path,
+    overwrite: bool,
+    k: &uwdepth_core::CameraIntrinsics,
+    k_path: &Path,
+) -> Result<uwdepth_core::RgbImage> {
+    if target.exists() && !overwrite {
+        bail!("{} exists: pass --overwrite to replace it", target.display());
+    }
+    let image = read_rgb(path)?;
+    k.check_image_size(image.width(), image.height(), &format!("{} with {}", path.display(), k_path.display()))?;
+    Ok(image)
+}
+
 /// Detects the 4x4-grid SIFT keypoints (1000 per frame) of an image at its own resolution.
 fn detect_native(path: &Path) -> Result<(Features, (usize, usize))> {
     let rgb = read_rgb(path)?;
@@ -556,11 +573,7 @@ pub fn run_poses(
     let (mut total, mut written) = (0, 0);
     for (i, (path, target)) in images.iter().zip(&targets).enumerate() {
         bar.inc(1);
-        if target.exists() && !overwrite {
-            bail!("{} exists: pass --overwrite to replace it", target.display());
-        }
-        let image = read_rgb(path)?;
-        k.check_image_size(image.width(), image.height(), &format!("{} with {}", path.display(), k_path.display()))?;
+        let image = read_frame_of(path, target, overwrite, &k, k_path)?;
         match triangulator.next_frame(&image, &poses[i].1)? {
             Some(points) => {
                 write_points(target, &points, (k.width, k.height))?;

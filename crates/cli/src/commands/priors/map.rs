@@ -8,13 +8,12 @@ use uwdepth_core::SparsePoint;
 use uwdepth_core::camera::CameraIntrinsics;
 use uwdepth_core::io::map_points::read_map_points;
 use uwdepth_core::io::prior_csv::{write_sparse_priors, write_sparse_priors_with_uncertainty};
-use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_core::io::text::numbered_lines;
 use uwdepth_sparse::lookup::{PRIOR_COLS, PRIOR_ROWS};
 use uwdepth_sparse::map_projection::{MapPriors, ZBufferOptions, match_frame_poses};
 use uwdepth_synth::read_tum_poses;
 
-use super::{NoGroundTruthArgs, check_unique_targets, nothing_written_is_an_error, output_path};
+use super::{NoGroundTruthArgs, check_unique_targets, nothing_written_is_an_error, output_path, read_frame_of};
 use crate::input::{file_stem, image_files};
 use crate::progress;
 
@@ -39,11 +38,7 @@ pub fn run_map(args: &NoGroundTruthArgs, map_path: &Path, dir: &Path, out: &Path
     let (mut total, mut written) = (0, 0);
     for (i, (path, target)) in images.iter().zip(&targets).enumerate() {
         bar.inc(1);
-        if target.exists() && !overwrite {
-            bail!("{} exists: pass --overwrite to replace it", target.display());
-        }
-        let image = read_rgb(path)?;
-        k.check_image_size(image.width(), image.height(), &format!("{} with {}", path.display(), k_path.display()))?;
+        read_frame_of(path, target, overwrite, &k, k_path)?;
         let Some((points, seen)) = source.frame(i, (PRIOR_COLS, PRIOR_ROWS)) else { continue };
         if points.is_empty() {
             progress::warn(
