@@ -277,6 +277,29 @@ fn infer_with_map_points_equals_priors_then_infer() {
         let (a, b) = (read_depth(&two_step.join(&name)).unwrap(), read_depth(&inline.join(&name)).unwrap());
         assert_eq!(a.as_slice(), b.as_slice(), "{name}");
     }
+    // Point clouds in the camera frame and, through each frame's pose, in the world frame.
+    let (camera_cloud, world_cloud) = (dir.join("camera-cloud"), dir.join("world-cloud"));
+    let source = ["--map-points", s(&map), "--poses", s(&poses), "--intrinsics", s(&k), "--point-cloud"];
+    run_ok(&infer_args(&weights, &imgs, &[&source[..], &["--out", s(&camera_cloud)]].concat()));
+    run_ok(&infer_args(
+        &weights,
+        &imgs,
+        &[&source[..], &["--cloud-frame", "world", "--out", s(&world_cloud)]].concat(),
+    ));
+    let trajectory = read_tum_poses(&poses).unwrap();
+    for (i, (_, pose)) in trajectory.iter().enumerate() {
+        let name = format!("frame_{i:06}.ply");
+        let cam = read_map_points(&camera_cloud.join(&name)).unwrap();
+        let world = read_map_points(&world_cloud.join(&name)).unwrap();
+        assert_eq!(cam.len(), world.len());
+        let worst = cam
+            .iter()
+            .zip(&world)
+            .map(|(c, w)| (pose.camera_to_world(c.position_m) - w.position_m).length())
+            .fold(0.0f64, f64::max);
+        // float32 coordinates some metres from the origin.
+        assert!(worst <= 1e-5, "{name}: world points differ from the posed camera points by {worst:e} m");
+    }
     // --map-points without --poses, or with --no-priors, is an error.
     let run = uwdepth(&infer_args(&weights, &imgs, &["--map-points", s(&map), "--intrinsics", s(&k)]));
     assert!(!run.status.success() && String::from_utf8_lossy(&run.stderr).contains("--poses"));

@@ -122,6 +122,10 @@ pub struct Args {
     /// positions in the raw images); the outputs are then those of the undistorted, ideal pinhole camera.
     #[arg(long, value_name = "FILE")]
     intrinsics: Option<PathBuf>,
+    /// --point-cloud: the frame of the points: camera (optical frame), or world (through the frames' poses; needs
+    /// --poses, with --map-points or triangulation).
+    #[arg(long, value_enum, default_value_t = CloudFrame::Camera)]
+    cloud_frame: CloudFrame,
     /// --point-cloud: leave out points deeper than this (metres).
     #[arg(long, value_name = "METRES", value_parser = parse_positive_m)]
     max_depth: Option<f32>,
@@ -137,6 +141,15 @@ pub struct Args {
 
 /// Default of `--max-time-diff`: 20 ms, a fifth of a frame at 10 Hz (as `priors --map-points`).
 const DEFAULT_MAX_TIME_DIFF_S: f64 = 0.02;
+
+/// The frame of written point clouds.
+#[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq)]
+pub enum CloudFrame {
+    /// The camera's optical frame (x right, y down, z forward).
+    Camera,
+    /// The world frame of the poses.
+    World,
+}
 
 /// A positive, finite distance in metres.
 fn parse_positive_m(value: &str) -> std::result::Result<f32, String> {
@@ -227,6 +240,20 @@ pub fn run(args: &Args) -> Result<()> {
         _ => SequenceSource::Reference,
     };
     let point_cloud_camera = camera.filter(|_| args.point_cloud);
+    only_with("--point-cloud", args.point_cloud, &[("--cloud-frame", args.cloud_frame == CloudFrame::World)])?;
+    // World-frame clouds: each frame's pose, by its stem (stems are unique, checked by input_index).
+    let cloud_poses: Option<std::collections::HashMap<String, Pose>> = match (args.cloud_frame, &source) {
+        (CloudFrame::Camera, _) => None,
+        (CloudFrame::World, SequenceSource::Map(map, _)) => {
+            Some(stems.iter().cloned().zip(map.poses.iter().copied()).collect())
+        }
+        (CloudFrame::World, SequenceSource::Triangulate(_, poses, _)) => {
+            Some(stems.iter().cloned().zip(poses.iter().copied()).collect())
+        }
+        (CloudFrame::World, _) => {
+            bail!("--cloud-frame world needs the frames' poses: --poses (with --map-points or alone)")
+        }
+    };
     let model = load_model(&args.weights, &device, false)?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let uncertainty = args.uncertainty || args.point_cloud;
@@ -279,7 +306,8 @@ pub fn run(args: &Args) -> Result<()> {
                         bar.inc(1);
                         continue;
                     }
-                    write_outputs(args, sample, estimate, point_cloud_camera.as_ref())?;
+                    let pose = cloud_poses.as_ref().and_then(|p| p.get(&sample.stem).copied());
+                    write_outputs(args, sample, estimate, point_cloud_camera.as_ref(), pose)?;
                     let (near_m, far_m) = depth_m.value_range();
                     let per_image_ms = 1e3 * secs / samples.len() as f64;
                     let line = format!(
@@ -518,6 +546,7 @@ fn write_outputs(
     sample: &Sample,
     estimate: &DepthEstimate,
     camera: Option<&CameraIntrinsics>,
+    pose: Option<Pose>,
 ) -> Result<()> {
     let format = DepthFormat::from(args.format);
     let stem = &sample.stem;
@@ -542,7 +571,7 @@ fn write_outputs(
         k.check_image_size(w, h, &sample.stem)?;
         // Colours from the network's input image: the same rays through the intrinsics resized to it.
         let k_input = k.resized(sample.rgb.width(), sample.rgb.height());
-        let options = CloudOptions { max_depth_m: args.max_depth, max_sigma_m: args.max_sigma, pose: None };
+        let options = CloudOptions { max_depth_m: args.max_depth, max_sigma_m: args.max_sigma, pose };
         let cloud = uwdepth_pipeline::unproject(depth_m, estimate.sigma_m.as_ref(), &sample.rgb, &k_input, &options)?;
         cloud.write_ply(&args.out.join(format!("{stem}.ply")))?;
     }
