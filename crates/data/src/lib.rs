@@ -5,6 +5,7 @@
 //!
 //! * [`index`]: the index CSV (`rgb,depth,features` per line, no header) and [`flsea`]: the FLSea folder
 //!   layout with the paper's split; both produce a [`DatasetIndex`] whose files can be checked all at once.
+//! * [`naming`]: where a frame's prior file goes and which file of a folder is its depth map.
 //! * [`sample`]: loading one sample: RGB → 640x480 Pillow bicubic, depth → 320x240 Pillow nearest with
 //!   `ReplaceInvalid("max")`, priors → seeded subset of 200 → S1/S2 maps. A frame whose depth has no valid pixel
 //!   is an error for that sample ([`DataError`]); callers report and skip it.
@@ -12,6 +13,7 @@
 pub mod augment;
 pub mod flsea;
 pub mod index;
+pub mod naming;
 pub mod sample;
 
 use std::path::PathBuf;

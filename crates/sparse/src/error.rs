@@ -6,6 +6,9 @@ pub enum SparseError {
     /// Reading or decoding a file failed (the inner error names the file).
     #[error(transparent)]
     Core(#[from] uwdepth_core::CoreError),
+    /// A depth map does not fit its image.
+    #[error(transparent)]
+    Data(#[from] uwdepth_data::DataError),
     /// The SIFT detector refused its input.
     #[error("SIFT on a {width}x{height} patch failed: {reason}")]
     Sift {

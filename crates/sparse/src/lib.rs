@@ -16,6 +16,7 @@ pub mod error;
 pub mod extract;
 pub mod fundamental;
 pub mod gray;
+pub mod ground_truth;
 pub mod linalg;
 pub mod lookup;
 pub mod map_projection;

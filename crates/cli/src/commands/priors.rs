@@ -7,17 +7,17 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
-use uwdepth_core::io::depth::read_depth;
-use uwdepth_core::io::prior_csv::{write_sparse_priors, write_sparse_priors_with_uncertainty};
+use uwdepth_core::io::prior_csv::write_sparse_priors_with_uncertainty;
 use uwdepth_core::io::rgb::read_rgb;
-use uwdepth_data::check_depth_fits_image;
+use uwdepth_data::naming::{DEPTH_EXTENSIONS, depth_for, prior_file_for};
 use uwdepth_sparse::extract::MIN_INLIERS;
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
-use uwdepth_sparse::lookup::{GroundTruthGrid, PRIOR_COLS, PRIOR_ROWS};
+use uwdepth_sparse::ground_truth::{FrameOutcome, GroundTruthFrame, GroundTruthSummary, ground_truth_priors};
+use uwdepth_sparse::lookup::{PRIOR_COLS, PRIOR_ROWS};
 use uwdepth_sparse::map_projection::ZBufferOptions;
-use uwdepth_sparse::sources::{SequenceTriangulator, image_features, to_grid};
+use uwdepth_sparse::sources::{DEFAULT_MAX_ROW_DIFF_PX, SequenceTriangulator, image_features, to_grid};
 use uwdepth_sparse::triangulate::{DepthPoint, TriangulationFilter, stereo_points};
-use uwdepth_sparse::{Features, FrameFeatures, PointSource, SelectOptions, select_points};
+use uwdepth_sparse::{Features, PointSource, SelectOptions};
 use uwdepth_synth::{CameraIntrinsics, read_tum_poses};
 
 use crate::input::{DatasetArgs, file_stem, files_with_extensions, image_files, only_with};
@@ -27,9 +27,6 @@ pub(crate) mod map;
 
 /// Default of `--max-time-diff`: 20 ms, a fifth of a frame at 10 Hz.
 const DEFAULT_MAX_TIME_DIFF_S: f64 = 0.02;
-
-/// Suffix of the written prior files (the reference's).
-const FEATURES_SUFFIX: &str = "_features.csv";
 
 /// Arguments of `uwdepth priors`.
 #[derive(clap::Args, Debug)]
@@ -90,18 +87,6 @@ pub enum EpipolarArg {
     Ransac,
 }
 
-/// Where the priors of `rgb` go.
-fn output_path(rgb: &Path, out: Option<&Path>) -> PathBuf {
-    let name = format!("{}{FEATURES_SUFFIX}", file_stem(rgb));
-    match out {
-        Some(dir) => dir.join(name),
-        None => {
-            let image_dir = rgb.parent().unwrap_or(Path::new("."));
-            image_dir.parent().unwrap_or(Path::new(".")).join("features").join(name)
-        }
-    }
-}
-
 /// Fails when two inputs would write the same prior file (`<stem>_features.csv` of `0000.png` and `0000.tiff`, or of
 /// two sequences' `0000` into one --out folder), naming every clash.
 fn check_unique_targets<'a>(targets: impl IntoIterator<Item = (&'a PathBuf, &'a Path)>) -> Result<()> {
@@ -146,7 +131,7 @@ pub fn run(args: &Args) -> Result<()> {
         return run_poses(&args.no_gt, dir, out, args.overwrite, &options(EpipolarArg::Ransac));
     }
     let frames = ground_truth_frames(args)?;
-    let written = run_ground_truth(&frames, args.out.as_deref(), args.overwrite, &options(EpipolarArg::Lmeds))?;
+    let written = run_ground_truth(&frames, args.overwrite, &options(EpipolarArg::Lmeds))?;
     nothing_written_is_an_error(written)
 }
 
@@ -159,103 +144,48 @@ fn nothing_written_is_an_error(written: usize) -> Result<()> {
     Ok(())
 }
 
-/// The reference extractor over `frames`: priors of every frame to write, depth from its ground truth, into
-/// `out` (or `features/` beside each image folder). Prints a line per frame and a summary; returns the number of
-/// files written.
-pub fn run_ground_truth(
-    frames: &[GroundTruthFrame],
-    out: Option<&Path>,
-    overwrite: bool,
-    options: &SelectOptions,
-) -> Result<usize> {
-    let targets: Vec<Option<PathBuf>> = frames.iter().map(|f| f.write.then(|| output_path(&f.rgb, out))).collect();
-    check_unique_targets(frames.iter().zip(&targets).filter_map(|(f, t)| Some((t.as_ref()?, f.rgb.as_path()))))?;
-    if !overwrite && let Some(existing) = targets.iter().flatten().find(|p| p.exists()) {
+/// The ground-truth mode over `frames` ([`ground_truth_priors`]), with a progress bar, a line per frame and a
+/// summary. Returns the number of files written.
+pub fn run_ground_truth(frames: &[GroundTruthFrame], overwrite: bool, options: &SelectOptions) -> Result<usize> {
+    check_unique_targets(frames.iter().filter_map(|f| Some((f.target.as_ref()?, f.rgb.as_path()))))?;
+    if !overwrite && let Some(existing) = frames.iter().filter_map(|f| f.target.as_ref()).find(|p| p.exists()) {
         bail!("{} exists (and maybe more): pass --overwrite to replace prior files, or --out DIR", existing.display());
     }
     let start = Instant::now();
     let bar = progress::bar(frames.len(), "priors");
-    let mut previous: Option<(PathBuf, FrameFeatures)> = None;
-    let (mut written, mut fallbacks, mut skipped, mut points_total) = (0usize, 0usize, 0usize, 0usize);
-    for (sample, target) in frames.iter().zip(&targets) {
+    let summary = ground_truth_priors(frames, options, |frame, outcome| {
         bar.inc(1);
-        let stem = file_stem(&sample.rgb);
-        let (rgb_size, frame) = match read_rgb(&sample.rgb)
-            .map_err(anyhow::Error::from)
-            .and_then(|rgb| Ok(((rgb.width(), rgb.height()), FrameFeatures::detect(&rgb)?)))
-        {
-            Ok(f) => f,
-            Err(e) => {
-                progress::warn_skipped(&bar, &stem, e.as_ref());
-                skipped += 1;
-                previous = None;
-                continue;
+        let stem = file_stem(&frame.rgb);
+        match outcome {
+            FrameOutcome::Written { priors, source } => {
+                let how = match source {
+                    PointSource::Matched { matches, inliers } => format!("{inliers} of {matches} matches are inliers"),
+                    PointSource::Standalone { reason } => format!("standalone keypoints: {reason}"),
+                };
+                if priors == 0 {
+                    progress::warn(
+                        &bar,
+                        &format!("{stem}: no keypoint has a valid depth; the file has only its header"),
+                    );
+                }
+                progress::info(&bar, &format!("{stem}: {priors} priors ({how})"));
             }
-        };
-        let prev = previous.as_ref().filter(|(seq, _)| *seq == sample.sequence).map(|(_, f)| f);
-        let chosen = select_points(&frame, prev, options);
-        previous = Some((sample.sequence.clone(), frame));
-        let Some(target) = target else {
-            continue;
-        };
-        let depth_path = match &sample.depth {
-            Ok(path) => path,
-            Err(why) => {
+            FrameOutcome::NoDepth { why } => {
                 progress::warn(&bar, &format!("{stem}: skipped: no ground-truth depth to read the priors from: {why}"));
-                skipped += 1;
-                continue;
             }
-        };
-        let grid = match read_depth(depth_path).map_err(anyhow::Error::from).and_then(|d| {
-            check_depth_fits_image(depth_path, (d.width(), d.height()), &sample.rgb, rgb_size)?;
-            Ok(GroundTruthGrid::new(&d)?)
-        }) {
-            Ok(g) => g,
-            Err(e) => {
-                progress::warn_skipped(&bar, &stem, e.as_ref());
-                skipped += 1;
-                continue;
-            }
-        };
-        let priors = grid.priors(&chosen.points_xy);
-        if let Some(dir) = target.parent() {
-            std::fs::create_dir_all(dir).with_context(|| format!("creating {}", dir.display()))?;
+            FrameOutcome::Failed { error } => progress::warn_skipped(&bar, &stem, error),
+            FrameOutcome::MatchedOnly => {}
         }
-        write_sparse_priors(target, &priors)?;
-        written += 1;
-        points_total += priors.len();
-        let how = match &chosen.source {
-            PointSource::Matched { matches, inliers } => format!("{inliers} of {matches} matches are inliers"),
-            PointSource::Standalone { reason } => {
-                fallbacks += 1;
-                format!("standalone keypoints: {reason}")
-            }
-        };
-        if priors.is_empty() {
-            progress::warn(&bar, &format!("{stem}: no keypoint has a valid depth; the file has only its header"));
-        }
-        progress::info(&bar, &format!("{stem}: {} priors ({how})", priors.len()));
-    }
+    })?;
     bar.finish_and_clear();
+    let GroundTruthSummary { written, fallbacks, skipped, points } = summary;
     println!(
         "{written} prior file(s) written, {skipped} frame(s) skipped, {fallbacks} fallback(s) to standalone keypoints; \
          {:.0} priors per frame on average; {:.1} s",
-        if written > 0 { points_total as f64 / written as f64 } else { 0.0 },
+        if written > 0 { points as f64 / written as f64 } else { 0.0 },
         start.elapsed().as_secs_f64()
     );
     Ok(written)
-}
-
-/// One frame of the ground-truth mode.
-pub struct GroundTruthFrame {
-    /// The image.
-    rgb: PathBuf,
-    /// Its ground-truth depth map, or why it has none (the frame is then skipped with that warning).
-    depth: Result<PathBuf, String>,
-    /// Frames match with the previous frame only within one sequence.
-    sequence: PathBuf,
-    /// Whether its prior file is written (`--pair`'s first frame is only matched against).
-    write: bool,
 }
 
 /// The frames of `--pair`, `--images` with `--depth-dir`, or the index CSV / FLSea root.
@@ -267,13 +197,18 @@ fn ground_truth_frames(args: &Args) -> Result<Vec<GroundTruthFrame>> {
                 rgb: pair[0].clone(),
                 depth: Err("the first frame of --pair".into()),
                 sequence: sequence.clone(),
-                write: false,
+                target: None,
             },
-            GroundTruthFrame { rgb: pair[1].clone(), depth: Ok(depth.clone()), sequence, write: true },
+            GroundTruthFrame {
+                target: Some(prior_file_for(&pair[1], args.out.as_deref())),
+                rgb: pair[1].clone(),
+                depth: Ok(depth.clone()),
+                sequence,
+            },
         ]);
     }
     if let (Some(images), Some(depth_dir)) = (&args.no_gt.images, &args.depth_dir) {
-        return folder_frames(images, depth_dir);
+        return folder_frames(images, depth_dir, args.out.as_deref());
     }
     let index = args.dataset.load_unchecked()?;
     if index.samples.is_empty() {
@@ -284,15 +219,16 @@ fn ground_truth_frames(args: &Args) -> Result<Vec<GroundTruthFrame>> {
         .into_iter()
         .map(|s| GroundTruthFrame {
             sequence: s.rgb.parent().map(Path::to_path_buf).unwrap_or_default(),
+            target: Some(prior_file_for(&s.rgb, args.out.as_deref())),
             rgb: s.rgb,
             depth: s.depth.ok_or_else(|| "the index gives it no ground-truth depth map".to_string()),
-            write: true,
         })
         .collect())
 }
 
 /// The frames of an image folder (one sequence, in name order) with their depth maps from `depth_dir`.
-pub fn folder_frames(images: &Path, depth_dir: &Path) -> Result<Vec<GroundTruthFrame>> {
+/// Prior files go to `out` (or beside the image folder).
+pub fn folder_frames(images: &Path, depth_dir: &Path, out: Option<&Path>) -> Result<Vec<GroundTruthFrame>> {
     let files = image_files(images)?;
     if files.is_empty() {
         bail!("{} holds no images (.tif, .tiff, .png, .jpg)", images.display());
@@ -302,42 +238,15 @@ pub fn folder_frames(images: &Path, depth_dir: &Path) -> Result<Vec<GroundTruthF
         .into_iter()
         .map(|rgb| {
             let depth = depth_for(&file_stem(&rgb), &depths).map_err(|e| format!("{e} in {}", depth_dir.display()));
-            GroundTruthFrame { depth, rgb, sequence: images.to_path_buf(), write: true }
+            GroundTruthFrame { target: Some(prior_file_for(&rgb, out)), depth, rgb, sequence: images.to_path_buf() }
         })
         .collect())
 }
-
-/// Extensions of depth maps that `read_depth` reads.
-const DEPTH_EXTENSIONS: [&str; 4] = ["tif", "tiff", "png", "npy"];
 
 /// The depth maps of a folder, sorted by name.
 fn depth_files(dir: &Path) -> Result<Vec<PathBuf>> {
     files_with_extensions(dir, &DEPTH_EXTENSIONS).context("reading the depth folder")
 }
-
-/// The depth map of the image `stem` among `depths` (the rule of `--depth-dir`), or why there is none.
-fn depth_for(stem: &str, depths: &[PathBuf]) -> Result<PathBuf, String> {
-    let name_of = |p: &PathBuf| p.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let find = |name: String| depths.iter().find(|p| name_of(p) == name).cloned();
-    let exact = DEPTH_EXTENSIONS.iter().find_map(|ext| find(format!("{stem}.{ext}")));
-    let flsea = || find(format!("{stem}{}", uwdepth_data::flsea::DEPTH_SUFFIX));
-    let suffixed = || DEPTH_EXTENSIONS.iter().find_map(|ext| find(format!("{stem}_depth.{ext}")));
-    let prefixed = || {
-        let prefix = format!("{stem}_");
-        let candidates: Vec<&PathBuf> = depths.iter().filter(|p| name_of(p).starts_with(&prefix)).collect();
-        match candidates.as_slice() {
-            [only] => Ok((*only).clone()),
-            [] => Err(format!("no depth map {stem}.tif, {stem}_depth.tif, {stem}_*.tif (or .tiff, .png, .npy)")),
-            [a, b, ..] => {
-                Err(format!("{} depth maps named {stem}_* ({}, {}, ...)", candidates.len(), name_of(a), name_of(b)))
-            }
-        }
-    };
-    exact.or_else(flsea).or_else(suffixed).map_or_else(prefixed, Ok)
-}
-
-/// The largest row difference of a stereo match by default (pixels).
-const DEFAULT_MAX_ROW_DIFF_PX: f64 = 1.0;
 
 impl NoGroundTruthArgs {
     /// Options of one mode given without that mode fail instead of being ignored (clap drops `requires` when an
@@ -489,7 +398,7 @@ pub fn run_stereo(args: &NoGroundTruthArgs, pair: &[PathBuf], out: &Path, overwr
     } else {
         vec![(pair[0].clone(), pair[1].clone())]
     };
-    let targets: Vec<PathBuf> = pairs.iter().map(|(left, _)| output_path(left, Some(out))).collect();
+    let targets: Vec<PathBuf> = pairs.iter().map(|(left, _)| prior_file_for(left, Some(out))).collect();
     check_unique_targets(targets.iter().zip(pairs.iter().map(|(left, _)| left.as_path())))?;
     let bar = progress::bar(pairs.len(), "stereo priors");
     let (mut total, mut written) = (0, 0);
@@ -566,7 +475,7 @@ pub fn run_poses(
     let filter =
         TriangulationFilter { max_reprojection_px: args.max_reprojection_px, min_parallax_deg: args.min_parallax_deg };
     let gap = args.gap.unwrap_or(1);
-    let targets: Vec<PathBuf> = images.iter().map(|path| output_path(path, Some(out))).collect();
+    let targets: Vec<PathBuf> = images.iter().map(|path| prior_file_for(path, Some(out))).collect();
     check_unique_targets(targets.iter().zip(images.iter().map(PathBuf::as_path)))?;
     let bar = progress::bar(images.len(), "triangulated priors");
     let mut triangulator = SequenceTriangulator::new(k, filter, options.method, options.seed, gap);
@@ -590,28 +499,4 @@ pub fn run_poses(
     bar.finish_and_clear();
     println!("{written} prior file(s) in {}, {total} priors", out.display());
     nothing_written_is_an_error(written)
-}
-
-#[cfg(test)]
-mod tests {
-    #![allow(clippy::unwrap_used)]
-    use super::*;
-
-    fn paths(names: &[&str]) -> Vec<PathBuf> {
-        names.iter().map(|n| PathBuf::from("d").join(n)).collect()
-    }
-
-    #[test]
-    fn depth_maps_are_found_by_the_documented_names_in_order() {
-        let depths = paths(&["7.png", "7_depth.tif", "8_SeaErra_abs_depth.tif", "8_depth.tif", "9_depth.npy"]);
-        assert_eq!(depth_for("7", &depths).unwrap(), PathBuf::from("d/7.png"));
-        assert_eq!(depth_for("8", &depths).unwrap(), PathBuf::from("d/8_SeaErra_abs_depth.tif"));
-        assert_eq!(depth_for("9", &depths).unwrap(), PathBuf::from("d/9_depth.npy"));
-        let other = paths(&["3_gt.tif", "4_a.tif", "4_b.tif"]);
-        assert_eq!(depth_for("3", &other).unwrap(), PathBuf::from("d/3_gt.tif"));
-        assert!(depth_for("4", &other).unwrap_err().contains("2 depth maps named 4_*"));
-        assert!(depth_for("5", &other).unwrap_err().contains("no depth map 5.tif"));
-        // "1" is not a prefix of "10_depth.tif".
-        assert!(depth_for("1", &paths(&["10_depth.tif"])).is_err());
-    }
 }

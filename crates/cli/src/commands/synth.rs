@@ -255,8 +255,8 @@ pub fn run(args: &Args) -> Result<()> {
 /// `--prior-source sift`: the reference extractor over the written frames into `features/`, and the index's
 /// features column filled in for every frame that got a file.
 fn add_extracted_priors(out: &Path, index: &Path) -> Result<()> {
-    let frames = priors::folder_frames(&out.join("imgs"), &out.join("depth"))?;
-    priors::run_ground_truth(&frames, Some(&out.join("features")), true, &SelectOptions::default())?;
+    let frames = priors::folder_frames(&out.join("imgs"), &out.join("depth"), Some(&out.join("features")))?;
+    priors::run_ground_truth(&frames, true, &SelectOptions::default())?;
     let text = std::fs::read_to_string(index).with_context(|| format!("reading {}", index.display()))?;
     let mut rewritten = String::with_capacity(text.len() * 2);
     for line in text.lines() {

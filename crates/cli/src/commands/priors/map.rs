@@ -13,9 +13,10 @@ use uwdepth_sparse::lookup::{PRIOR_COLS, PRIOR_ROWS};
 use uwdepth_sparse::map_projection::{MapPriors, ZBufferOptions, match_frame_poses};
 use uwdepth_synth::read_tum_poses;
 
-use super::{NoGroundTruthArgs, check_unique_targets, nothing_written_is_an_error, output_path, read_frame_of};
+use super::{NoGroundTruthArgs, check_unique_targets, nothing_written_is_an_error, read_frame_of};
 use crate::input::{file_stem, image_files};
 use crate::progress;
+use uwdepth_data::naming::prior_file_for;
 
 /// Runs the map mode.
 pub fn run_map(args: &NoGroundTruthArgs, map_path: &Path, dir: &Path, out: &Path, overwrite: bool) -> Result<()> {
@@ -31,7 +32,7 @@ pub fn run_map(args: &NoGroundTruthArgs, map_path: &Path, dir: &Path, out: &Path
     let source =
         MapPriors { zbuffer: ZBufferOptions { splat_radius_px: args.splat_radius_px, ..source.zbuffer }, ..source };
     let k = source.camera;
-    let targets: Vec<PathBuf> = images.iter().map(|path| output_path(path, Some(out))).collect();
+    let targets: Vec<PathBuf> = images.iter().map(|path| prior_file_for(path, Some(out))).collect();
     check_unique_targets(targets.iter().zip(images.iter().map(PathBuf::as_path)))?;
     std::fs::create_dir_all(out).with_context(|| format!("creating {}", out.display()))?;
     let bar = progress::bar(images.len(), "map priors");
