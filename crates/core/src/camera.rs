@@ -78,27 +78,9 @@ impl CameraIntrinsics {
     /// Reads intrinsics from our JSON (`.json`: `{"width", "height", "fx", "fy", "cx", "cy"}`, as `uwdepth synth`
     /// writes `intrinsics.json`) or a ROS `camera_info` YAML (`.yaml`/`.yml`, the `camera_calibration` format:
     /// `image_width`, `image_height`, `camera_matrix`), and checks the values ([`CameraIntrinsics::check`]).
+    /// Non-zero distortion coefficients are refused: these intrinsics are for undistorted (rectified) images;
+    /// [`CameraIntrinsics::read_calibration`] returns them.
     pub fn read(path: &Path) -> Result<Self, CoreError> {
-        let ext = path.extension().and_then(|e| e.to_str()).map(str::to_ascii_lowercase);
-        match ext.as_deref() {
-            Some("yaml" | "yml") => Self::read_camera_info_yaml(path),
-            _ => Self::read_json(path),
-        }
-    }
-
-    /// Reads our intrinsics JSON ([`CameraIntrinsics::read`]).
-    pub fn read_json(path: &Path) -> Result<Self, CoreError> {
-        let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, "read", e))?;
-        let k: Self = serde_json::from_slice(&bytes).map_err(|e| {
-            Self::file_error(path, format!("expected {{\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\"}}: {e}"))
-        })?;
-        k.check().map_err(|reason| Self::file_error(path, reason))?;
-        Ok(k)
-    }
-
-    /// Reads a ROS `camera_info` YAML ([`CameraIntrinsics::read`]). Non-zero distortion coefficients are refused:
-    /// these intrinsics are for undistorted (rectified) images; [`CameraIntrinsics::read_calibration`] returns them.
-    pub fn read_camera_info_yaml(path: &Path) -> Result<Self, CoreError> {
         match Self::read_calibration(path)? {
             (k, None) => Ok(k),
             (_, Some(d)) => Err(Self::file_error(
@@ -110,6 +92,16 @@ impl CameraIntrinsics {
                 ),
             )),
         }
+    }
+
+    /// Reads our intrinsics JSON ([`CameraIntrinsics::read`]).
+    pub fn read_json(path: &Path) -> Result<Self, CoreError> {
+        let bytes = std::fs::read(path).map_err(|e| CoreError::io(path, "read", e))?;
+        let k: Self = serde_json::from_slice(&bytes).map_err(|e| {
+            Self::file_error(path, format!("expected {{\"width\", \"height\", \"fx\", \"fy\", \"cx\", \"cy\"}}: {e}"))
+        })?;
+        k.check().map_err(|reason| Self::file_error(path, reason))?;
+        Ok(k)
     }
 
     /// Reads intrinsics with their lens distortion: a ROS `camera_info` YAML (`.yaml`/`.yml`) with a `plumb_bob`

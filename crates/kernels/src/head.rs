@@ -141,16 +141,16 @@ impl BinHead {
                 }
             }
         }
-        for ((o, &s), &w) in out.iter_mut().zip(&sum).zip(&weighted) {
-            *o = w / s;
-        }
+        // The mixture over the block's columns, in place of the weighted sums.
+        weighted.iter_mut().zip(&sum).for_each(|(w, &s)| *w /= s);
+        out.copy_from_slice(&weighted[..out.len()]);
         if !keep {
             return;
         }
-        let depth: Vec<f32> = weighted.iter().zip(&sum).map(|(&w, &s)| w / s).collect();
+        let depth = &weighted;
         let mut spread = vec![0f32; ncols];
         for (row, &c) in logits.chunks_exact(ncols).zip(centers) {
-            for ((v, &e), &d) in spread.iter_mut().zip(row).zip(&depth) {
+            for ((v, &e), &d) in spread.iter_mut().zip(row).zip(depth) {
                 *v += e * (c - d) * (c - d);
             }
         }

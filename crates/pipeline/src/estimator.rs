@@ -71,7 +71,6 @@ pub fn undistort_frame(
 /// OpenCV's `undistortPoints`, points in the grid taken as positions in the raw image's grid (as `uwdepth
 /// priors` writes them from raw frames) and moved likewise.
 pub fn undistort_priors(priors: &Priors, k: &CameraIntrinsics, d: &PlumbBob, grid_size: (usize, usize)) -> Priors {
-    let size = (k.width, k.height);
     match priors {
         Priors::None => Priors::None,
         Priors::Image(points) => Priors::Image(
@@ -83,18 +82,27 @@ pub fn undistort_priors(priors: &Priors, k: &CameraIntrinsics, d: &PlumbBob, gri
                 })
                 .collect(),
         ),
-        Priors::Grid(points) => Priors::Grid(
-            points
-                .iter()
-                .map(|p| {
-                    let (u, v) = grid_to_image(p.row, p.col, size, grid_size);
-                    let (u, v) = undistort_point(u, v, k, d);
-                    let (row, col) = image_to_grid(u, v, size, grid_size);
-                    SparsePoint { row, col, depth_m: p.depth_m }
-                })
-                .collect(),
-        ),
+        Priors::Grid(points) => Priors::Grid(undistort_grid_points(points, k, d, grid_size)),
     }
+}
+
+/// Grid priors of a distorted camera's raw image moved to the undistorted image's grid ([`undistort_priors`]).
+pub fn undistort_grid_points(
+    points: &[SparsePoint],
+    k: &CameraIntrinsics,
+    d: &PlumbBob,
+    grid_size: (usize, usize),
+) -> Vec<SparsePoint> {
+    let size = (k.width, k.height);
+    points
+        .iter()
+        .map(|p| {
+            let (u, v) = grid_to_image(p.row, p.col, size, grid_size);
+            let (u, v) = undistort_point(u, v, k, d);
+            let (row, col) = image_to_grid(u, v, size, grid_size);
+            SparsePoint { row, col, depth_m: p.depth_m }
+        })
+        .collect()
 }
 
 /// How a [`DepthEstimator`] prepares its inputs.

@@ -55,7 +55,7 @@ pub use cloud::{CloudOptions, PointCloud, unproject};
 pub use error::{PipelineError, Result};
 pub use estimator::{
     DepthEstimate, DepthEstimator, EstimatorOptions, ImagePoint, InputRef, NetworkInput, Priors, undistort_frame,
-    undistort_priors,
+    undistort_grid_points, undistort_priors,
 };
 pub use uwdepth_core::camera::PlumbBob;
 pub use uwdepth_core::camera::{CameraIntrinsics, Pose};

@@ -99,6 +99,11 @@ impl SequenceTriangulator {
         Self { camera, filter, method, seed, gap, history: VecDeque::with_capacity(gap + 1) }
     }
 
+    /// The camera of the frames.
+    pub fn camera(&self) -> &CameraIntrinsics {
+        &self.camera
+    }
+
     /// The next frame's points; `None` for the first `gap` frames (nothing to pair them with). The image must
     /// have the camera's size.
     pub fn next_frame(&mut self, image: &RgbImage, pose: &Pose) -> Result<Option<Vec<DepthPoint>>, SparseError> {

@@ -241,13 +241,6 @@ pub fn triangulated_points(
         .collect()
 }
 
-/// The position of image pixel `(x, y)` of a `width` x `height` image in the 240x320 prior grid (pixel centres
-/// aligned: `(y + 0.5) · 240 / height − 0.5`, likewise for x).
-pub fn prior_grid_position(x: f64, y: f64, width: usize, height: usize) -> (f64, f64) {
-    let grid = (crate::lookup::PRIOR_COLS, crate::lookup::PRIOR_ROWS);
-    uwdepth_core::camera::image_to_grid(x, y, (width, height), grid)
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;

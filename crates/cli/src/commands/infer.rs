@@ -18,7 +18,7 @@ use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::{
-    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, Priors, undistort_priors,
+    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, undistort_grid_points,
 };
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::map_projection::MapPriors;
@@ -211,17 +211,20 @@ pub fn run(args: &Args) -> Result<()> {
     let stems: Vec<String> = index.samples.iter().map(SampleFiles::stem).collect();
     let frame_poses = |poses: &Path| load_frame_poses(poses, &stems, args.timestamps.as_deref(), args.max_time_diff);
     let mut source = match (&args.map_points, &args.poses, &camera) {
-        (Some(map), Some(poses), Some(k)) => {
-            let k_path = args.intrinsics.as_deref().unwrap_or(Path::new(""));
-            let priors = load_map_priors(map, poses, k_path, &stems, args.timestamps.as_deref(), args.max_time_diff)?;
-            SequenceSource::Map(priors, *k)
-        }
+        (Some(map), Some(poses), Some(k)) => SequenceSource::Map(load_map_priors(
+            map,
+            poses,
+            *k,
+            &stems,
+            args.timestamps.as_deref(),
+            args.max_time_diff,
+        )?),
         (Some(_), None, _) => bail!("--map-points needs --poses FILE and --intrinsics FILE"),
         (None, Some(poses), Some(k)) => {
             let filter = TriangulationFilter::default();
             let method = Method::Ransac { threshold_px: DEFAULT_RANSAC_THRESHOLD_PX };
             let triangulator = SequenceTriangulator::new(*k, filter, method, args.seed, args.gap.unwrap_or(1));
-            SequenceSource::Triangulate(triangulator, frame_poses(poses)?, *k)
+            SequenceSource::Triangulate(triangulator, frame_poses(poses)?)
         }
         _ if stereo => {
             let (Some(focal_px), Some(baseline_m)) = (args.focal_px, args.baseline_m) else {
@@ -244,10 +247,10 @@ pub fn run(args: &Args) -> Result<()> {
     // World-frame clouds: each frame's pose, by its stem (stems are unique, checked by input_index).
     let cloud_poses: Option<std::collections::HashMap<String, Pose>> = match (args.cloud_frame, &source) {
         (CloudFrame::Camera, _) => None,
-        (CloudFrame::World, SequenceSource::Map(map, _)) => {
+        (CloudFrame::World, SequenceSource::Map(map)) => {
             Some(stems.iter().cloned().zip(map.poses.iter().copied()).collect())
         }
-        (CloudFrame::World, SequenceSource::Triangulate(_, poses, _)) => {
+        (CloudFrame::World, SequenceSource::Triangulate(_, poses)) => {
             Some(stems.iter().cloned().zip(poses.iter().copied()).collect())
         }
         (CloudFrame::World, _) => {
@@ -434,9 +437,9 @@ enum SequenceSource {
     /// The prior CSVs of a distorted camera: image and points are undistorted first.
     Files(CameraIntrinsics),
     /// Projected from a SLAM map into the ideal pinhole camera.
-    Map(MapPriors, CameraIntrinsics),
+    Map(MapPriors),
     /// Triangulated with an earlier frame through the frames' poses.
-    Triangulate(SequenceTriangulator, Vec<Pose>, CameraIntrinsics),
+    Triangulate(SequenceTriangulator, Vec<Pose>),
     /// By disparity with the same-named right image in the folder.
     Stereo(StereoRig, PathBuf),
 }
@@ -454,7 +457,9 @@ fn load_sequence_frame(
     let size = (original.width(), original.height());
     let grid = (options.prior.width, options.prior.height);
     let camera = match source {
-        SequenceSource::Files(k) | SequenceSource::Map(_, k) | SequenceSource::Triangulate(_, _, k) => Some(*k),
+        SequenceSource::Files(k) => Some(*k),
+        SequenceSource::Map(map) => Some(map.camera),
+        SequenceSource::Triangulate(triangulator, _) => Some(*triangulator.camera()),
         SequenceSource::Reference | SequenceSource::Stereo(..) => None,
     };
     if let Some(k) = &camera {
@@ -466,32 +471,21 @@ fn load_sequence_frame(
     };
     let (points, dropped): (Vec<SparsePoint>, usize) = match source {
         SequenceSource::Reference => bail!("the reference path reads its own frames"),
+        // Without a prior file (--no-priors), the null prior.
+        SequenceSource::Files(_) if files.features.is_none() => (Vec::new(), 0),
         SequenceSource::Files(k) => {
-            // Without a prior file (--no-priors), the null prior.
-            let Some(csv) = &files.features else {
-                let (rgb, priors, prior_maps) = network_input(&image, &[], index, options)?;
-                return Ok(Sample {
-                    stem: files.stem(),
-                    rgb,
-                    original_size: size,
-                    target: None,
-                    priors,
-                    dropped_priors: 0,
-                    prior_maps,
-                });
-            };
+            let csv = files.features.as_ref().context("no prior file")?;
             let read = read_sparse_priors(csv)?;
-            let moved = match distortion {
-                Some(d) => undistort_priors(&Priors::Grid(read.points), k, d, grid),
-                None => Priors::Grid(read.points),
-            };
-            let Priors::Grid(points) = moved else { bail!("grid priors stay grid priors") };
-            if points.is_empty() {
+            if read.points.is_empty() {
                 bail!("no usable prior in {}", csv.display());
             }
+            let points = match distortion {
+                Some(d) => undistort_grid_points(&read.points, k, d, grid),
+                None => read.points,
+            };
             (points, read.dropped)
         }
-        SequenceSource::Map(map, _) => {
+        SequenceSource::Map(map) => {
             let (points, seen) = map.frame(index, grid).context("no pose for this frame")?;
             if points.is_empty() {
                 bail!(
@@ -503,7 +497,7 @@ fn load_sequence_frame(
             }
             (points.into_iter().map(|p| p.0).collect(), 0)
         }
-        SequenceSource::Triangulate(triangulator, poses, _) => {
+        SequenceSource::Triangulate(triangulator, poses) => {
             let pose = poses.get(index).context("no pose for this frame")?;
             let points = triangulator.next_frame(&image, pose)?.context("no earlier frame to triangulate with")?;
             if points.is_empty() {

@@ -28,7 +28,8 @@ pub fn run_map(args: &NoGroundTruthArgs, map_path: &Path, dir: &Path, out: &Path
         bail!("{}: no .tif/.tiff/.png/.jpg images", dir.display());
     }
     let stems: Vec<String> = images.iter().map(|p| file_stem(p)).collect();
-    let source = load_map_priors(map_path, poses_path, k_path, &stems, args.timestamps.as_deref(), args.max_time_diff)?;
+    let camera = CameraIntrinsics::read(k_path)?;
+    let source = load_map_priors(map_path, poses_path, camera, &stems, args.timestamps.as_deref(), args.max_time_diff)?;
     let source =
         MapPriors { zbuffer: ZBufferOptions { splat_radius_px: args.splat_radius_px, ..source.zbuffer }, ..source };
     let k = source.camera;
@@ -77,18 +78,17 @@ pub fn run_map(args: &NoGroundTruthArgs, map_path: &Path, dir: &Path, out: &Path
     nothing_written_is_an_error(written)
 }
 
-/// The map, the trajectory matched to the frames `stems` (by `timestamps`, time-stamp names or order) and the
-/// camera, from their files; every error names the file. Shared by `priors --map-points` and `infer --map-points`.
+/// The map and the trajectory matched to the frames `stems` (by `timestamps`, time-stamp names or order), from
+/// their files, for `camera`; every error names the file. Shared by `priors --map-points` and `infer --map-points`.
 pub fn load_map_priors(
     map_path: &Path,
     poses_path: &Path,
-    k_path: &Path,
+    camera: CameraIntrinsics,
     stems: &[String],
     timestamps: Option<&Path>,
     max_time_diff_s: f64,
 ) -> Result<MapPriors> {
     let poses = load_frame_poses(poses_path, stems, timestamps, max_time_diff_s)?;
-    let camera = CameraIntrinsics::read(k_path)?;
     let map = read_map_points(map_path)?;
     if map.is_empty() {
         bail!("{}: no map points", map_path.display());
