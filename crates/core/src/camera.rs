@@ -118,6 +118,24 @@ impl CameraIntrinsics {
         Ok((k, d))
     }
 
+    /// The intrinsics and distortion of ROS's calibration fields, as a `sensor_msgs/CameraInfo` message holds
+    /// them (`k` the 3x3 camera matrix row-major; `model` and `coefficients` its `distortion_model` and `d`),
+    /// checked as [`check`](Self::check) does; `source` names them in errors. The distortion is `None` when its
+    /// coefficients are all zero.
+    pub fn from_ros(
+        width: usize,
+        height: usize,
+        k: &[f64],
+        model: &str,
+        coefficients: &[f64],
+        source: &str,
+    ) -> Result<(Self, Option<PlumbBob>), CoreError> {
+        let bad = |reason: String| CoreError::Camera { source_name: source.to_string(), reason };
+        let (k, d) = camera_info::from_ros(width, height, k, model, coefficients).map_err(bad)?;
+        k.check().map_err(bad)?;
+        Ok((k, d))
+    }
+
     /// Writes our intrinsics JSON atomically.
     pub fn write_json(&self, path: &Path) -> Result<(), CoreError> {
         let json = serde_json::to_string_pretty(self).map_err(|e| Self::file_error(path, e.to_string()))?;

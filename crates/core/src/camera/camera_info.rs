@@ -37,14 +37,27 @@ pub(super) fn parse(text: &str) -> Result<(CameraIntrinsics, Option<PlumbBob>), 
     };
     let (width, height) = (side("image_width")?, side("image_height")?);
     let k = parsed.lists.get("camera_matrix").ok_or("no camera_matrix data")?;
-    let &[fx, skew, cx, zero_a, fy, cy, zero_b, zero_c, one] = k.as_slice() else {
+    let model = parsed.scalars.get("distortion_model").map(String::as_str).unwrap_or("");
+    let coefficients = parsed.lists.get("distortion_coefficients").cloned().unwrap_or_default();
+    from_ros(width, height, k, model, &coefficients)
+}
+
+/// The intrinsics and distortion of ROS's calibration fields (the YAML's or a `sensor_msgs/CameraInfo`'s):
+/// `k` the 3x3 camera matrix row-major, `model` and `coefficients` the distortion. `None` when the coefficients
+/// are all zero; models other than `plumb_bob` (or a `rational_polynomial` that is one) are refused.
+pub(super) fn from_ros(
+    width: usize,
+    height: usize,
+    k: &[f64],
+    model: &str,
+    coefficients: &[f64],
+) -> Result<(CameraIntrinsics, Option<PlumbBob>), String> {
+    let &[fx, skew, cx, zero_a, fy, cy, zero_b, zero_c, one] = k else {
         return Err(format!("camera_matrix has {} values, expected 9 (3x3, row-major)", k.len()));
     };
     if skew != 0.0 || zero_a != 0.0 || zero_b != 0.0 || zero_c != 0.0 || one != 1.0 {
         return Err(format!("camera_matrix {k:?} is not [fx, 0, cx, 0, fy, cy, 0, 0, 1]"));
     }
-    let model = parsed.scalars.get("distortion_model").map(String::as_str).unwrap_or("");
-    let coefficients = parsed.lists.get("distortion_coefficients").cloned().unwrap_or_default();
     let k = CameraIntrinsics { width, height, fx, fy, cx, cy };
     if coefficients.iter().all(|&c| c == 0.0) {
         return Ok((k, None));

@@ -60,6 +60,74 @@ pub fn write_bytes_atomic(path: &Path, bytes: &[u8]) -> Result<()> {
     write_atomic(path, |w| w.write_all(bytes).map_err(|e| CoreError::io(path, "write", e)))
 }
 
+/// A file written over a long time (a bag of a whole dive) that appears under its name only when complete: it is
+/// written as a temporary file beside the target, and [`commit`](Self::commit) fsyncs it and renames it over the
+/// target. Dropped without `commit` (an error, a panic unwinding), the temporary file is removed and the target is
+/// left as it was.
+#[derive(Debug)]
+pub struct AtomicFile {
+    writer: Option<BufWriter<File>>,
+    tmp: PathBuf,
+    path: PathBuf,
+}
+
+impl AtomicFile {
+    /// Creates the temporary file of `path`.
+    pub fn create(path: &Path) -> Result<Self> {
+        let tmp = temporary_path(path);
+        let file = File::create(&tmp).map_err(|e| CoreError::io(&tmp, "create", e))?;
+        Ok(Self { writer: Some(BufWriter::new(file)), tmp, path: path.to_path_buf() })
+    }
+
+    /// The target path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Flushes, fsyncs and renames the file over the target.
+    pub fn commit(mut self) -> Result<()> {
+        let tmp = self.tmp.clone();
+        let writer = self.writer.take().ok_or_else(|| CoreError::io(&tmp, "write", closed()))?;
+        let file = writer.into_inner().map_err(|e| CoreError::io(&tmp, "write", e.into_error()))?;
+        file.sync_all().map_err(|e| CoreError::io(&tmp, "fsync", e))?;
+        drop(file);
+        replace_via_temporary(&self.path, |_| Ok(()))
+    }
+
+    fn writer(&mut self) -> std::io::Result<&mut BufWriter<File>> {
+        self.writer.as_mut().ok_or_else(closed)
+    }
+}
+
+fn closed() -> std::io::Error {
+    std::io::Error::other("the file was already committed")
+}
+
+impl Write for AtomicFile {
+    fn write(&mut self, buf: &[u8]) -> std::io::Result<usize> {
+        self.writer()?.write(buf)
+    }
+
+    fn flush(&mut self) -> std::io::Result<()> {
+        self.writer()?.flush()
+    }
+}
+
+impl std::io::Seek for AtomicFile {
+    fn seek(&mut self, pos: std::io::SeekFrom) -> std::io::Result<u64> {
+        self.writer()?.seek(pos)
+    }
+}
+
+impl Drop for AtomicFile {
+    fn drop(&mut self) {
+        if self.writer.take().is_some() {
+            // Not committed: best effort, the target keeps its old content.
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// The marker between a temporary file's target name and its writer's process id.
 const TEMPORARY_MARKER: &str = ".tmp-";
 
@@ -112,6 +180,25 @@ pub fn remove_stale_temporaries(dir: &Path) -> Result<Vec<PathBuf>> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn an_atomic_file_appears_only_when_committed() {
+        let dir = uwdepth_testkit::ScratchDir::new("atomic-file");
+        let path = dir.join("a.bin");
+        write_bytes_atomic(&path, b"old").unwrap();
+        let mut file = AtomicFile::create(&path).unwrap();
+        file.write_all(b"new content").unwrap();
+        std::io::Seek::seek(&mut file, std::io::SeekFrom::Start(0)).unwrap();
+        file.write_all(b"N").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+        file.commit().unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"New content");
+        let mut dropped = AtomicFile::create(&path).unwrap();
+        dropped.write_all(b"lost").unwrap();
+        drop(dropped);
+        assert_eq!(std::fs::read(&path).unwrap(), b"New content");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file is left");
+    }
 
     #[test]
     fn failed_write_keeps_the_old_file_and_leaves_no_temporary() {

@@ -32,11 +32,20 @@ fn sniff(bytes: &[u8]) -> Option<Format> {
 /// Grey images are expanded to RGB and an alpha channel is dropped; 16-bit images are rejected
 /// (FLSea's and the reference's inputs are 8-bit).
 pub fn read_rgb(path: &Path) -> Result<RgbImage> {
-    let bytes = read_nonempty(path)?;
-    match sniff(&bytes) {
-        Some(Format::Tiff) => read_tiff(path, &bytes),
-        Some(Format::Png) => read_png(path, &bytes),
-        Some(Format::Jpeg) => read_jpeg(path, &bytes),
+    decode_rgb(&read_nonempty(path)?, path)
+}
+
+/// Decodes an 8-bit RGB image from the bytes of a TIFF, PNG or JPEG file, as [`read_rgb`]; `source` names them
+/// in errors (a file, or a message in a bag).
+pub fn decode_rgb(bytes: &[u8], source: &Path) -> Result<RgbImage> {
+    let path = source;
+    if bytes.is_empty() {
+        return Err(CoreError::Empty { path: path.to_path_buf() });
+    }
+    match sniff(bytes) {
+        Some(Format::Tiff) => read_tiff(path, bytes),
+        Some(Format::Png) => read_png(path, bytes),
+        Some(Format::Jpeg) => read_jpeg(path, bytes),
         None => Err(CoreError::Unsupported {
             path: path.to_path_buf(),
             what: "image format",
