@@ -25,6 +25,14 @@ pub fn parse_grid_side(value: &str) -> Result<usize, String> {
         .ok_or_else(|| format!("expected a whole number of pixels from 1 to {MAX_GRID_SIDE}"))
 }
 
+/// Parses a positive, finite distance in metres (`--max-depth`, `--max-sigma`).
+pub fn parse_positive_m(value: &str) -> Result<f32, String> {
+    match value.trim().parse::<f32>() {
+        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
+        _ => Err("expected a distance in metres, > 0".into()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;

@@ -36,6 +36,9 @@ enum Command {
     Synth(commands::synth::Args),
     /// Convert a UDFNet checkpoint (.pth or .safetensors) to safetensors with the authors' key names.
     Convert(commands::convert::Args),
+    /// Depth for every image of a ROS 2 bag (MCAP): reads Image/CompressedImage, CameraInfo and PointCloud2
+    /// priors, writes depth and σ (32FC1) and coloured point clouds into a new bag.
+    Bag(commands::bag::Args),
     /// Measure the speed of a component.
     Bench(commands::bench::Args),
 }
@@ -71,6 +74,7 @@ fn main() -> std::process::ExitCode {
         Command::Train(args) => commands::train::run(&args),
         Command::PriorMaps(args) => commands::prior_maps::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
+        Command::Bag(args) => commands::bag::run(&args),
         Command::Convert(args) => commands::convert::run(&args),
         Command::Synth(args) => commands::synth::run(&args),
         Command::Priors(args) => commands::priors::run(&args),

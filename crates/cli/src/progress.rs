@@ -12,6 +12,16 @@ pub fn bar(len: usize, what: &str) -> ProgressBar {
     bar
 }
 
+/// A counter of items of unknown number labelled `what`.
+pub fn spinner(what: &str) -> ProgressBar {
+    let bar = ProgressBar::new_spinner();
+    if let Ok(style) = ProgressStyle::with_template("{msg} {spinner} {pos} {per_sec}") {
+        bar.set_style(style);
+    }
+    bar.set_message(what.to_string());
+    bar
+}
+
 /// Prints a line to stdout above the bar (`ProgressBar::println` prints nothing when the bar is hidden).
 pub fn info(bar: &ProgressBar, line: &str) {
     bar.suspend(|| println!("{line}"));

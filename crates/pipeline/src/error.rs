@@ -15,6 +15,9 @@ pub enum PipelineError {
     /// Scoring a frame failed.
     #[error(transparent)]
     Eval(#[from] uwdepth_eval::EvalError),
+    /// A ROS 2 bag or message could not be read or written.
+    #[error(transparent)]
+    Ros(#[from] uwdepth_ros::RosError),
     /// The inputs of a call do not fit together (sizes, an empty batch).
     #[error("{0}")]
     Input(String),

@@ -46,6 +46,7 @@
 //! # }
 //! ```
 
+pub mod bag;
 pub mod cloud;
 pub mod error;
 pub mod estimator;

@@ -127,10 +127,10 @@ pub struct Args {
     #[arg(long, value_enum, default_value_t = CloudFrame::Camera)]
     cloud_frame: CloudFrame,
     /// --point-cloud: leave out points deeper than this (metres).
-    #[arg(long, value_name = "METRES", value_parser = parse_positive_m)]
+    #[arg(long, value_name = "METRES", value_parser = crate::counts::parse_positive_m)]
     max_depth: Option<f32>,
     /// --point-cloud: leave out points whose uncertainty σ is above this (metres).
-    #[arg(long, value_name = "METRES", value_parser = parse_positive_m)]
+    #[arg(long, value_name = "METRES", value_parser = crate::counts::parse_positive_m)]
     max_sigma: Option<f32>,
     /// Images per forward pass.
     #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
@@ -149,14 +149,6 @@ pub enum CloudFrame {
     Camera,
     /// The world frame of the poses.
     World,
-}
-
-/// A positive, finite distance in metres.
-fn parse_positive_m(value: &str) -> std::result::Result<f32, String> {
-    match value.trim().parse::<f32>() {
-        Ok(v) if v.is_finite() && v > 0.0 => Ok(v),
-        _ => Err("expected a distance in metres, > 0".into()),
-    }
 }
 
 pub fn run(args: &Args) -> Result<()> {

@@ -82,6 +82,11 @@ pub struct Args {
     /// the poses' world frame): a SLAM-like map for `uwdepth priors --map-points` (0: no map; at most 10000).
     #[arg(long, default_value_t = 0, value_parser = parse_map_points)]
     map_points: usize,
+    /// Also write the sequence as a ROS 2 bag (MCAP) for `uwdepth bag`: rgb8 images on /camera/image_raw,
+    /// /camera/camera_info, the frames' priors as a PointCloud2 in the optical frame on /slam/points and the
+    /// camera poses (map frame) on /slam/camera_pose, stamped with the frames' times.
+    #[arg(long, value_name = "FILE")]
+    bag: Option<PathBuf>,
     /// Vehicle lamps beside the camera.
     #[arg(long)]
     lights: bool,
@@ -249,7 +254,47 @@ pub fn run(args: &Args) -> Result<()> {
         add_extracted_priors(&args.out, &summary.index)?;
     }
     println!("index: {}", summary.index.display());
+    if let Some(bag) = &args.bag {
+        let frames = write_bag(&args.out, &summary.index, &config.intrinsics, bag)?;
+        println!("bag: {} ({frames} frames)", bag.display());
+    }
     Ok(())
+}
+
+/// The written sequence (index, priors, poses) as a ROS 2 bag; returns the frames written.
+fn write_bag(out: &Path, index: &Path, camera: &CameraIntrinsics, bag: &Path) -> Result<usize> {
+    use uwdepth_ros::msg::Time;
+    use uwdepth_ros::sequence::{SequenceFrame, SequenceTopics, write_frame};
+    let samples = uwdepth_data::index::read_index_csv(index)?.samples;
+    let poses = uwdepth_synth::sequence::read_tum_poses(&out.join("poses.txt"))?;
+    if poses.len() != samples.len() {
+        bail!("{} poses for {} frames in {}", poses.len(), samples.len(), out.display());
+    }
+    let topics = SequenceTopics::default();
+    let mut writer = uwdepth_ros::BagWriter::create(bag)?;
+    for (sample, (time_s, pose)) in samples.iter().zip(&poses) {
+        let image = read_rgb(&sample.rgb)?;
+        let grid = match &sample.features {
+            Some(csv) => uwdepth_core::io::prior_csv::read_sparse_priors(csv)?.points,
+            None => Vec::new(),
+        };
+        let size = (image.width(), image.height());
+        let grid_size = (uwdepth_synth::priors::PRIOR_GRID_COLS, uwdepth_synth::priors::PRIOR_GRID_ROWS);
+        let priors_xyz: Vec<[f32; 3]> = grid
+            .iter()
+            .filter(|p| p.has_usable_depth())
+            .map(|p| {
+                let (u, v) = uwdepth_core::camera::grid_to_image(p.row, p.col, size, grid_size);
+                let ray = camera.unproject(u, v);
+                [ray.x, ray.y, ray.z].map(|c| (c * p.depth_m) as f32)
+            })
+            .collect();
+        let stamp = Time::from_nanos((time_s * 1e9).round() as i64).context("a frame time beyond 2038")?;
+        let frame = SequenceFrame { stamp, image: &image, camera, priors_xyz: &priors_xyz, pose: Some(pose) };
+        write_frame(&mut writer, &topics, &frame)?;
+    }
+    writer.finish()?;
+    Ok(samples.len())
 }
 
 /// `--prior-source sift`: the reference extractor over the written frames into `features/`, and the index's
