@@ -9,29 +9,19 @@
 //! frame_id) at its log time.
 
 use std::collections::VecDeque;
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
-use uwdepth_core::camera::{CameraIntrinsics, PlumbBob, Pose};
-use uwdepth_core::geometry::Vec3;
-use uwdepth_core::io::map_points::MapPoint;
-use uwdepth_core::{DepthMap, RgbImage};
+use uwdepth_core::RgbImage;
 use uwdepth_ros::bag::{BagMessage, BagReader, BagWriter, TopicInfo, list_topics};
-use uwdepth_ros::camera::intrinsics_from_camera_info;
-use uwdepth_ros::image::{decode_compressed, decode_image, float_image};
+use uwdepth_ros::image::{decode_compressed, decode_image};
 use uwdepth_ros::msg::{CameraInfo, CompressedImage, Header, Image, PointCloud2, PoseStamped, RosMessage};
-use uwdepth_ros::points::{read_xyz, xyz_rgb_cloud};
-use uwdepth_sparse::map_projection::{ZBufferOptions, project_map_points};
 
-use crate::cloud::{CloudOptions, unproject};
 use crate::error::{PipelineError, Result};
-use crate::estimator::{DepthEstimator, ImagePoint, Priors};
+use crate::estimator::DepthEstimator;
+use crate::ros_frame::{FrameCounts, FrameMatcher, FrameOptions, FrameResult};
 
 /// Images held back waiting for their priors, at most.
 pub const MAX_PENDING_FRAMES: usize = 8;
-/// Messages of each other kind kept for matching (the newest).
-const KEPT_MESSAGES: usize = 64;
-/// Poses kept for matching (a pose topic is often faster than the camera).
-const KEPT_POSES: usize = 1024;
 
 /// Input topics; `None` picks the bag's only topic of the type (an error if it has several).
 #[derive(Clone, Debug, Default, PartialEq, Eq)]
@@ -71,33 +61,20 @@ pub struct BagOptions {
     pub inputs: InputTopics,
     /// Output topics.
     pub outputs: OutputTopics,
-    /// Header stamps match within this (nanoseconds).
-    pub max_stamp_diff_ns: u64,
     /// How long (bag log time, nanoseconds) an image waits for its priors.
     pub wait_ns: u64,
-    /// Intrinsics (and distortion) to use instead of the bag's `CameraInfo`.
-    pub intrinsics: Option<(CameraIntrinsics, Option<PlumbBob>)>,
-    /// Write σ (the estimator must compute it).
-    pub sigma: bool,
-    /// Write the point cloud, with these limits (needs intrinsics).
-    pub cloud: Option<CloudOptions>,
-    /// The hidden-point test for priors in another frame than the camera's (map points); points in the
-    /// camera's optical frame (tracked in the image) are all kept.
-    pub zbuffer: ZBufferOptions,
+    /// Matching and outputs.
+    pub frame: FrameOptions,
 }
 
 impl Default for BagOptions {
-    /// Topics picked automatically, stamps within 10 ms, a 1 s wait, σ and clouds written.
+    /// Topics picked automatically, a 1 s wait, [`FrameOptions::default`].
     fn default() -> Self {
         Self {
             inputs: InputTopics::default(),
             outputs: OutputTopics::default(),
-            max_stamp_diff_ns: 10_000_000,
             wait_ns: 1_000_000_000,
-            intrinsics: None,
-            sigma: true,
-            cloud: Some(CloudOptions::default()),
-            zbuffer: ZBufferOptions::default(),
+            frame: FrameOptions::default(),
         }
     }
 }
@@ -143,20 +120,8 @@ pub struct FrameEvent {
 pub struct BagReport {
     /// Images on the image topic.
     pub images: usize,
-    /// Frames with depth written.
-    pub written: usize,
-    /// Frames written without priors (no prior cloud matched, or no prior topic).
-    pub without_priors: usize,
-    /// Frames skipped: the image did not decode.
-    pub bad_images: usize,
-    /// Frames skipped: no camera info matched (clouds and priors need one).
-    pub without_camera_info: usize,
-    /// Frames skipped: priors outside the optical frame and no pose matched.
-    pub without_pose: usize,
-    /// Camera info, prior or pose messages that did not decode (skipped).
-    pub bad_messages: usize,
-    /// Invalid (NaN) points dropped from the prior clouds.
-    pub invalid_prior_points: usize,
+    /// What happened to them and to the other messages.
+    pub counts: FrameCounts,
     /// Why the input ended early, when it was truncated or corrupt: the output holds the frames before.
     pub input_error: Option<String>,
 }
@@ -222,33 +187,6 @@ pub fn resolve_topics(bag: &Path, asked: &InputTopics) -> Result<ResolvedTopics>
     })
 }
 
-fn stamp_ns(header: &Header) -> i64 {
-    header.stamp.as_nanos()
-}
-
-/// The entry of `items` nearest to `stamp` within `max_diff` nanoseconds.
-fn nearest<T>(items: &VecDeque<(i64, T)>, stamp: i64, max_diff: u64) -> Option<&T> {
-    items
-        .iter()
-        .map(|(s, item)| (s.abs_diff(stamp), item))
-        .filter(|(d, _)| *d <= max_diff)
-        .min_by_key(|(d, _)| *d)
-        .map(|(_, item)| item)
-}
-
-fn keep<T>(items: &mut VecDeque<(i64, T)>, stamp: i64, item: T, cap: usize) {
-    items.push_back((stamp, item));
-    while items.len() > cap {
-        items.pop_front();
-    }
-}
-
-/// A prior cloud: its frame and points.
-struct PriorCloud {
-    frame_id: String,
-    points: Vec<MapPoint>,
-}
-
 /// Runs `estimator` over every image of the bag `input` and writes `output` (atomically: it appears complete or
 /// not at all). A truncated or corrupt input ends the run early with [`BagReport::input_error`] set and the
 /// frames before it written. `progress` sees every frame.
@@ -259,21 +197,20 @@ pub fn process_bag(
     options: &BagOptions,
     mut progress: impl FnMut(&FrameEvent),
 ) -> Result<(ResolvedTopics, BagReport)> {
-    if options.sigma && !estimator.options().uncertainty {
+    if options.frame.sigma && !estimator.options().uncertainty {
         return Err(PipelineError::Input("σ output needs an estimator that computes the uncertainty".into()));
     }
     let topics = resolve_topics(input, &options.inputs)?;
     let mut job = Job {
         estimator,
-        input: input.to_path_buf(),
-        options,
-        topics: topics.clone(),
+        input,
+        outputs: &options.outputs,
+        topics: &topics,
         writer: BagWriter::create(output)?,
-        infos: VecDeque::new(),
-        clouds: VecDeque::new(),
-        poses: VecDeque::new(),
-        report: BagReport::default(),
+        matcher: FrameMatcher::new(options.frame.clone()),
     };
+    let mut input_error = None;
+    let mut images = 0;
     // Images waiting for their priors: log time, frame number (the prior subset's seed index, as `uwdepth infer`
     // numbers frames), message.
     let mut pending: VecDeque<(u64, usize, BagMessage)> = VecDeque::new();
@@ -282,14 +219,14 @@ pub fn process_bag(
         let message = match message {
             Ok(m) => m,
             Err(e) => {
-                job.report.input_error = Some(e.to_string());
+                input_error = Some(e.to_string());
                 break;
             }
         };
         let now = message.log_time_ns;
         if message.topic == topics.image {
-            pending.push_back((now, job.report.images, message));
-            job.report.images += 1;
+            pending.push_back((now, images, message));
+            images += 1;
         } else {
             job.take(&message);
         }
@@ -298,158 +235,77 @@ pub fn process_bag(
                 break;
             }
             if let Some((_, number, image)) = pending.pop_front() {
-                let event = job.frame(&image, number)?;
-                progress(&event);
+                progress(&job.frame(&image, number)?);
             }
         }
     }
     while let Some((_, number, image)) = pending.pop_front() {
-        let event = job.frame(&image, number)?;
-        progress(&event);
+        progress(&job.frame(&image, number)?);
     }
-    job.writer.finish()?;
-    Ok((topics, job.report))
+    let Job { writer, matcher, .. } = job;
+    writer.finish()?;
+    Ok((topics, BagReport { images, counts: matcher.counts, input_error }))
 }
 
 struct Job<'a> {
     estimator: &'a DepthEstimator,
-    input: PathBuf,
-    options: &'a BagOptions,
-    topics: ResolvedTopics,
+    input: &'a Path,
+    outputs: &'a OutputTopics,
+    topics: &'a ResolvedTopics,
     writer: BagWriter,
-    infos: VecDeque<(i64, (CameraIntrinsics, Option<PlumbBob>))>,
-    clouds: VecDeque<(i64, PriorCloud)>,
-    poses: VecDeque<(i64, Pose)>,
-    report: BagReport,
+    matcher: FrameMatcher,
 }
 
 impl Job<'_> {
-    /// Keeps a camera info, prior cloud or pose message for matching; a message that does not decode is counted.
+    /// Keeps a camera info, prior cloud or pose message for matching (one that cannot be used is counted).
     fn take(&mut self, message: &BagMessage) {
-        let topic = Some(message.topic.as_str());
-        let bag = self.input.as_path();
+        let (bag, topic) = (self.input, Some(message.topic.as_str()));
+        let name = message.name(bag);
+        // Unusable messages are counted by the matcher, or here when they do not decode.
         let taken = if topic == self.topics.camera_info.as_deref() {
-            message.decode::<CameraInfo>(bag).and_then(|info| {
-                let k = intrinsics_from_camera_info(&info, &message.name(bag))?;
-                keep(&mut self.infos, stamp_ns(&info.header), k, KEPT_MESSAGES);
-                Ok(())
+            message.decode::<CameraInfo>(bag).map(|info| {
+                let _ = self.matcher.take_camera_info(&info, &name);
             })
         } else if topic == self.topics.priors.as_deref() {
-            message.decode::<PointCloud2>(bag).and_then(|cloud| {
-                let (xyz, invalid) = read_xyz(&cloud, &message.name(bag))?;
-                self.report.invalid_prior_points += invalid;
-                let points = xyz
-                    .into_iter()
-                    .map(|[x, y, z]| MapPoint { position_m: Vec3::new(x, y, z), uncertainty_m: None })
-                    .collect();
-                let prior = PriorCloud { frame_id: cloud.header.frame_id.clone(), points };
-                keep(&mut self.clouds, stamp_ns(&cloud.header), prior, KEPT_MESSAGES);
-                Ok(())
+            message.decode::<PointCloud2>(bag).map(|cloud| {
+                let _ = self.matcher.take_priors(&cloud, &name);
             })
         } else if topic == self.topics.pose.as_deref() {
-            message.decode::<PoseStamped>(bag).map(|pose| {
-                let (p, q) = (pose.pose.position, pose.pose.orientation);
-                let camera_to_frame = Pose::from_tum([p.x, p.y, p.z], [q.x, q.y, q.z, q.w]);
-                keep(&mut self.poses, stamp_ns(&pose.header), camera_to_frame, KEPT_POSES);
-            })
+            message.decode::<PoseStamped>(bag).map(|pose| self.matcher.take_pose(&pose))
         } else {
             Ok(())
         };
         if taken.is_err() {
-            self.report.bad_messages += 1;
+            self.matcher.counts.bad_messages += 1;
         }
     }
 
-    fn skip(&self, stamp: i64, reason: String) -> FrameEvent {
-        FrameEvent { stamp_ns: stamp, outcome: FrameOutcome::Skipped(reason) }
-    }
-
-    /// Estimates and writes image `number` of the bag; a frame that cannot be used is skipped and counted.
+    /// Estimates and writes image `number` of the bag at the image's log time.
     fn frame(&mut self, message: &BagMessage, number: usize) -> Result<FrameEvent> {
-        let bag = self.input.clone();
-        let name = message.name(&bag);
-        let (image, header) = match decode_bag_image(message, &bag) {
+        let name = message.name(self.input);
+        let (image, header) = match decode_bag_image(message, self.input) {
             Ok(decoded) => decoded,
             Err(e) => {
-                self.report.bad_images += 1;
-                return Ok(self.skip(0, e.to_string()));
+                self.matcher.count_bad_image();
+                return Ok(FrameEvent { stamp_ns: 0, outcome: FrameOutcome::Skipped(e.to_string()) });
             }
         };
-        let stamp = stamp_ns(&header);
-        let tolerance = self.options.max_stamp_diff_ns;
-        let camera = self.options.intrinsics.or_else(|| nearest(&self.infos, stamp, tolerance).copied());
-        let cloud = nearest(&self.clouds, stamp, tolerance);
-        let needs_camera = cloud.is_some() || self.options.cloud.is_some();
-        if camera.is_none() && needs_camera {
-            self.report.without_camera_info += 1;
-            return Ok(self.skip(stamp, format!("{name}: no camera info within {tolerance} ns of its stamp")));
-        }
-        if let Some((k, _)) = &camera
-            && let Err(e) = k.check_image_size(image.width(), image.height(), &name)
-        {
-            self.report.bad_images += 1;
-            return Ok(self.skip(stamp, e.to_string()));
-        }
-        let image = match &camera {
-            Some((k, Some(d))) => uwdepth_core::camera::distortion::undistort_image(&image, k, d)?,
-            _ => image,
-        };
-        let priors = match (cloud, &camera) {
-            (Some(cloud), Some((k, _))) => {
-                let in_optical_frame = cloud.frame_id.is_empty() || cloud.frame_id == header.frame_id;
-                let pose = if in_optical_frame {
-                    Some(Pose::IDENTITY)
-                } else {
-                    nearest(&self.poses, stamp, tolerance).copied()
-                };
-                let Some(pose) = pose else {
-                    self.report.without_pose += 1;
-                    return Ok(self.skip(
-                        stamp,
-                        format!(
-                            "{name}: priors in frame {:?} and no camera pose within {tolerance} ns",
-                            cloud.frame_id
-                        ),
-                    ));
-                };
-                // Points tracked in this very image are all visible in it: the hidden-point test is for map
-                // points (another frame's).
-                let zbuffer = if in_optical_frame {
-                    ZBufferOptions { splat_radius_px: 0, relative_tolerance: f64::INFINITY, ..self.options.zbuffer }
-                } else {
-                    self.options.zbuffer
-                };
-                let seen = project_map_points(&cloud.points, &pose, k, &zbuffer);
-                Priors::Image(seen.points.iter().map(|p| ImagePoint { u: p.u, v: p.v, depth_m: p.depth_m }).collect())
+        let stamp_ns = header.stamp.as_nanos();
+        let outcome = match self.matcher.estimate(self.estimator, image, &header, number, &name)? {
+            FrameResult::Skipped(reason) => FrameOutcome::Skipped(reason),
+            FrameResult::Depth(messages) => {
+                let (log_time, outputs) = (message.log_time_ns, self.outputs);
+                self.writer.write(&outputs.depth, log_time, &messages.depth)?;
+                if let Some(sigma) = &messages.sigma {
+                    self.writer.write(&outputs.sigma, log_time, sigma)?;
+                }
+                if let Some(cloud) = &messages.cloud {
+                    self.writer.write(&outputs.cloud, log_time, cloud)?;
+                }
+                FrameOutcome::Written { priors: messages.priors }
             }
-            _ => Priors::None,
         };
-        let prior_count = match &priors {
-            Priors::Image(points) => points.len(),
-            _ => 0,
-        };
-        if prior_count == 0 {
-            self.report.without_priors += 1;
-        }
-        let mut estimates = self.estimator.estimate_batch(&[(&image, &priors)], number)?;
-        let estimate = estimates.pop().ok_or_else(|| PipelineError::Input("the network returned no depth".into()))?;
-        let log_time = message.log_time_ns;
-        let outputs = &self.options.outputs;
-        let depth = estimate.depth_at_camera_m()?;
-        let usable = |m: &DepthMap| m.as_slice().iter().map(|v| v.is_finite() && *v > 0.0).collect::<Vec<bool>>();
-        let valid = usable(&depth);
-        self.writer.write(&outputs.depth, log_time, &float_image(&header, &depth, Some(&valid)))?;
-        if self.options.sigma
-            && let Some(sigma) = estimate.sigma_at_camera_m()?
-        {
-            self.writer.write(&outputs.sigma, log_time, &float_image(&header, &sigma, Some(&valid)))?;
-        }
-        if let (Some(cloud_options), Some((k, _))) = (&self.options.cloud, &camera) {
-            let cloud = unproject(&estimate.depth_m, estimate.sigma_m.as_ref(), &image, k, cloud_options)?;
-            self.writer.write(&outputs.cloud, log_time, &xyz_rgb_cloud(&header, &cloud.points, cloud.has_sigma))?;
-        }
-        self.report.written += 1;
-        Ok(FrameEvent { stamp_ns: stamp, outcome: FrameOutcome::Written { priors: prior_count } })
+        Ok(FrameEvent { stamp_ns, outcome })
     }
 }
 

@@ -51,6 +51,7 @@ pub mod cloud;
 pub mod error;
 pub mod estimator;
 pub mod evaluation;
+pub mod ros_frame;
 
 pub use cloud::{CloudOptions, PointCloud, unproject};
 pub use error::{PipelineError, Result};

@@ -9,6 +9,7 @@ use std::sync::OnceLock;
 
 use uwdepth_core::DepthMap;
 use uwdepth_pipeline::bag::{BagOptions, BagReport, InputTopics, process_bag};
+use uwdepth_pipeline::ros_frame::FrameOptions;
 use uwdepth_pipeline::{DepthEstimator, EstimatorOptions, default_device};
 use uwdepth_ros::bag::{BagMessage, BagReader, BagWriter};
 use uwdepth_ros::image::decode_float_image;
@@ -65,7 +66,10 @@ fn the_output_bag_is_what_python_read_from_it() {
     let dir = ScratchDir::new("bag-golden");
     let out = dir.join("dive-depth.mcap");
     let report = run(&golden("dive.mcap"), &out, &options("/slam/points"));
-    assert_eq!((report.images, report.written, report.without_priors, report.bad_messages), (2, 2, 0, 0));
+    assert_eq!(
+        (report.images, report.counts.written, report.counts.without_priors, report.counts.bad_messages),
+        (2, 2, 0, 0)
+    );
     let python: serde_json::Value =
         serde_json::from_slice(&std::fs::read(golden("dive-depth_read_by_python.json")).unwrap()).unwrap();
     let read_by_python = python["messages"].as_array().unwrap();
@@ -113,8 +117,15 @@ fn map_frame_priors_through_the_pose_give_the_optical_frame_priors_depth() {
     // Without the hidden-point test, the map points seen through the pose are the tracked points again (float32
     // positions moved by 2 m, so within 1e-6 m), and the depth agrees.
     let no_hiding = ZBufferOptions { splat_radius_px: 0, relative_tolerance: f64::INFINITY, ..Default::default() };
-    let report = run(&golden("dive.mcap"), &map, &BagOptions { zbuffer: no_hiding, ..options("/slam/map_points") });
-    assert_eq!((report.written, report.without_pose), (2, 0));
+    let report = run(
+        &golden("dive.mcap"),
+        &map,
+        &BagOptions {
+            frame: FrameOptions { zbuffer: no_hiding, ..FrameOptions::default() },
+            ..options("/slam/map_points")
+        },
+    );
+    assert_eq!((report.counts.written, report.counts.without_pose), (2, 0));
     let diff = max_diff(&depth_images(&optical, "/uwdepth/depth"), &depth_images(&map, "/uwdepth/depth"));
     assert!(diff < 1e-4, "{diff}");
     // With it (the default for map points), near-duplicate points behind others are dropped: the depth moves.
@@ -179,7 +190,7 @@ fn bad_bags_give_errors_or_counted_skips() {
     let no_info = dir.join("no-info.mcap");
     rewrite(&no_info, |m| (m.type_name != CameraInfo::TYPE_NAME).then(|| m.data.clone()));
     let report = run(&no_info, &out, &options("/slam/points"));
-    assert_eq!((report.images, report.written, report.without_camera_info), (2, 0, 2));
+    assert_eq!((report.images, report.counts.written, report.counts.without_camera_info), (2, 0, 2));
     // A prior cloud without z: the message is counted as unreadable and the frame runs without priors.
     let no_z = dir.join("no-z.mcap");
     rewrite(&no_z, |m| {
@@ -191,7 +202,7 @@ fn bad_bags_give_errors_or_counted_skips() {
         Some(msg::encode(&cloud).unwrap())
     });
     let report = run(&no_z, &out, &options("/slam/points"));
-    assert_eq!((report.written, report.without_priors, report.bad_messages), (2, 2, 2));
+    assert_eq!((report.counts.written, report.counts.without_priors, report.counts.bad_messages), (2, 2, 2));
     // An image of an unknown encoding: skipped and counted.
     let mono16 = dir.join("mono16.mcap");
     rewrite(&mono16, |m| {
@@ -203,13 +214,13 @@ fn bad_bags_give_errors_or_counted_skips() {
         Some(msg::encode(&image).unwrap())
     });
     let report = run(&mono16, &out, &options("/slam/points"));
-    assert_eq!((report.written, report.bad_images), (0, 2));
+    assert_eq!((report.counts.written, report.counts.bad_images), (0, 2));
     // A bag cut short: the frames before the cut are written into a valid, complete output bag.
     let bytes = std::fs::read(golden("dive.mcap")).unwrap();
     let cut = dir.join("cut.mcap");
     std::fs::write(&cut, &bytes[..bytes.len() * 3 / 4]).unwrap();
     let report = run(&cut, &out, &options("/slam/points"));
     assert!(report.input_error.as_deref().is_some_and(|e| e.contains("cut.mcap")), "{report:?}");
-    assert!(report.written <= 2);
-    assert_eq!(messages(&out).len(), report.written * 3, "depth, σ and cloud of every written frame");
+    assert!(report.counts.written <= 2);
+    assert_eq!(messages(&out).len(), report.counts.written * 3, "depth, σ and cloud of every written frame");
 }

@@ -9,6 +9,7 @@ use uwdepth_core::camera::CameraIntrinsics;
 use uwdepth_data::LoadOptions;
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::bag::{BagOptions, FrameOutcome, InputTopics, OutputTopics, process_bag, resolve_topics};
+use uwdepth_pipeline::ros_frame::FrameOptions;
 use uwdepth_pipeline::{CloudOptions, DepthEstimator, EstimatorOptions};
 use uwdepth_ros::list_topics;
 
@@ -128,22 +129,24 @@ pub fn run(args: &Args) -> Result<()> {
             sigma: args.sigma_topic.clone(),
             cloud: args.cloud_topic.clone(),
         },
-        max_stamp_diff_ns: nanos(args.max_stamp_diff),
         wait_ns: nanos(args.wait),
-        intrinsics,
-        sigma: !args.no_sigma,
-        cloud: (!args.no_cloud).then_some(CloudOptions {
-            max_depth_m: args.max_depth,
-            max_sigma_m: args.max_sigma,
-            pose: None,
-        }),
-        ..BagOptions::default()
+        frame: FrameOptions {
+            max_stamp_diff_ns: nanos(args.max_stamp_diff),
+            intrinsics,
+            sigma: !args.no_sigma,
+            cloud: (!args.no_cloud).then_some(CloudOptions {
+                max_depth_m: args.max_depth,
+                max_sigma_m: args.max_sigma,
+                pose: None,
+            }),
+            ..FrameOptions::default()
+        },
     };
     // Topics first: a bag without the needed topics fails before the model loads.
     resolve_topics(&args.input, &options.inputs)?;
     let model = load_model(weights, &device, false)?;
     let load = LoadOptions { max_priors: args.max_priors, ..LoadOptions::default() };
-    let uncertainty = options.sigma || options.cloud.is_some();
+    let uncertainty = options.frame.sigma || options.frame.cloud.is_some();
     let estimator = DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty });
     let start = Instant::now();
     let bar = progress::spinner("bag");
@@ -173,19 +176,19 @@ pub fn run(args: &Args) -> Result<()> {
         "wrote {}: depth for {} of {} images in {secs:.1} s ({:.2} frames/s); {} without priors, skipped: {} bad \
          images, {} without camera info, {} without a pose; {} unreadable camera info/prior/pose messages",
         out.display(),
-        report.written,
+        report.counts.written,
         report.images,
-        report.written as f64 / secs.max(1e-9),
-        report.without_priors,
-        report.bad_images,
-        report.without_camera_info,
-        report.without_pose,
-        report.bad_messages,
+        report.counts.written as f64 / secs.max(1e-9),
+        report.counts.without_priors,
+        report.counts.bad_images,
+        report.counts.without_camera_info,
+        report.counts.without_pose,
+        report.counts.bad_messages,
     );
     if let Some(e) = &report.input_error {
         eprintln!("warning: the input ended early ({e}); the output holds the frames before");
     }
-    if report.written == 0 {
+    if report.counts.written == 0 {
         bail!("no depth was written ({} images on {})", report.images, topics.image);
     }
     Ok(())
