@@ -39,6 +39,10 @@ enum Command {
     /// Depth for every image of a ROS 2 bag (MCAP): reads Image/CompressedImage, CameraInfo and PointCloud2
     /// priors, writes depth and σ (32FC1) and coloured point clouds into a new bag.
     Bag(commands::bag::Args),
+    /// Run as a live ROS 2 node: camera, CameraInfo and PointCloud2 priors in; depth, σ and clouds out
+    /// (built with the cargo feature `ros2`).
+    #[cfg(feature = "ros2")]
+    Ros2(commands::ros2::Args),
     /// Measure the speed of a component.
     Bench(commands::bench::Args),
 }
@@ -75,6 +79,8 @@ fn main() -> std::process::ExitCode {
         Command::PriorMaps(args) => commands::prior_maps::run(&args),
         Command::Bench(args) => commands::bench::run(&args),
         Command::Bag(args) => commands::bag::run(&args),
+        #[cfg(feature = "ros2")]
+        Command::Ros2(args) => commands::ros2::run(&args),
         Command::Convert(args) => commands::convert::run(&args),
         Command::Synth(args) => commands::synth::run(&args),
         Command::Priors(args) => commands::priors::run(&args),

@@ -184,6 +184,11 @@ impl FrameMatcher {
         keep(&mut self.poses, stamp_ns(&pose.header), camera_to_frame, KEPT_POSES);
     }
 
+    /// Whether a prior cloud within the stamp tolerance of `stamp_ns` has been taken.
+    pub fn has_priors_near(&self, stamp_ns: i64) -> bool {
+        nearest(&self.clouds, stamp_ns, self.options.max_stamp_diff_ns).is_some()
+    }
+
     /// Counts an image that did not decode.
     pub fn count_bad_image(&mut self) {
         self.counts.bad_images += 1;

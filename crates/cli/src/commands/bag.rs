@@ -85,14 +85,16 @@ pub struct Args {
 /// The longest stamp tolerance or wait (seconds): an hour.
 const MAX_SECONDS: f64 = 3600.0;
 
-fn parse_seconds(value: &str) -> std::result::Result<f64, String> {
+/// Parses seconds from 0 to an hour (`--max-stamp-diff`, `--wait`).
+pub fn parse_seconds(value: &str) -> std::result::Result<f64, String> {
     match value.trim().parse::<f64>() {
         Ok(v) if (0.0..=MAX_SECONDS).contains(&v) => Ok(v),
         _ => Err(format!("expected seconds from 0 to {MAX_SECONDS}")),
     }
 }
 
-fn nanos(seconds: f64) -> u64 {
+/// Seconds as nanoseconds.
+pub fn nanos(seconds: f64) -> u64 {
     (seconds * 1e9).round() as u64
 }
 

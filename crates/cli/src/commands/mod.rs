@@ -7,5 +7,7 @@ pub mod eval;
 pub mod infer;
 pub mod prior_maps;
 pub mod priors;
+#[cfg(feature = "ros2")]
+pub mod ros2;
 pub mod synth;
 pub mod train;
