@@ -8,9 +8,11 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use uwdepth_core::DepthMap;
+use uwdepth_core::io::prior_csv::read_sparse_priors;
+use uwdepth_core::io::rgb::read_rgb;
 use uwdepth_pipeline::bag::{BagOptions, BagReport, InputTopics, process_bag};
 use uwdepth_pipeline::ros_frame::FrameOptions;
-use uwdepth_pipeline::{DepthEstimator, EstimatorOptions, default_device};
+use uwdepth_pipeline::{DepthEstimator, EstimatorOptions, Priors, default_device};
 use uwdepth_ros::bag::{BagMessage, BagReader, BagWriter};
 use uwdepth_ros::image::decode_float_image;
 use uwdepth_ros::msg::{self, CameraInfo, CompressedImage, Image, PointCloud2, PoseStamped, RosMessage};
@@ -106,6 +108,31 @@ fn the_output_bag_is_what_python_read_from_it() {
             }
         }
     }
+}
+
+#[test]
+fn bag_depth_equals_the_depth_of_the_same_frames_from_files() {
+    require_shared!("bag_depth_equals_the_depth_of_the_same_frames_from_files");
+    // What `uwdepth infer --images testdata/ros2bag/frames --full-res` computes: the PNG frames with their prior
+    // CSVs (grid coordinates), frame i with the prior subset of index i.
+    let dir = ScratchDir::new("bag-vs-files");
+    let out = dir.join("out.mcap");
+    run(&golden("dive.mcap"), &out, &options("/slam/points"));
+    let from_bag = depth_images(&out, "/uwdepth/depth");
+    let from_files: Vec<DepthMap> = ["0000", "0001"]
+        .iter()
+        .enumerate()
+        .map(|(i, stem)| {
+            let image = read_rgb(&golden(&format!("frames/{stem}.png"))).unwrap();
+            let priors =
+                Priors::Grid(read_sparse_priors(&golden(&format!("frames/{stem}_features.csv"))).unwrap().points);
+            let estimate = estimator().estimate_batch(&[(&image, &priors)], i).unwrap().pop().unwrap();
+            estimate.depth_at_camera_m().unwrap()
+        })
+        .collect();
+    // The priors went through float32 x, y, z in the bag and back to pixels: 0.0 m apart when measured.
+    let diff = max_diff(&from_bag, &from_files);
+    assert!(diff <= 1e-5, "{diff}");
 }
 
 #[test]

@@ -41,6 +41,8 @@ pub struct NodeOptions {
     pub node_name: String,
     /// Node namespace.
     pub namespace: String,
+    /// DDS domain (ROS_DOMAIN_ID; 0 to 232).
+    pub domain_id: u16,
     /// Image topic.
     pub image: String,
     /// Whether the image topic carries `CompressedImage` (jpeg, png).
@@ -62,12 +64,13 @@ pub struct NodeOptions {
 }
 
 impl Default for NodeOptions {
-    /// Node `/uwdepth`, topics `/camera/image_raw`, `/camera/camera_info`, `/slam/points`, no pose, a 100 ms
+    /// Node `/uwdepth` in domain 0, topics `/camera/image_raw`, `/camera/camera_info`, `/slam/points`, no pose, a 100 ms
     /// wait for priors.
     fn default() -> Self {
         Self {
             node_name: "uwdepth".into(),
             namespace: "/".into(),
+            domain_id: 0,
             image: "/camera/image_raw".into(),
             compressed: false,
             camera_info: Some("/camera/camera_info".into()),
@@ -213,7 +216,8 @@ pub fn run_node(
     stop: &AtomicBool,
     mut progress: impl FnMut(&NodeReport, &FrameResult),
 ) -> Result<NodeReport> {
-    let context = Context::new().map_err(|e| ros2_err("DDS participant", e))?;
+    let context = Context::with_options(ros2_client::ContextOptions::new().domain_id(options.domain_id))
+        .map_err(|e| ros2_err("DDS participant", e))?;
     let mut node = context
         .new_node(
             NodeName::new(&options.namespace, &options.node_name).map_err(|e| ros2_err("node name", e))?,

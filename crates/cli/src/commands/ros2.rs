@@ -29,6 +29,9 @@ pub struct Args {
     /// Node namespace.
     #[arg(long, default_value = "/")]
     namespace: String,
+    /// DDS domain (as ROS_DOMAIN_ID, 0 to 232).
+    #[arg(long, env = "ROS_DOMAIN_ID", default_value_t = 0, value_parser = clap::value_parser!(u16).range(0..=MAX_DOMAIN_ID))]
+    domain_id: u16,
     /// Image topic (sensor_msgs/Image; with --compressed, CompressedImage).
     #[arg(long, value_name = "TOPIC", default_value = "/camera/image_raw")]
     image_topic: String,
@@ -78,6 +81,9 @@ pub struct Args {
     compute: ComputeArgs,
 }
 
+/// The largest DDS domain id ROS 2 allows (its port mapping ends there).
+const MAX_DOMAIN_ID: i64 = 232;
+
 /// Seconds between status lines.
 const STATUS_EVERY: Duration = Duration::from_secs(5);
 
@@ -88,6 +94,7 @@ pub fn run(args: &Args) -> Result<()> {
     let options = NodeOptions {
         node_name: args.node_name.clone(),
         namespace: args.namespace.clone(),
+        domain_id: args.domain_id,
         image: args.image_topic.clone(),
         compressed: args.compressed,
         camera_info: intrinsics.is_none().then(|| args.camera_info_topic.clone()),
