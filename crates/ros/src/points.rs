@@ -70,22 +70,22 @@ pub fn read_xyz(cloud: &PointCloud2, source: &str) -> Result<(Vec<[f64; 3]>, usi
     Ok((points, invalid))
 }
 
+/// A float32 field of one element.
+fn float32_field(name: &str, offset: u32) -> PointField {
+    PointField { name: name.into(), offset, datatype: PointField::DATATYPE_FLOAT32, count: 1 }
+}
+
 /// Bytes of a cloud point: x, y, z and the packed rgb as float32.
 const XYZRGB_STEP: u32 = 16;
 
 /// A dense unordered cloud of `points` with fields x, y, z (float32, metres), rgb (PCL's packed colour: a float32
 /// whose bits are `0x00RRGGBB`) and, if `with_sigma`, `sigma` (float32, metres).
 pub fn xyz_rgb_cloud(header: &Header, points: &[CloudPoint], with_sigma: bool) -> PointCloud2 {
-    let float = |name: &str, offset: u32| PointField {
-        name: name.into(),
-        offset,
-        datatype: PointField::DATATYPE_FLOAT32,
-        count: 1,
-    };
-    let mut fields = vec![float("x", 0), float("y", 4), float("z", 8), float("rgb", 12)];
+    let mut fields =
+        vec![float32_field("x", 0), float32_field("y", 4), float32_field("z", 8), float32_field("rgb", 12)];
     let mut step = XYZRGB_STEP;
     if with_sigma {
-        fields.push(float("sigma", step));
+        fields.push(float32_field("sigma", step));
         step += 4;
     }
     let mut data = Vec::with_capacity(points.len() * step as usize);
@@ -115,18 +115,12 @@ pub fn xyz_rgb_cloud(header: &Header, points: &[CloudPoint], with_sigma: bool) -
 /// A cloud of x, y, z (float32) points: how a SLAM node publishes its tracked points (for tests and synthetic
 /// bags).
 pub fn xyz_cloud(header: &Header, points: &[[f32; 3]]) -> PointCloud2 {
-    let float = |name: &str, offset: u32| PointField {
-        name: name.into(),
-        offset,
-        datatype: PointField::DATATYPE_FLOAT32,
-        count: 1,
-    };
     let data = points.iter().flat_map(|p| p.iter().flat_map(|v| v.to_le_bytes())).collect();
     PointCloud2 {
         header: header.clone(),
         height: 1,
         width: points.len() as u32,
-        fields: vec![float("x", 0), float("y", 4), float("z", 8)],
+        fields: vec![float32_field("x", 0), float32_field("y", 4), float32_field("z", 8)],
         is_bigendian: false,
         point_step: 12,
         row_step: 12 * points.len() as u32,

@@ -45,15 +45,8 @@ pub struct Args {
     /// geometry_msgs/PoseStamped topic: the camera's pose in the priors' frame [default: the bag's only one].
     #[arg(long, value_name = "TOPIC")]
     pose_topic: Option<String>,
-    /// Output depth topic (sensor_msgs/Image 32FC1, metres, NaN where there is none).
-    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/depth")]
-    depth_topic: String,
-    /// Output σ topic (32FC1, metres).
-    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/depth_sigma")]
-    sigma_topic: String,
-    /// Output point cloud topic (PointCloud2: x, y, z, rgb, sigma in the camera's optical frame).
-    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/points")]
-    cloud_topic: String,
+    #[command(flatten)]
+    outputs: OutputTopicArgs,
     /// Do not write σ.
     #[arg(long)]
     no_sigma: bool,
@@ -80,6 +73,31 @@ pub struct Args {
     max_priors: usize,
     #[command(flatten)]
     compute: ComputeArgs,
+}
+
+/// The output topics of `bag` and `ros2`.
+#[derive(clap::Args, Debug)]
+pub struct OutputTopicArgs {
+    /// Output depth topic (sensor_msgs/Image 32FC1, metres, NaN where there is none).
+    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/depth")]
+    depth_topic: String,
+    /// Output σ topic (32FC1, metres).
+    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/depth_sigma")]
+    sigma_topic: String,
+    /// Output point cloud topic (PointCloud2: x, y, z, rgb, sigma in the camera's optical frame).
+    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/points")]
+    cloud_topic: String,
+}
+
+impl OutputTopicArgs {
+    /// The topics.
+    pub fn topics(&self) -> OutputTopics {
+        OutputTopics {
+            depth: self.depth_topic.clone(),
+            sigma: self.sigma_topic.clone(),
+            cloud: self.cloud_topic.clone(),
+        }
+    }
 }
 
 /// The longest stamp tolerance or wait (seconds): an hour.
@@ -126,11 +144,7 @@ pub fn run(args: &Args) -> Result<()> {
             priors: args.priors_topic.clone(),
             pose: args.pose_topic.clone(),
         },
-        outputs: OutputTopics {
-            depth: args.depth_topic.clone(),
-            sigma: args.sigma_topic.clone(),
-            cloud: args.cloud_topic.clone(),
-        },
+        outputs: args.outputs.topics(),
         wait_ns: nanos(args.wait),
         frame: FrameOptions {
             max_stamp_diff_ns: nanos(args.max_stamp_diff),

@@ -10,7 +10,6 @@ use anyhow::{Context, Result};
 use uwdepth_core::camera::CameraIntrinsics;
 use uwdepth_data::LoadOptions;
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
-use uwdepth_pipeline::bag::OutputTopics;
 use uwdepth_pipeline::ros_frame::{FrameOptions, FrameResult};
 use uwdepth_pipeline::{CloudOptions, DepthEstimator, EstimatorOptions};
 use uwdepth_ros2::{NodeOptions, run_node};
@@ -53,15 +52,8 @@ pub struct Args {
     /// geometry_msgs/PoseStamped topic of the camera in the priors' frame (for map-frame priors).
     #[arg(long, value_name = "TOPIC")]
     pose_topic: Option<String>,
-    /// Output depth topic.
-    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/depth")]
-    depth_topic: String,
-    /// Output σ topic.
-    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/depth_sigma")]
-    sigma_topic: String,
-    /// Output point cloud topic.
-    #[arg(long, value_name = "TOPIC", default_value = "/uwdepth/points")]
-    cloud_topic: String,
+    #[command(flatten)]
+    outputs: crate::commands::bag::OutputTopicArgs,
     /// Do not publish point clouds.
     #[arg(long)]
     no_cloud: bool,
@@ -100,11 +92,7 @@ pub fn run(args: &Args) -> Result<()> {
         camera_info: intrinsics.is_none().then(|| args.camera_info_topic.clone()),
         priors: (!args.no_priors).then(|| args.priors_topic.clone()),
         pose: args.pose_topic.clone(),
-        outputs: OutputTopics {
-            depth: args.depth_topic.clone(),
-            sigma: args.sigma_topic.clone(),
-            cloud: args.cloud_topic.clone(),
-        },
+        outputs: args.outputs.topics(),
         frame: FrameOptions {
             max_stamp_diff_ns: crate::commands::bag::nanos(args.max_stamp_diff),
             intrinsics,
@@ -120,14 +108,15 @@ pub fn run(args: &Args) -> Result<()> {
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the Ctrl-C handler")?;
+    let out = &options.outputs;
     println!(
-        "uwdepth node {}{} on {} → {}, {}, {}; Ctrl-C stops it",
+        "uwdepth node {}/{} on {} → {}, {}, {}; Ctrl-C stops it",
         args.namespace.trim_end_matches('/'),
-        format_args!("/{}", args.node_name),
+        args.node_name,
         args.image_topic,
-        args.depth_topic,
-        args.sigma_topic,
-        args.cloud_topic
+        out.depth,
+        out.sigma,
+        out.cloud
     );
     let start = Instant::now();
     let mut last_status = Instant::now();
