@@ -10,6 +10,8 @@
 
 use std::collections::VecDeque;
 use std::path::Path;
+use std::sync::atomic::{AtomicBool, Ordering};
+use std::sync::mpsc::{Receiver, SyncSender, sync_channel};
 
 use uwdepth_core::RgbImage;
 use uwdepth_ros::bag::{BagMessage, BagReader, BagWriter, TopicInfo, list_topics};
@@ -18,7 +20,7 @@ use uwdepth_ros::msg::{CameraInfo, CompressedImage, Header, Image, PointCloud2, 
 
 use crate::error::{PipelineError, Result};
 use crate::estimator::DepthEstimator;
-use crate::ros_frame::{FrameCounts, FrameMatcher, FrameOptions, FrameResult};
+use crate::ros_frame::{DepthMessages, FrameCounts, FrameMatcher, FrameOptions, FrameResult};
 
 /// Images held back waiting for their priors, at most.
 pub const MAX_PENDING_FRAMES: usize = 8;
@@ -190,6 +192,9 @@ pub fn resolve_topics(bag: &Path, asked: &InputTopics) -> Result<ResolvedTopics>
 /// Runs `estimator` over every image of the bag `input` and writes `output` (atomically: it appears complete or
 /// not at all). A truncated or corrupt input ends the run early with [`BagReport::input_error`] set and the
 /// frames before it written. `progress` sees every frame.
+///
+/// Three stages overlap: a reader thread reads the bag and decodes the images, this thread matches them and runs
+/// the network, a writer thread encodes and compresses the outputs.
 pub fn process_bag(
     estimator: &DepthEstimator,
     input: &Path,
@@ -201,59 +206,136 @@ pub fn process_bag(
         return Err(PipelineError::Input("σ output needs an estimator that computes the uncertainty".into()));
     }
     let topics = resolve_topics(input, &options.inputs)?;
-    let mut job = Job {
-        estimator,
-        input,
-        outputs: &options.outputs,
-        topics: &topics,
-        writer: BagWriter::create(output)?,
-        matcher: FrameMatcher::new(options.frame.clone()),
-    };
-    let mut input_error = None;
-    let mut images = 0;
-    // Images waiting for their priors: log time, frame number (the prior subset's seed index, as `uwdepth infer`
-    // numbers frames), message.
-    let mut pending: VecDeque<(u64, usize, BagMessage)> = VecDeque::new();
-    let mut reader = BagReader::open(input)?;
+    let reader = BagReader::open(input)?;
+    let writer = BagWriter::create(output)?;
+    let (read_tx, read_rx) = sync_channel::<Read>(READ_AHEAD);
+    let (write_tx, write_rx) = sync_channel::<(u64, Box<DepthMessages>)>(WRITE_BEHIND);
+    let mut matcher = FrameMatcher::new(options.frame.clone());
+    let mut report = BagReport::default();
+    // Set when the network fails: the writer then leaves no output (an input that ends early still gives one).
+    let failed = AtomicBool::new(false);
+    std::thread::scope(|scope| -> Result<()> {
+        scope.spawn(|| read_bag(reader, &topics, read_tx));
+        let writing = scope.spawn(|| write_bag(writer, &options.outputs, write_rx, &failed));
+        let mut job = Job { estimator, input, topics: &topics, matcher: &mut matcher, write_tx };
+        // Images waiting for their priors: log time, frame number (the prior subset's seed index, as `uwdepth
+        // infer` numbers frames), the decoded image.
+        let mut pending: VecDeque<(u64, usize, Decoded)> = VecDeque::new();
+        let mut result = Ok(());
+        for item in read_rx {
+            let now = match item {
+                Read::Image(logged, decoded) => {
+                    pending.push_back((logged, report.images, decoded));
+                    report.images += 1;
+                    logged
+                }
+                Read::Other(message) => {
+                    job.take(&message);
+                    message.log_time_ns
+                }
+                Read::Failed(e) => {
+                    report.input_error = Some(e);
+                    break;
+                }
+            };
+            while let Some((logged, _, _)) = pending.front() {
+                if pending.len() <= MAX_PENDING_FRAMES && now < logged.saturating_add(options.wait_ns) {
+                    break;
+                }
+                if let Some((logged, number, image)) = pending.pop_front() {
+                    match job.frame(logged, number, image) {
+                        Ok(event) => progress(&event),
+                        Err(e) => result = Err(e),
+                    }
+                }
+            }
+            if result.is_err() {
+                break;
+            }
+        }
+        while result.is_ok()
+            && let Some((logged, number, image)) = pending.pop_front()
+        {
+            match job.frame(logged, number, image) {
+                Ok(event) => progress(&event),
+                Err(e) => result = Err(e),
+            }
+        }
+        // Closing the channel ends the writer; its error (a full disk) comes first.
+        failed.store(result.is_err(), Ordering::Relaxed);
+        drop(job);
+        let written = writing.join().map_err(|_| PipelineError::Input("the bag writer thread panicked".into()))?;
+        written.and(result)
+    })?;
+    report.counts = matcher.counts;
+    Ok((topics, report))
+}
+
+/// Decoded images read ahead of the network, at most.
+const READ_AHEAD: usize = 4;
+/// Frames of outputs waiting to be written, at most.
+const WRITE_BEHIND: usize = 2;
+
+/// An image message decoded: the image and its header, its name, or why it did not decode.
+type Decoded = std::result::Result<(RgbImage, Header, String), String>;
+
+/// What the reader thread passes on.
+enum Read {
+    /// An image (log time and the decoded image).
+    Image(u64, Decoded),
+    /// Any other message.
+    Other(BagMessage),
+    /// The bag ended early: why.
+    Failed(String),
+}
+
+fn read_bag(mut reader: BagReader, topics: &ResolvedTopics, tx: SyncSender<Read>) {
+    let bag = reader.path().to_path_buf();
     while let Some(message) = reader.next_message() {
-        let message = match message {
-            Ok(m) => m,
-            Err(e) => {
-                input_error = Some(e.to_string());
-                break;
+        let item = match message {
+            Ok(m) if m.topic == topics.image => {
+                let decoded = decode_bag_image(&m, &bag).map(|(image, header)| (image, header, m.name(&bag)));
+                Read::Image(m.log_time_ns, decoded.map_err(|e| e.to_string()))
             }
+            Ok(m) => Read::Other(m),
+            Err(e) => Read::Failed(e.to_string()),
         };
-        let now = message.log_time_ns;
-        if message.topic == topics.image {
-            pending.push_back((now, images, message));
-            images += 1;
-        } else {
-            job.take(&message);
-        }
-        while let Some((logged, _, _)) = pending.front() {
-            if pending.len() <= MAX_PENDING_FRAMES && now < logged.saturating_add(options.wait_ns) {
-                break;
-            }
-            if let Some((_, number, image)) = pending.pop_front() {
-                progress(&job.frame(&image, number)?);
-            }
+        let failed = matches!(item, Read::Failed(_));
+        // The receiver stops early on an error of its own: nothing more to read then.
+        if tx.send(item).is_err() || failed {
+            return;
         }
     }
-    while let Some((_, number, image)) = pending.pop_front() {
-        progress(&job.frame(&image, number)?);
+}
+
+fn write_bag(
+    mut writer: BagWriter,
+    outputs: &OutputTopics,
+    rx: Receiver<(u64, Box<DepthMessages>)>,
+    failed: &AtomicBool,
+) -> Result<()> {
+    for (log_time, messages) in rx {
+        writer.write(&outputs.depth, log_time, &messages.depth)?;
+        if let Some(sigma) = &messages.sigma {
+            writer.write(&outputs.sigma, log_time, sigma)?;
+        }
+        if let Some(cloud) = &messages.cloud {
+            writer.write(&outputs.cloud, log_time, cloud)?;
+        }
     }
-    let Job { writer, matcher, .. } = job;
-    writer.finish()?;
-    Ok((topics, BagReport { images, counts: matcher.counts, input_error }))
+    if failed.load(Ordering::Relaxed) {
+        // Dropped unfinished: the temporary file is removed.
+        return Ok(());
+    }
+    Ok(writer.finish()?)
 }
 
 struct Job<'a> {
     estimator: &'a DepthEstimator,
     input: &'a Path,
-    outputs: &'a OutputTopics,
     topics: &'a ResolvedTopics,
-    writer: BagWriter,
-    matcher: FrameMatcher,
+    matcher: &'a mut FrameMatcher,
+    write_tx: SyncSender<(u64, Box<DepthMessages>)>,
 }
 
 impl Job<'_> {
@@ -280,29 +362,24 @@ impl Job<'_> {
         }
     }
 
-    /// Estimates and writes image `number` of the bag at the image's log time.
-    fn frame(&mut self, message: &BagMessage, number: usize) -> Result<FrameEvent> {
-        let name = message.name(self.input);
-        let (image, header) = match decode_bag_image(message, self.input) {
+    /// Estimates image `number` of the bag and hands its outputs to the writer, at the image's log time.
+    fn frame(&mut self, log_time: u64, number: usize, decoded: Decoded) -> Result<FrameEvent> {
+        let (image, header, name) = match decoded {
             Ok(decoded) => decoded,
-            Err(e) => {
+            Err(reason) => {
                 self.matcher.count_bad_image();
-                return Ok(FrameEvent { stamp_ns: 0, outcome: FrameOutcome::Skipped(e.to_string()) });
+                return Ok(FrameEvent { stamp_ns: 0, outcome: FrameOutcome::Skipped(reason) });
             }
         };
         let stamp_ns = header.stamp.as_nanos();
         let outcome = match self.matcher.estimate(self.estimator, image, &header, number, &name)? {
             FrameResult::Skipped(reason) => FrameOutcome::Skipped(reason),
             FrameResult::Depth(messages) => {
-                let (log_time, outputs) = (message.log_time_ns, self.outputs);
-                self.writer.write(&outputs.depth, log_time, &messages.depth)?;
-                if let Some(sigma) = &messages.sigma {
-                    self.writer.write(&outputs.sigma, log_time, sigma)?;
-                }
-                if let Some(cloud) = &messages.cloud {
-                    self.writer.write(&outputs.cloud, log_time, cloud)?;
-                }
-                FrameOutcome::Written { priors: messages.priors }
+                let priors = messages.priors;
+                self.write_tx
+                    .send((log_time, messages))
+                    .map_err(|_| PipelineError::Input("the bag writer stopped".into()))?;
+                FrameOutcome::Written { priors }
             }
         };
         Ok(FrameEvent { stamp_ns, outcome })
