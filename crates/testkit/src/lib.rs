@@ -1,7 +1,7 @@
 //! Test helpers shared by the crates' fixture tests: where `../shared` is, typed access to the reference
 //! fixtures (`../shared/fixtures/reference/*.safetensors`, spec §12), scratch folders that remove themselves,
 //! the committed golden CSVs read by column name, a NaN-aware [`max_abs_diff`] for tolerance checks, and a seeded
-//! mutation fuzzer for file parsers ([`fuzz`]).
+//! mutation fuzzer for file parsers ([`fuzz`]), and the peak memory of a child process ([`peak_rss`]).
 //!
 //! Only used from tests, so failing to find or parse a fixture panics with a message naming the file.
 #![allow(clippy::unwrap_used, clippy::expect_used, clippy::panic)]
@@ -9,6 +9,7 @@
 mod compare;
 pub mod fuzz;
 mod golden;
+pub mod peak_rss;
 mod scratch;
 
 use std::io::Write as _;

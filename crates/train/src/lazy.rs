@@ -64,6 +64,11 @@ impl LazySamples {
         }
         Self { files, options }
     }
+
+    /// A set of no samples.
+    pub fn empty(options: LoadOptions) -> Self {
+        Self { files: Vec::new(), options }
+    }
 }
 
 impl TrainSamples for LazySamples {

@@ -5,6 +5,7 @@ use std::io::Write as _;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
+use burn::module::Module;
 use burn::optim::ModuleOptimizer;
 use burn::tensor::Tensor;
 use serde::{Deserialize, Serialize};
@@ -389,19 +390,16 @@ fn load_batch<S: TrainSamples + ?Sized>(
 /// Trains `model` (loaded for training on an autodiff device) and returns it. `on_step` sees every step (for a
 /// progress bar). The next batch is loaded on another thread while a step runs. Checkpoints and logs go to the
 /// run folder; with a resume state the run continues after it.
-pub fn train<S: TrainSamples + ?Sized>(
+pub fn train<S: TrainSamples + ?Sized, V: TrainSamples + ?Sized>(
     mut model: UdfNet,
     train_set: &S,
-    val_set: &[Sample],
+    val_set: &V,
     run: &Run,
     mut on_step: impl FnMut(&StepRecord),
 ) -> Result<UdfNet, TrainError> {
     let (config, run_dir, resume, device) = (run.config, run.dir, run.resume, run.device);
     if config.batch_size == 0 || train_set.is_empty() {
         return Err(TrainError::Input { what: "training", reason: "need at least one sample and batch size 1".into() });
-    }
-    for sample in val_set {
-        check_loaded_size(sample, config)?;
     }
     let ckpt_dir = run_dir.join(files::CHECKPOINTS);
     std::fs::create_dir_all(&ckpt_dir).map_err(|e| io_err(&ckpt_dir, e))?;
@@ -490,7 +488,7 @@ pub fn train<S: TrainSamples + ?Sized>(
                 prune_step_checkpoints(&ckpt_dir, config.keep_step_checkpoints.max(1))?;
             }
         }
-        let val = validate(&model, val_set, config.batch_size, device)?;
+        let val = validate(&model, val_set, config, device)?;
         let record = EpochRecord {
             epoch,
             lr,
@@ -621,15 +619,33 @@ fn values(t: Tensor<4>) -> Result<Vec<f32>, TrainError> {
 }
 
 /// Validation: the objective without infguidance and the test.py metrics, eval mode.
-fn validate(model: &UdfNet, val_set: &[Sample], batch_size: usize, device: &Device) -> Result<Validation, TrainError> {
+/// The validation objective and metrics over `val_set`, read a batch at a time (validation sets are not held in
+/// memory either).
+fn validate<V: TrainSamples + ?Sized>(
+    model: &UdfNet,
+    val_set: &V,
+    config: &TrainConfig,
+    device: &Device,
+) -> Result<Validation, TrainError> {
     if val_set.is_empty() {
         return Ok(Validation::default());
     }
+    // Off the autodiff device: forward passes there record a graph that is only freed by a backward pass, about
+    // 190 MB per 256x224 batch of 2 (a run with 80 validation frames peaked at 8.7 GB). `valid` also puts the
+    // model in evaluation mode, as `forward` runs it.
+    let model = model.valid();
+    let device = device.clone().inner();
     let mut eval = PooledEvaluation::new(&[None]);
     let (mut sum, mut n) = (0.0, 0usize);
-    for chunk in val_set.chunks(batch_size) {
-        let batch = training_batch(chunk, device)?;
-        let out = model.forward(batch.rgb.clone().detach(), batch.prior.clone().detach())?;
+    for start in (0..val_set.len()).step_by(config.batch_size) {
+        let end = (start + config.batch_size).min(val_set.len());
+        let chunk = (start..end).map(|i| val_set.sample(i).map(|t| t.sample)).collect::<Result<Vec<Sample>, _>>()?;
+        for sample in &chunk {
+            check_loaded_size(sample, config)?;
+        }
+        let chunk = chunk.as_slice();
+        let batch = training_batch(chunk, &device)?;
+        let out = model.forward(batch.rgb.clone(), batch.prior.clone())?;
         let depth = out.depth_m.detach();
         let centers = bin_centers(&out.bin_edges_m.detach());
         let obj = objective(&depth, &batch.target_m, &centers, &batch.mask, false)?;

@@ -35,7 +35,6 @@ fn two_frames_are_overfitted() {
             TrainSample { sample, all_priors, index: i }
         })
         .collect();
-    let val: Vec<_> = set.iter().map(|s| s.sample.clone()).collect();
     let device = default_device().autodiff();
     let (model, _) = UdfNet::load_for_training(&reference_path("uw_1.pth"), &device).unwrap();
     let config = TrainConfig {
@@ -48,7 +47,7 @@ fn two_frames_are_overfitted() {
     };
     let mut losses = Vec::new();
     let run = Run { config: &config, dir: &dir, resume: None, device: &device };
-    train(model, set.as_slice(), &val, &run, |r| losses.push(r.total)).unwrap();
+    train(model, set.as_slice(), set.as_slice(), &run, |r| losses.push(r.total)).unwrap();
     println!("objective per step: {losses:?}");
     assert_eq!(losses.len(), STEPS);
     let (first, last) = (losses[0], losses[STEPS - 1]);

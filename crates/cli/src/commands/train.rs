@@ -3,7 +3,7 @@
 use std::path::PathBuf;
 
 use anyhow::{Context, Result, bail};
-use uwdepth_data::{LoadOptions, Sample, load_sample};
+use uwdepth_data::LoadOptions;
 use uwdepth_model::UdfNet;
 use uwdepth_train::lazy::LazySamples;
 use uwdepth_train::trainer::{DataSource, Run, TrainSamples, checkpoint_path, files, read_state, train};
@@ -158,9 +158,14 @@ pub fn run(args: &Args) -> Result<()> {
         bar.inc(1);
     });
     bar.finish_and_clear();
+    // Validation samples are read a batch at a time too.
     let val_set = match &config.validation {
-        Some(source) => load_validation(source, &options)?,
-        None => Vec::new(),
+        Some(source) => LazySamples::scan(&recipe::load_index(source)?, options, |files, why| {
+            if let Some(why) = why {
+                eprintln!("warning: validation {}: skipped: {}", files.stem(), crate::progress::error_text(why));
+            }
+        }),
+        None => LazySamples::empty(options),
     };
     println!(
         "training on {} sample(s) ({skipped} skipped), validating on {}; run folder {}",
@@ -194,19 +199,6 @@ fn parse_size(s: &str) -> Result<(usize, usize), String> {
     // here so that a huge size is refused before any frame is loaded at that size.
     uwdepth_model::mvit::MiniVit::check_input(h / 2, w / 2).map_err(|e| format!("`{s}`: {e}"))?;
     Ok((w, h))
-}
-
-fn load_validation(source: &DataSource, options: &LoadOptions) -> Result<Vec<Sample>> {
-    let index = recipe::load_index(source)?;
-    let mut set = Vec::new();
-    for (i, files) in index.samples.iter().enumerate() {
-        match load_sample(files, i, options) {
-            Ok(s) if s.target.is_some() => set.push(s),
-            Ok(_) => eprintln!("warning: validation {}: no ground truth, skipped", files.stem()),
-            Err(e) => eprintln!("warning: validation {}: skipped: {}", files.stem(), crate::progress::error_text(&e)),
-        }
-    }
-    Ok(set)
 }
 
 #[cfg(test)]

@@ -1,0 +1,103 @@
+//! Peak memory does not grow with the number of frames: `train` (with its validation set) and `priors --poses`
+//! run on a small and an eight- to ten-times larger synthetic sequence, each process's peak resident memory read from
+//! `/proc` while it runs (uwdepth_testkit::peak_rss). Linux only; elsewhere the tests say they skipped.
+#![allow(clippy::unwrap_used)]
+
+mod common;
+
+use std::process::Command;
+
+use common::{s, scratch, uwdepth};
+use uwdepth_testkit::peak_rss::run_measuring_peak_rss;
+
+/// The larger run may use at most this much more peak memory (the bound; 3-4 % was measured by hand).
+const MAX_GROWTH: f64 = 1.10;
+
+fn peak_kb(args: &[&str]) -> Option<u64> {
+    let (out, peak) = run_measuring_peak_rss(Command::new(env!("CARGO_BIN_EXE_uwdepth")).args(args));
+    assert!(out.status.success(), "{args:?}: {}", String::from_utf8_lossy(&out.stderr));
+    peak
+}
+
+fn synth(out: &std::path::Path, frames: &str, size: &str, priors: &str) {
+    let run =
+        uwdepth(&["synth", "--frames", frames, "--size", size, "--priors", priors, "--seed", "3", "--out", s(out)]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+}
+
+fn say_skipped(test: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "SKIPPED {test}: /proc does not report peak memory here");
+}
+
+#[test]
+fn train_peak_memory_does_not_grow_with_the_data_set() {
+    let dir = scratch("memory-train");
+    let seq = dir.join("seq");
+    synth(&seq, "80", "256x224", "100");
+    // The first 8 frames as an index of their own, beside the full one (the rows are relative to the folder).
+    let full = std::fs::read_to_string(seq.join("dataset.csv")).unwrap();
+    let first_8: String = full.lines().take(8).map(|l| format!("{l}\n")).collect();
+    std::fs::write(seq.join("first8.csv"), first_8).unwrap();
+    let mut peaks = Vec::new();
+    for index in ["first8.csv", "dataset.csv"] {
+        let csv = seq.join(index);
+        let out = dir.join(format!("run-{index}"));
+        let args = [
+            "train",
+            "--dataset",
+            s(&csv),
+            "--val-dataset",
+            s(&csv),
+            "--from-scratch",
+            "--epochs",
+            "1",
+            "--batch-size",
+            "2",
+            "--input-size",
+            "256x224",
+            "--threads",
+            "2",
+            "--out",
+            s(&out),
+        ];
+        let Some(kb) = peak_kb(&args) else { return say_skipped("train_peak_memory_does_not_grow_with_the_data_set") };
+        peaks.push(kb);
+    }
+    let (small, large) = (peaks[0] as f64, peaks[1] as f64);
+    assert!(large <= MAX_GROWTH * small, "8 frames: {small} kB, 80 frames: {large} kB");
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "train peak RSS: 8 frames {small} kB, 80 frames {large} kB");
+}
+
+#[test]
+fn triangulation_priors_peak_memory_does_not_grow_with_the_sequence() {
+    let dir = scratch("memory-priors");
+    let mut peaks = Vec::new();
+    for frames in ["20", "160"] {
+        let seq = dir.join(format!("seq{frames}"));
+        synth(&seq, frames, "160x100", "0");
+        let out = dir.join(format!("priors{frames}"));
+        let args = [
+            "priors",
+            "--images",
+            &format!("{}/imgs", s(&seq)),
+            "--poses",
+            &format!("{}/poses.txt", s(&seq)),
+            "--intrinsics",
+            &format!("{}/intrinsics.json", s(&seq)),
+            "--gap",
+            "10",
+            "--out",
+            s(&out),
+        ];
+        let Some(kb) = peak_kb(&args) else {
+            return say_skipped("triangulation_priors_peak_memory_does_not_grow_with_the_sequence");
+        };
+        peaks.push(kb);
+    }
+    let (small, large) = (peaks[0] as f64, peaks[1] as f64);
+    assert!(large <= MAX_GROWTH * small, "20 frames: {small} kB, 160 frames: {large} kB");
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "priors --poses peak RSS: 20 frames {small} kB, 160 frames {large} kB");
+}
