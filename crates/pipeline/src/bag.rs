@@ -3,7 +3,7 @@
 //! The input bag is read once, in file order. Camera images (`sensor_msgs/Image` or `CompressedImage`) wait
 //! until the bag's log time has passed them by [`BagOptions::wait_ns`] (a SLAM node publishes its points after
 //! the image they were tracked in) or [`MAX_PENDING_FRAMES`] newer images have arrived; then each is matched by
-//! header stamp, within [`BagOptions::max_stamp_diff_ns`], to a `CameraInfo`, a `PointCloud2` of priors and,
+//! header stamp, within [`FrameOptions::max_stamp_diff_ns`], to a `CameraInfo`, a `PointCloud2` of priors and,
 //! for priors outside the camera's optical frame, a `PoseStamped` of the camera in the priors' frame. Depth (and
 //! σ) at the camera's resolution and the coloured point cloud are written with the image's header (stamp,
 //! frame_id) at its log time.

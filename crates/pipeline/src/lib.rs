@@ -3,8 +3,10 @@
 //! uwdepth as a library: [`DepthEstimator`] loads UDFNet once, then turns one camera image and its sparse depth
 //! priors into metric depth, a per-pixel uncertainty σ and a validity mask ([`DepthEstimate`]), one frame or a
 //! batch at a time; [`cloud`] turns depth into coloured point clouds; [`evaluation`] runs `uwdepth eval`'s methods,
-//! protocols, σ scores and prior sweep over frames with ground truth. `uwdepth infer` and `uwdepth eval` are
-//! built on it, so a robot node or a user's program computes exactly what the command line does.
+//! protocols, σ scores and prior sweep over frames with ground truth; [`ros_frame`] matches ROS 2 camera, camera
+//! info, prior and pose messages by stamp and makes the depth, σ and cloud messages, and [`bag`] runs that over a
+//! ROS 2 bag. `uwdepth infer`, `eval`, `bag` and `ros2` are built on it, so a robot node or a user's program
+//! computes exactly what the command line does.
 //!
 //! ## Coordinates
 //!

@@ -181,9 +181,10 @@ pub fn run(args: &Args) -> Result<()> {
     bar.finish_and_clear();
     let secs = start.elapsed().as_secs_f64();
     println!(
-        "read {} ({}{}{}{})",
+        "read {} ({}{}{}{}{})",
         args.input.display(),
         topics.image,
+        if topics.compressed { " compressed" } else { "" },
         topics.camera_info.as_deref().map(|t| format!(", {t}")).unwrap_or_default(),
         topics.priors.as_deref().map(|t| format!(", priors {t}")).unwrap_or_else(|| ", no priors topic".into()),
         topics.pose.as_deref().map(|t| format!(", pose {t}")).unwrap_or_default(),
