@@ -128,19 +128,25 @@ pub struct BagReport {
     pub input_error: Option<String>,
 }
 
+/// The topics of a bag as `topic (type), ...`, for errors.
+fn listing(topics: &[TopicInfo]) -> String {
+    topics.iter().map(|t| format!("{} ({})", t.topic, t.type_name)).collect::<Vec<_>>().join(", ")
+}
+
+fn topic_error(bag: &Path, reason: String) -> PipelineError {
+    PipelineError::Ros(uwdepth_ros::RosError::Topics { path: bag.into(), reason })
+}
+
 fn pick(topics: &[TopicInfo], types: &[&str], asked: Option<&str>, what: &str, bag: &Path) -> Result<Option<String>> {
-    let listing = || topics.iter().map(|t| format!("{} ({})", t.topic, t.type_name)).collect::<Vec<_>>().join(", ");
-    let topic_err = |reason: String| PipelineError::Ros(uwdepth_ros::RosError::Topics { path: bag.into(), reason });
     if let Some(asked) = asked {
         let Some(found) = topics.iter().find(|t| t.topic == asked) else {
-            return Err(topic_err(format!("no topic {asked} (topics: {})", listing())));
+            return Err(topic_error(bag, format!("no topic {asked} (topics: {})", listing(topics))));
         };
         if !types.contains(&found.type_name.as_str()) {
-            return Err(topic_err(format!(
-                "{asked} carries {}, the {what} topic must carry {}",
-                found.type_name,
-                types.join(" or ")
-            )));
+            return Err(topic_error(
+                bag,
+                format!("{asked} carries {}, the {what} topic must carry {}", found.type_name, types.join(" or ")),
+            ));
         }
         return Ok(Some(asked.to_string()));
     }
@@ -148,38 +154,34 @@ fn pick(topics: &[TopicInfo], types: &[&str], asked: Option<&str>, what: &str, b
     match candidates.as_slice() {
         [] => Ok(None),
         [one] => Ok(Some(one.topic.clone())),
-        several => Err(topic_err(format!(
-            "{} topics carry {}: name the {what} topic ({})",
-            several.len(),
-            types.join(" or "),
-            several.iter().map(|t| t.topic.as_str()).collect::<Vec<_>>().join(", ")
-        ))),
+        several => Err(topic_error(
+            bag,
+            format!(
+                "{} topics carry {}: name the {what} topic ({})",
+                several.len(),
+                types.join(" or "),
+                several.iter().map(|t| t.topic.as_str()).collect::<Vec<_>>().join(", ")
+            ),
+        )),
     }
 }
 
 /// The input topics of `bag` for `asked` (an error naming the bag's topics when one is missing or ambiguous).
 pub fn resolve_topics(bag: &Path, asked: &InputTopics) -> Result<ResolvedTopics> {
     let topics = list_topics(bag)?;
-    let raw = pick(&topics, &[Image::TYPE_NAME], asked.image.as_deref(), "image", bag);
-    let image_types = [Image::TYPE_NAME, CompressedImage::TYPE_NAME];
-    let (image, compressed) = match raw {
-        Ok(Some(topic)) => (topic, false),
-        // Without a raw image topic, or with an asked topic that carries compressed images.
-        _ => match pick(&topics, &image_types, asked.image.as_deref(), "image", bag)? {
-            Some(topic) => {
-                let compressed = topics.iter().any(|t| t.topic == topic && t.type_name == CompressedImage::TYPE_NAME);
-                (topic, compressed)
-            }
-            None => {
-                let listing =
-                    topics.iter().map(|t| format!("{} ({})", t.topic, t.type_name)).collect::<Vec<_>>().join(", ");
-                return Err(PipelineError::Ros(uwdepth_ros::RosError::Topics {
-                    path: bag.into(),
-                    reason: format!("no sensor_msgs/msg/Image or CompressedImage topic (topics: {listing})"),
-                }));
-            }
-        },
+    // A bag's only raw image topic is taken even beside compressed ones; otherwise its only image topic of either
+    // kind (or the one asked for).
+    let image = match pick(&topics, &[Image::TYPE_NAME], asked.image.as_deref(), "image", bag) {
+        Ok(Some(topic)) => topic,
+        _ => pick(&topics, &[Image::TYPE_NAME, CompressedImage::TYPE_NAME], asked.image.as_deref(), "image", bag)?
+            .ok_or_else(|| {
+                topic_error(
+                    bag,
+                    format!("no sensor_msgs/msg/Image or CompressedImage topic (topics: {})", listing(&topics)),
+                )
+            })?,
     };
+    let compressed = topics.iter().any(|t| t.topic == image && t.type_name == CompressedImage::TYPE_NAME);
     Ok(ResolvedTopics {
         image,
         compressed,
@@ -218,49 +220,7 @@ pub fn process_bag(
         scope.spawn(|| read_bag(reader, &topics, read_tx));
         let writing = scope.spawn(|| write_bag(writer, &options.outputs, write_rx, &failed));
         let mut job = Job { estimator, input, topics: &topics, matcher: &mut matcher, write_tx };
-        // Images waiting for their priors: log time, frame number (the prior subset's seed index, as `uwdepth
-        // infer` numbers frames), the decoded image.
-        let mut pending: VecDeque<(u64, usize, Decoded)> = VecDeque::new();
-        let mut result = Ok(());
-        for item in read_rx {
-            let now = match item {
-                Read::Image(logged, decoded) => {
-                    pending.push_back((logged, report.images, decoded));
-                    report.images += 1;
-                    logged
-                }
-                Read::Other(message) => {
-                    job.take(&message);
-                    message.log_time_ns
-                }
-                Read::Failed(e) => {
-                    report.input_error = Some(e);
-                    break;
-                }
-            };
-            while let Some((logged, _, _)) = pending.front() {
-                if pending.len() <= MAX_PENDING_FRAMES && now < logged.saturating_add(options.wait_ns) {
-                    break;
-                }
-                if let Some((logged, number, image)) = pending.pop_front() {
-                    match job.frame(logged, number, image) {
-                        Ok(event) => progress(&event),
-                        Err(e) => result = Err(e),
-                    }
-                }
-            }
-            if result.is_err() {
-                break;
-            }
-        }
-        while result.is_ok()
-            && let Some((logged, number, image)) = pending.pop_front()
-        {
-            match job.frame(logged, number, image) {
-                Ok(event) => progress(&event),
-                Err(e) => result = Err(e),
-            }
-        }
+        let result = job.run(read_rx, options.wait_ns, &mut report, &mut progress);
         // Closing the channel ends the writer; its error (a full disk) comes first.
         failed.store(result.is_err(), Ordering::Relaxed);
         drop(job);
@@ -283,8 +243,10 @@ type Decoded = std::result::Result<(RgbImage, Header, String), String>;
 enum Read {
     /// An image (log time and the decoded image).
     Image(u64, Decoded),
-    /// Any other message.
-    Other(BagMessage),
+    /// A camera info, prior or pose message.
+    Side(BagMessage),
+    /// The log time of a message on another topic (it moves the bag's clock on).
+    Time(u64),
     /// The bag ended early: why.
     Failed(String),
 }
@@ -297,7 +259,12 @@ fn read_bag(mut reader: BagReader, topics: &ResolvedTopics, tx: SyncSender<Read>
                 let decoded = decode_bag_image(&m, &bag).map(|(image, header)| (image, header, m.name(&bag)));
                 Read::Image(m.log_time_ns, decoded.map_err(|e| e.to_string()))
             }
-            Ok(m) => Read::Other(m),
+            Ok(m)
+                if [&topics.camera_info, &topics.priors, &topics.pose].iter().any(|t| t.as_ref() == Some(&m.topic)) =>
+            {
+                Read::Side(m)
+            }
+            Ok(m) => Read::Time(m.log_time_ns),
             Err(e) => Read::Failed(e.to_string()),
         };
         let failed = matches!(item, Read::Failed(_));
@@ -339,9 +306,54 @@ struct Job<'a> {
 }
 
 impl Job<'_> {
+    /// Reads `rx` to its end: images wait (up to `wait_ns` of bag time, or while fewer than
+    /// [`MAX_PENDING_FRAMES`] are waiting) for their priors, then are estimated in order.
+    fn run(
+        &mut self,
+        rx: Receiver<Read>,
+        wait_ns: u64,
+        report: &mut BagReport,
+        progress: &mut impl FnMut(&FrameEvent),
+    ) -> Result<()> {
+        // Images waiting for their priors: log time, frame number (the prior subset's seed index, as `uwdepth
+        // infer` numbers frames), the decoded image.
+        let mut pending: VecDeque<(u64, usize, Decoded)> = VecDeque::new();
+        for item in rx {
+            let now = match item {
+                Read::Image(logged, decoded) => {
+                    pending.push_back((logged, report.images, decoded));
+                    report.images += 1;
+                    logged
+                }
+                Read::Side(message) => {
+                    self.take(&message);
+                    message.log_time_ns
+                }
+                Read::Time(logged) => logged,
+                Read::Failed(e) => {
+                    report.input_error = Some(e);
+                    break;
+                }
+            };
+            while let Some(&(logged, _, _)) = pending.front() {
+                if pending.len() <= MAX_PENDING_FRAMES && now < logged.saturating_add(wait_ns) {
+                    break;
+                }
+                if let Some((logged, number, image)) = pending.pop_front() {
+                    progress(&self.frame(logged, number, image)?);
+                }
+            }
+        }
+        while let Some((logged, number, image)) = pending.pop_front() {
+            progress(&self.frame(logged, number, image)?);
+        }
+        Ok(())
+    }
+
     /// Keeps a camera info, prior cloud or pose message for matching (one that cannot be used is counted).
     fn take(&mut self, message: &BagMessage) {
         let (bag, topic) = (self.input, Some(message.topic.as_str()));
+        // The reader passes only the camera info, prior and pose topics.
         let name = message.name(bag);
         // Unusable messages are counted by the matcher, or here when they do not decode.
         let taken = if topic == self.topics.camera_info.as_deref() {
@@ -352,10 +364,8 @@ impl Job<'_> {
             message.decode::<PointCloud2>(bag).map(|cloud| {
                 let _ = self.matcher.take_priors(&cloud, &name);
             })
-        } else if topic == self.topics.pose.as_deref() {
-            message.decode::<PoseStamped>(bag).map(|pose| self.matcher.take_pose(&pose))
         } else {
-            Ok(())
+            message.decode::<PoseStamped>(bag).map(|pose| self.matcher.take_pose(&pose))
         };
         if taken.is_err() {
             self.matcher.counts.bad_messages += 1;

@@ -149,11 +149,6 @@ impl FrameMatcher {
         }
     }
 
-    /// The options.
-    pub fn options(&self) -> &FrameOptions {
-        &self.options
-    }
-
     /// Keeps a camera info; one that cannot be used is counted in [`FrameCounts::bad_messages`] and returned
     /// as the error. `name` names the message in errors.
     pub fn take_camera_info(&mut self, info: &CameraInfo, name: &str) -> Result<()> {

@@ -2,8 +2,8 @@
 //! the frame's sparse priors as a `PointCloud2` in the optical frame (a SLAM node's tracked points) and the
 //! camera's `PoseStamped` in the map frame. `uwdepth synth --bag` writes its synthetic dives this way.
 
-use uwdepth_core::RgbImage;
-use uwdepth_core::camera::{CameraIntrinsics, Pose};
+use uwdepth_core::camera::{CameraIntrinsics, Pose, grid_to_image};
+use uwdepth_core::{RgbImage, SparsePoint};
 
 use crate::bag::BagWriter;
 use crate::camera::camera_info;
@@ -56,6 +56,26 @@ pub struct SequenceFrame<'a> {
     pub priors_xyz: &'a [[f32; 3]],
     /// The camera-to-map pose, if known.
     pub pose: Option<&'a Pose>,
+}
+
+/// Grid priors (`row`, `col` in a `grid_size` (width, height) grid over the image of `camera`, with their depth)
+/// as points in the camera's optical frame (metres), as a SLAM node publishes its tracked points; points without
+/// a usable depth are left out.
+pub fn grid_priors_in_optical_frame(
+    priors: &[SparsePoint],
+    camera: &CameraIntrinsics,
+    grid_size: (usize, usize),
+) -> Vec<[f32; 3]> {
+    let size = (camera.width, camera.height);
+    priors
+        .iter()
+        .filter(|p| p.has_usable_depth())
+        .map(|p| {
+            let (u, v) = grid_to_image(p.row, p.col, size, grid_size);
+            let ray = camera.unproject(u, v);
+            [ray.x, ray.y, ray.z].map(|c| (c * p.depth_m) as f32)
+        })
+        .collect()
 }
 
 /// Writes one frame's messages, logged at its stamp.

@@ -11,7 +11,7 @@ use serde::Serialize;
 use serde::de::DeserializeOwned;
 use uwdepth_pipeline::DepthEstimator;
 use uwdepth_pipeline::bag::OutputTopics;
-use uwdepth_pipeline::ros_frame::{FrameCounts, FrameMatcher, FrameOptions, FrameResult};
+use uwdepth_pipeline::ros_frame::{DepthMessages, FrameCounts, FrameMatcher, FrameOptions, FrameResult};
 use uwdepth_ros::image::{decode_compressed, decode_image};
 use uwdepth_ros::msg::{CameraInfo, CompressedImage, Header, Image, PointCloud2, PoseStamped, RosMessage};
 
@@ -91,8 +91,6 @@ pub struct NodeReport {
     pub received: usize,
     /// Images replaced by a newer one before the network took them.
     pub dropped: usize,
-    /// Images that did not decode.
-    pub undecodable: usize,
     /// What the matcher made of the images taken (written, skipped, without priors, ...).
     pub counts: FrameCounts,
 }
@@ -154,6 +152,15 @@ struct Latest {
 }
 
 impl Latest {
+    fn new() -> Self {
+        Self {
+            frame: Mutex::new(None),
+            ready: Condvar::new(),
+            received: AtomicUsize::new(0),
+            dropped: AtomicUsize::new(0),
+        }
+    }
+
     fn put(&self, frame: Frame) {
         self.received.fetch_add(1, Ordering::Relaxed);
         if let Ok(mut slot) = self.frame.lock() {
@@ -233,12 +240,7 @@ pub fn run_node(
     let sigma_out = advertise::<Image>(&mut node, &options.outputs.sigma)?;
     let cloud_out = advertise::<PointCloud2>(&mut node, &options.outputs.cloud)?;
 
-    let latest = Latest {
-        frame: Mutex::new(None),
-        ready: Condvar::new(),
-        received: AtomicUsize::new(0),
-        dropped: AtomicUsize::new(0),
-    };
+    let latest = Latest::new();
     let (side_tx, side_rx) = channel::<Side>();
     let done = AtomicBool::new(false);
     let mut matcher = FrameMatcher::new(options.frame.clone());
@@ -268,7 +270,7 @@ pub fn run_node(
             }
         });
         let result = process(estimator, options, stop, &latest, &side_rx, &mut matcher, &mut report, |r, f| {
-            progress(r, f);
+            progress(r, &f);
             publish(&depth_out, &sigma_out, &cloud_out, f);
         });
         done.store(true, Ordering::Relaxed);
@@ -282,16 +284,17 @@ fn publish(
     depth: &ros2_client::Publisher<Image>,
     sigma: &ros2_client::Publisher<Image>,
     cloud: &ros2_client::Publisher<PointCloud2>,
-    frame: &FrameResult,
+    frame: FrameResult,
 ) {
     // Best effort, as the QoS: a publication that fails (no buffer) is a dropped sample, not an error.
     if let FrameResult::Depth(messages) = frame {
-        let _ = depth.publish(messages.depth.clone());
-        if let Some(s) = &messages.sigma {
-            let _ = sigma.publish(s.clone());
+        let DepthMessages { depth: d, sigma: s, cloud: c, .. } = *messages;
+        let _ = depth.publish(d);
+        if let Some(s) = s {
+            let _ = sigma.publish(s);
         }
-        if let Some(c) = &messages.cloud {
-            let _ = cloud.publish(c.clone());
+        if let Some(c) = c {
+            let _ = cloud.publish(c);
         }
     }
 }
@@ -320,7 +323,7 @@ fn process(
     side_rx: &Receiver<Side>,
     matcher: &mut FrameMatcher,
     report: &mut NodeReport,
-    mut each: impl FnMut(&NodeReport, &FrameResult),
+    mut each: impl FnMut(&NodeReport, FrameResult),
 ) -> Result<()> {
     let mut number = 0;
     while !stop.load(Ordering::Relaxed) && options.max_frames.is_none_or(|max| matcher.counts.written < max) {
@@ -341,7 +344,6 @@ fn process(
         let result = match decoded {
             Ok(image) => matcher.estimate(estimator, image, frame.header(), number, &name)?,
             Err(e) => {
-                report.undecodable += 1;
                 matcher.count_bad_image();
                 FrameResult::Skipped(e.to_string())
             }
@@ -350,7 +352,7 @@ fn process(
         report.received = latest.received.load(Ordering::Relaxed);
         report.dropped = latest.dropped.load(Ordering::Relaxed);
         report.counts = matcher.counts.clone();
-        each(report, &result);
+        each(report, result);
     }
     report.received = latest.received.load(Ordering::Relaxed);
     report.dropped = latest.dropped.load(Ordering::Relaxed);
@@ -371,12 +373,7 @@ mod tests {
 
     #[test]
     fn the_newest_image_replaces_an_untaken_one_and_counts_it_dropped() {
-        let latest = Latest {
-            frame: Mutex::new(None),
-            ready: Condvar::new(),
-            received: AtomicUsize::new(0),
-            dropped: AtomicUsize::new(0),
-        };
+        let latest = Latest::new();
         for sec in 0..3 {
             let mut image = Image::default();
             image.header.stamp.sec = sec;

@@ -278,17 +278,8 @@ fn write_bag(out: &Path, index: &Path, camera: &CameraIntrinsics, bag: &Path) ->
             Some(csv) => uwdepth_core::io::prior_csv::read_sparse_priors(csv)?.points,
             None => Vec::new(),
         };
-        let size = (image.width(), image.height());
         let grid_size = (uwdepth_synth::priors::PRIOR_GRID_COLS, uwdepth_synth::priors::PRIOR_GRID_ROWS);
-        let priors_xyz: Vec<[f32; 3]> = grid
-            .iter()
-            .filter(|p| p.has_usable_depth())
-            .map(|p| {
-                let (u, v) = uwdepth_core::camera::grid_to_image(p.row, p.col, size, grid_size);
-                let ray = camera.unproject(u, v);
-                [ray.x, ray.y, ray.z].map(|c| (c * p.depth_m) as f32)
-            })
-            .collect();
+        let priors_xyz = uwdepth_ros::sequence::grid_priors_in_optical_frame(&grid, camera, grid_size);
         let stamp = Time::from_nanos((time_s * 1e9).round() as i64).context("a frame time beyond 2038")?;
         let frame = SequenceFrame { stamp, image: &image, camera, priors_xyz: &priors_xyz, pose: Some(pose) };
         write_frame(&mut writer, &topics, &frame)?;
