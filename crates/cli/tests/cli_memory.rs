@@ -10,7 +10,8 @@ use std::process::Command;
 use common::{s, scratch, uwdepth};
 use uwdepth_testkit::peak_rss::run_measuring_peak_rss;
 
-/// The larger run may use at most this much more peak memory (the bound; 3-4 % was measured by hand).
+/// The larger run may use at most this much more peak memory (the bound; docs/reliability.md quotes it and
+/// the 2.9-8.6 % measured for `train`).
 const MAX_GROWTH: f64 = 1.10;
 
 fn peak_kb(args: &[&str]) -> Option<u64> {

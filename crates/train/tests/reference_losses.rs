@@ -1,4 +1,4 @@
-//! The losses against `losses.safetensors` (spec §12.2): every loss value bit-identical (as the README says), the
+//! The losses against `losses.safetensors` (spec §12.2): every loss value bit-identical (as docs/fidelity.md says), the
 //! MARE metric within 2.5e-7 relative (measured 1.2e-7), and the gradients of the train and validation objectives
 //! with respect to the prediction and the bin centres within 2e-7 of each tensor's largest magnitude (measured
 //! 9.7e-8 and 8.7e-8).
