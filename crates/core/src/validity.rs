@@ -30,6 +30,19 @@ pub struct Target {
     pub max_valid_m: f32,
 }
 
+impl Target {
+    /// The depth with NaN where the input was invalid (for display: the filled-in maximum is not a measurement).
+    pub fn masked_depth_m(&self) -> DepthMap {
+        let mut depth = self.depth_m.clone();
+        for (d, &valid) in depth.as_mut_slice().iter_mut().zip(self.mask.as_slice()) {
+            if !valid {
+                *d = f32::NAN;
+            }
+        }
+        depth
+    }
+}
+
 /// `ReplaceInvalid(value="max")`: the mask is `depth > 0` (and finite), and every invalid pixel is set to the
 /// maximum over the valid pixels. A map without any valid pixel is an error ([`CoreError::NoValidDepth`])
 /// naming `origin`; the reference instead prints a message and its dataset picks another random sample.
@@ -63,6 +76,9 @@ mod tests {
         assert_eq!(t.max_valid_m, 5.0);
         assert_eq!(t.depth_m.as_slice(), &[5.0, 2.0, 5.0, 5.0, 5.0, 5.0]);
         assert_eq!(t.mask.as_slice(), &[false, true, false, false, true, false]);
+        let masked = t.masked_depth_m();
+        let shown: Vec<Option<f32>> = masked.as_slice().iter().map(|v| (!v.is_nan()).then_some(*v)).collect();
+        assert_eq!(shown, [None, Some(2.0), None, None, Some(5.0), None]);
     }
 
     #[test]

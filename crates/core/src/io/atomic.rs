@@ -128,6 +128,53 @@ impl Drop for AtomicFile {
     }
 }
 
+/// A file that a library writes by path over a long time (a Rerun recording's file sink) and that appears under
+/// its name only when complete: the library writes [`temporary`](Self::temporary), hidden beside the target, and
+/// [`commit`](Self::commit) fsyncs it and renames it over the target. Dropped without `commit`, the temporary file
+/// is removed and the target is left as it was.
+#[derive(Debug)]
+pub struct AtomicPath {
+    tmp: PathBuf,
+    path: PathBuf,
+    committed: bool,
+}
+
+impl AtomicPath {
+    /// The temporary path of `path` (nothing is created yet).
+    pub fn new(path: &Path) -> Self {
+        Self { tmp: temporary_path(path), path: path.to_path_buf(), committed: false }
+    }
+
+    /// Where the writer writes.
+    pub fn temporary(&self) -> &Path {
+        &self.tmp
+    }
+
+    /// The target path.
+    pub fn path(&self) -> &Path {
+        &self.path
+    }
+
+    /// Fsyncs the temporary file (the writer must have closed it) and renames it over the target.
+    pub fn commit(mut self) -> Result<()> {
+        let file = File::open(&self.tmp).map_err(|e| CoreError::io(&self.tmp, "open", e))?;
+        file.sync_all().map_err(|e| CoreError::io(&self.tmp, "fsync", e))?;
+        drop(file);
+        let result = replace_via_temporary(&self.path, |_| Ok(()));
+        self.committed = result.is_ok();
+        result
+    }
+}
+
+impl Drop for AtomicPath {
+    fn drop(&mut self) {
+        if !self.committed {
+            // Best effort: the writer may never have created it.
+            let _ = std::fs::remove_file(&self.tmp);
+        }
+    }
+}
+
 /// The marker between a temporary file's target name and its writer's process id.
 const TEMPORARY_MARKER: &str = ".tmp-";
 
@@ -198,6 +245,26 @@ mod tests {
         drop(dropped);
         assert_eq!(std::fs::read(&path).unwrap(), b"New content");
         assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file is left");
+    }
+
+    #[test]
+    fn an_atomic_path_appears_only_when_committed() {
+        let dir = uwdepth_testkit::ScratchDir::new("atomic-path");
+        let path = dir.join("a.rrd");
+        write_bytes_atomic(&path, b"old").unwrap();
+        let target = AtomicPath::new(&path);
+        assert_eq!(target.path(), path);
+        std::fs::write(target.temporary(), b"new").unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"old");
+        target.commit().unwrap();
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        let dropped = AtomicPath::new(&path);
+        std::fs::write(dropped.temporary(), b"lost").unwrap();
+        drop(dropped);
+        assert_eq!(std::fs::read(&path).unwrap(), b"new");
+        assert_eq!(std::fs::read_dir(dir.path()).unwrap().count(), 1, "no temporary file is left");
+        let never_written = AtomicPath::new(&dir.join("b.rrd"));
+        assert!(never_written.commit().is_err(), "committing a file the writer never made is an error");
     }
 
     #[test]
