@@ -20,7 +20,7 @@ use uwdepth_ros::msg::{CameraInfo, CompressedImage, Header, Image, PointCloud2, 
 
 use crate::error::{PipelineError, Result};
 use crate::estimator::DepthEstimator;
-use crate::ros_frame::{DepthMessages, FrameCounts, FrameMatcher, FrameOptions, FrameResult};
+use crate::ros_frame::{DepthMessages, FrameCounts, FrameDetails, FrameMatcher, FrameOptions, FrameResult};
 
 /// Images held back waiting for their priors, at most.
 pub const MAX_PENDING_FRAMES: usize = 8;
@@ -108,13 +108,17 @@ pub enum FrameOutcome {
     Skipped(String),
 }
 
-/// One processed image, for progress reports.
-#[derive(Clone, Debug, PartialEq)]
+/// One processed image, for progress reports and recordings.
+#[derive(Clone, Debug)]
 pub struct FrameEvent {
     /// The image's header stamp (nanoseconds).
     pub stamp_ns: i64,
+    /// The image message's name (topic and position in the bag); empty when it did not decode.
+    pub name: String,
     /// What happened.
     pub outcome: FrameOutcome,
+    /// What the depth was made from, with `FrameOptions::keep_details`.
+    pub details: Option<Box<FrameDetails>>,
 }
 
 /// A processed bag.
@@ -378,21 +382,28 @@ impl Job<'_> {
             Ok(decoded) => decoded,
             Err(reason) => {
                 self.matcher.count_bad_image();
-                return Ok(FrameEvent { stamp_ns: 0, outcome: FrameOutcome::Skipped(reason) });
+                return Ok(FrameEvent {
+                    stamp_ns: 0,
+                    name: String::new(),
+                    outcome: FrameOutcome::Skipped(reason),
+                    details: None,
+                });
             }
         };
         let stamp_ns = header.stamp.as_nanos();
+        let mut details = None;
         let outcome = match self.matcher.estimate(self.estimator, image, &header, number, &name)? {
             FrameResult::Skipped(reason) => FrameOutcome::Skipped(reason),
-            FrameResult::Depth(messages) => {
+            FrameResult::Depth(mut messages) => {
                 let priors = messages.priors;
+                details = messages.details.take();
                 self.write_tx
                     .send((log_time, messages))
                     .map_err(|_| PipelineError::Input("the bag writer stopped".into()))?;
                 FrameOutcome::Written { priors }
             }
         };
-        Ok(FrameEvent { stamp_ns, outcome })
+        Ok(FrameEvent { stamp_ns, name, outcome, details })
     }
 }
 

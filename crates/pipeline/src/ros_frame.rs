@@ -15,9 +15,9 @@ use uwdepth_ros::msg::{CameraInfo, Header, Image, PointCloud2, PoseStamped};
 use uwdepth_ros::points::{read_xyz, xyz_rgb_cloud};
 use uwdepth_sparse::map_projection::{ZBufferOptions, project_map_points};
 
-use crate::cloud::{CloudOptions, unproject};
+use crate::cloud::{CloudOptions, PointCloud, unproject};
 use crate::error::{PipelineError, Result};
-use crate::estimator::{DepthEstimator, ImagePoint, Priors};
+use crate::estimator::{DepthEstimate, DepthEstimator, ImagePoint, NetworkInput, Priors};
 
 /// Camera info and prior messages kept for matching (the newest).
 const KEPT_MESSAGES: usize = 64;
@@ -38,6 +38,8 @@ pub struct FrameOptions {
     /// The hidden-point test for priors in another frame than the camera's (map points); points in the
     /// camera's optical frame (tracked in the image) are all kept.
     pub zbuffer: ZBufferOptions,
+    /// Keep what each frame's depth was made from in [`DepthMessages::details`] (for recordings).
+    pub keep_details: bool,
 }
 
 impl Default for FrameOptions {
@@ -49,6 +51,7 @@ impl Default for FrameOptions {
             sigma: true,
             cloud: Some(CloudOptions::default()),
             zbuffer: ZBufferOptions::default(),
+            keep_details: false,
         }
     }
 }
@@ -72,8 +75,23 @@ pub struct FrameCounts {
     pub invalid_prior_points: usize,
 }
 
+/// What one frame's depth was made from ([`FrameOptions::keep_details`]), for recordings.
+#[derive(Clone, Debug)]
+pub struct FrameDetails {
+    /// The network's inputs: the (undistorted) image at the input size, the priors in the grid, S1/S2.
+    pub input: NetworkInput,
+    /// The depth and σ at the network's resolution.
+    pub estimate: DepthEstimate,
+    /// The camera (after undistortion: the ideal pinhole camera), if known.
+    pub camera: Option<CameraIntrinsics>,
+    /// The camera's pose in the priors' frame, when the priors came in another frame than the camera's.
+    pub pose: Option<Pose>,
+    /// The coloured cloud in the camera's optical frame.
+    pub cloud: Option<PointCloud>,
+}
+
 /// The messages made for one frame, each with the image's header.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub struct DepthMessages {
     /// Depth at the camera's resolution, `32FC1` metres, NaN where there is none.
     pub depth: Image,
@@ -83,10 +101,12 @@ pub struct DepthMessages {
     pub cloud: Option<PointCloud2>,
     /// Priors given to the network (before its subset).
     pub priors: usize,
+    /// What the depth was made from, with [`FrameOptions::keep_details`].
+    pub details: Option<Box<FrameDetails>>,
 }
 
 /// A frame's result.
-#[derive(Clone, Debug, PartialEq)]
+#[derive(Clone, Debug)]
 pub enum FrameResult {
     /// Depth made.
     Depth(Box<DepthMessages>),
@@ -218,6 +238,7 @@ impl FrameMatcher {
             Some((k, Some(d))) => uwdepth_core::camera::distortion::undistort_image(&image, k, d)?,
             _ => image,
         };
+        let mut frame_pose = None;
         let priors = match (cloud, &camera) {
             (Some(cloud), Some((k, _))) => {
                 let in_optical_frame = cloud.frame_id.is_empty() || cloud.frame_id == header.frame_id;
@@ -240,6 +261,9 @@ impl FrameMatcher {
                 } else {
                     self.options.zbuffer
                 };
+                if !in_optical_frame {
+                    frame_pose = Some(pose);
+                }
                 let seen = project_map_points(&cloud.points, &pose, k, &zbuffer);
                 Priors::Image(seen.points.iter().map(|p| ImagePoint { u: p.u, v: p.v, depth_m: p.depth_m }).collect())
             }
@@ -249,22 +273,27 @@ impl FrameMatcher {
         if prior_count == 0 {
             self.counts.without_priors += 1;
         }
-        let mut estimates = estimator.estimate_batch(&[(&image, &priors)], number)?;
+        let input = estimator.prepare(&image, &priors, number)?;
+        let mut estimates = estimator.estimate_inputs(&[input.as_input()])?;
         let estimate = estimates.pop().ok_or_else(|| PipelineError::Input("the network returned no depth".into()))?;
         let depth = estimate.depth_at_camera_m()?;
         let usable = |m: &DepthMap| m.as_slice().iter().map(|v| v.is_finite() && *v > 0.0).collect::<Vec<bool>>();
         let valid = usable(&depth);
         let sigma =
             estimate.sigma_at_camera_m()?.filter(|_| self.options.sigma).map(|s| float_image(header, &s, Some(&valid)));
-        let cloud = match (&self.options.cloud, &camera) {
+        let points = match (&self.options.cloud, &camera) {
             (Some(cloud_options), Some((k, _))) => {
-                let cloud = unproject(&estimate.depth_m, estimate.sigma_m.as_ref(), &image, k, cloud_options)?;
-                Some(xyz_rgb_cloud(header, &cloud.points, cloud.has_sigma))
+                Some(unproject(&estimate.depth_m, estimate.sigma_m.as_ref(), &image, k, cloud_options)?)
             }
             _ => None,
         };
+        let cloud = points.as_ref().map(|c| xyz_rgb_cloud(header, &c.points, c.has_sigma));
         self.counts.written += 1;
         let depth = float_image(header, &depth, Some(&valid));
-        Ok(FrameResult::Depth(Box::new(DepthMessages { depth, sigma, cloud, priors: prior_count })))
+        let details = self.options.keep_details.then(|| {
+            let camera = camera.map(|(k, _)| k);
+            Box::new(FrameDetails { input, estimate, camera, pose: frame_pose, cloud: points })
+        });
+        Ok(FrameResult::Depth(Box::new(DepthMessages { depth, sigma, cloud, priors: prior_count, details })))
     }
 }
