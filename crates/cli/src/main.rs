@@ -7,6 +7,7 @@ mod counts;
 mod cpu;
 mod input;
 mod progress;
+mod recording;
 
 use clap::{Parser, Subcommand};
 

@@ -8,13 +8,17 @@ use anyhow::{Context, Result, bail};
 use uwdepth_core::camera::CameraIntrinsics;
 use uwdepth_data::LoadOptions;
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
-use uwdepth_pipeline::bag::{BagOptions, FrameOutcome, InputTopics, OutputTopics, process_bag, resolve_topics};
-use uwdepth_pipeline::ros_frame::FrameOptions;
+use uwdepth_pipeline::bag::{
+    BagOptions, FrameEvent, FrameOutcome, InputTopics, OutputTopics, process_bag, resolve_topics,
+};
+use uwdepth_pipeline::ros_frame::{FrameDetails, FrameOptions};
 use uwdepth_pipeline::{CloudOptions, DepthEstimator, EstimatorOptions};
 use uwdepth_ros::list_topics;
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::progress;
+use crate::recording::Recorder;
+use uwdepth_rerun::{Cloud, Frame, Priors as RecordedPriors};
 
 /// Arguments of `uwdepth bag`.
 #[derive(clap::Args, Debug)]
@@ -71,6 +75,8 @@ pub struct Args {
     /// At most this many priors per image (seeded subset).
     #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
+    #[arg(long, value_name = "FILE.rrd", help = crate::recording::RERUN_HELP)]
+    rerun: Option<PathBuf>,
     #[command(flatten)]
     compute: ComputeArgs,
 }
@@ -155,6 +161,7 @@ pub fn run(args: &Args) -> Result<()> {
                 max_sigma_m: args.max_sigma,
                 pose: None,
             }),
+            keep_details: args.rerun.is_some(),
             ..FrameOptions::default()
         },
     };
@@ -164,11 +171,18 @@ pub fn run(args: &Args) -> Result<()> {
     let load = LoadOptions { max_priors: args.max_priors, ..LoadOptions::default() };
     let uncertainty = options.frame.sigma || options.frame.cloud.is_some();
     let estimator = DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty });
+    let mut recorder = Recorder::open(args.rerun.as_deref(), "uwdepth bag")?;
+    let mut record_error = None;
+    let mut recorded = 0usize;
     let start = Instant::now();
     let bar = progress::spinner("bag");
     let mut warned = 0usize;
     let (topics, report) = process_bag(&estimator, &args.input, out, &options, |event| {
         bar.inc(1);
+        if let (Some(recorder), Some(details), None) = (recorder.as_mut(), &event.details, &record_error) {
+            record_error = record_frame(recorder, recorded, event, details, load.prior.width, load.prior.height).err();
+            recorded += 1;
+        }
         if let FrameOutcome::Skipped(reason) = &event.outcome {
             // The first few reasons; the summary counts them all.
             if warned < MAX_WARNINGS {
@@ -179,6 +193,12 @@ pub fn run(args: &Args) -> Result<()> {
     })
     .with_context(|| format!("processing {}", args.input.display()))?;
     bar.finish_and_clear();
+    if let Some(e) = record_error {
+        return Err(e.context("writing the Rerun recording"));
+    }
+    if let Some(recorder) = recorder {
+        recorder.finish()?;
+    }
     let secs = start.elapsed().as_secs_f64();
     println!(
         "read {} ({}{}{}{}{})",
@@ -209,6 +229,34 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("no depth was written ({} images on {})", report.images, topics.image);
     }
     Ok(())
+}
+
+/// One frame's details into the recording, at its stamp.
+fn record_frame(
+    recorder: &mut Recorder,
+    index: usize,
+    event: &FrameEvent,
+    details: &FrameDetails,
+    grid_width: usize,
+    grid_height: usize,
+) -> Result<()> {
+    let input = &details.input;
+    let frame = Frame {
+        index,
+        name: &event.name,
+        stamp_ns: Some(event.stamp_ns),
+        rgb: Some(&input.rgb),
+        camera: details.camera,
+        pose: details.pose,
+        priors: Some(RecordedPriors { points: &input.priors, grid_size: (grid_width, grid_height) }),
+        s1_depth_m: Some(&input.prior_maps.s1_depth_m),
+        s2_proximity: Some(&input.prior_maps.s2_proximity),
+        depth_m: Some(&details.estimate.depth_m),
+        sigma_m: details.estimate.sigma_m.as_ref(),
+        cloud: details.cloud.as_ref().map(|c| Cloud { points: &c.points, in_world_frame: c.in_world_frame }),
+        ..Frame::default()
+    };
+    recorder.log(&frame)
 }
 
 /// Skipped frames reported one by one, at most.

@@ -17,10 +17,12 @@ use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFr
 use uwdepth_eval::{GroundTruth, Pooling, plots};
 use uwdepth_pipeline::evaluation::{EvalFrame, EvalResults, Evaluation, Method, SweepCount, load_eval_frame};
 use uwdepth_pipeline::{DepthEstimator, EstimatorOptions};
+use uwdepth_rerun::{Frame, Priors as RecordedPriors};
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
 use crate::progress;
+use crate::recording::Recorder;
 
 /// What is evaluated.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -91,8 +93,28 @@ pub struct Args {
     /// Images per forward pass.
     #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
     batch_size: usize,
+    #[arg(long, value_name = "FILE.rrd", help = crate::recording::RERUN_HELP)]
+    rerun: Option<PathBuf>,
     #[command(flatten)]
     compute: ComputeArgs,
+}
+
+/// One evaluated frame into the recording: its inputs, the prediction drawn in panels, and the ground truth at the
+/// prediction's resolution (NaN where it is invalid), so that the recording shows the error too.
+fn record_frame(recorder: &mut Recorder, l: &EvalFrame, pred_m: &Grid<f32>, grid_size: (usize, usize)) -> Result<()> {
+    let truth = l.truth.target.masked_depth_m();
+    let frame = Frame {
+        index: l.index,
+        name: &l.sample.stem,
+        rgb: Some(&l.sample.rgb),
+        priors: Some(RecordedPriors { points: &l.sample.priors, grid_size }),
+        s1_depth_m: Some(&l.sample.prior_maps.s1_depth_m),
+        s2_proximity: Some(&l.sample.prior_maps.s2_proximity),
+        depth_m: Some(pred_m),
+        ground_truth_m: Some(&truth),
+        ..Frame::default()
+    };
+    recorder.log(&frame)
 }
 
 /// What a panel column needs.
@@ -145,6 +167,7 @@ pub fn run(args: &Args) -> Result<()> {
     let mut panel_data: Vec<PanelData> = Vec::new();
     let mut skipped: Vec<SkippedFrame> = Vec::new();
     let mut evaluated = 0usize;
+    let mut recorder = Recorder::open(args.rerun.as_deref(), "uwdepth eval")?;
     let bar = progress::bar(index.samples.len(), "eval");
     for (chunk_i, files) in index.samples.chunks(args.batch_size).enumerate() {
         let mut chunk = Vec::new();
@@ -164,6 +187,11 @@ pub fn run(args: &Args) -> Result<()> {
             continue;
         }
         let preds = evaluation.add_chunk(&chunk)?;
+        if let Some(recorder) = recorder.as_mut() {
+            for (l, pred_m) in chunk.iter().zip(&preds) {
+                record_frame(recorder, l, pred_m, (options.prior.width, options.prior.height))?;
+            }
+        }
         for (k, l) in chunk.into_iter().enumerate() {
             if wants_panel(args, &l, evaluated) {
                 let pred_m = preds.get(k).cloned().context("missing prediction")?;
@@ -181,6 +209,9 @@ pub fn run(args: &Args) -> Result<()> {
         }
     }
     bar.finish_and_clear();
+    if let Some(recorder) = recorder {
+        recorder.finish()?;
+    }
     if evaluated == 0 {
         bail!("no frame could be evaluated ({} skipped)", skipped.len());
     }

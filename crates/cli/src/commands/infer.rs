@@ -18,8 +18,9 @@ use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::{
-    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, undistort_grid_points,
+    CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, PointCloud, undistort_grid_points,
 };
+use uwdepth_rerun::{Cloud, Frame, Priors as RecordedPriors};
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::map_projection::MapPriors;
 use uwdepth_sparse::sources::{DEFAULT_MAX_ROW_DIFF_PX, SequenceTriangulator, StereoRig, to_grid};
@@ -31,6 +32,7 @@ use crate::commands::priors::map::{load_frame_poses, load_map_priors};
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::{file_stem, image_files, only_with};
 use crate::progress;
+use crate::recording::Recorder;
 
 /// Arguments of `uwdepth infer`.
 #[derive(clap::Args, Debug)]
@@ -135,6 +137,8 @@ pub struct Args {
     /// Images per forward pass.
     #[arg(long, default_value_t = 1, value_parser = crate::counts::parse_count)]
     batch_size: usize,
+    #[arg(long, value_name = "FILE.rrd", help = crate::recording::RERUN_HELP)]
+    rerun: Option<PathBuf>,
     #[command(flatten)]
     compute: ComputeArgs,
 }
@@ -236,22 +240,25 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let point_cloud_camera = camera.filter(|_| args.point_cloud);
     only_with("--point-cloud", args.point_cloud, &[("--cloud-frame", args.cloud_frame == CloudFrame::World)])?;
-    // World-frame clouds: each frame's pose, by its stem (stems are unique, checked by input_index).
-    let cloud_poses: Option<std::collections::HashMap<String, Pose>> = match (args.cloud_frame, &source) {
-        (CloudFrame::Camera, _) => None,
-        (CloudFrame::World, SequenceSource::Map(map)) => {
-            Some(stems.iter().cloned().zip(map.poses.iter().copied()).collect())
-        }
-        (CloudFrame::World, SequenceSource::Triangulate(_, poses)) => {
-            Some(stems.iter().cloned().zip(poses.iter().copied()).collect())
-        }
-        (CloudFrame::World, _) => {
+    // Each frame's pose where the source has them, by its stem (stems are unique, checked by input_index).
+    let known_poses: Option<std::collections::HashMap<String, Pose>> = match &source {
+        SequenceSource::Map(map) => Some(stems.iter().cloned().zip(map.poses.iter().copied()).collect()),
+        SequenceSource::Triangulate(_, poses) => Some(stems.iter().cloned().zip(poses.iter().copied()).collect()),
+        _ => None,
+    };
+    // World-frame clouds need them.
+    let cloud_poses = match args.cloud_frame {
+        CloudFrame::Camera => None,
+        CloudFrame::World if known_poses.is_some() => known_poses.as_ref(),
+        CloudFrame::World => {
             bail!("--cloud-frame world needs the frames' poses: --poses (with --map-points or alone)")
         }
     };
+    let mut recorder = Recorder::open(args.rerun.as_deref(), "uwdepth infer")?;
     let model = load_model(&args.weights, &device, false)?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
-    let uncertainty = args.uncertainty || args.point_cloud;
+    // Recordings show σ too.
+    let uncertainty = args.uncertainty || args.point_cloud || args.rerun.is_some();
     let estimator = DepthEstimator::new(model, device, EstimatorOptions { load: options, uncertainty });
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let run_start = Instant::now();
@@ -301,8 +308,15 @@ pub fn run(args: &Args) -> Result<()> {
                         bar.inc(1);
                         continue;
                     }
-                    let pose = cloud_poses.as_ref().and_then(|p| p.get(&sample.stem).copied());
-                    write_outputs(args, sample, estimate, point_cloud_camera.as_ref(), pose)?;
+                    let pose = cloud_poses.and_then(|p| p.get(&sample.stem).copied());
+                    let cloud = write_outputs(args, sample, estimate, point_cloud_camera.as_ref(), pose)?;
+                    if let Some(recorder) = recorder.as_mut() {
+                        let pose = known_poses.as_ref().and_then(|p| p.get(&sample.stem).copied());
+                        let grid = (options.prior.width, options.prior.height);
+                        let view =
+                            RecordedFrame { index: done + not_finite, camera, pose, cloud: cloud.as_ref(), grid };
+                        record_frame(recorder, sample, estimate, &view)?;
+                    }
                     let (near_m, far_m) = depth_m.value_range();
                     let per_image_ms = 1e3 * secs / samples.len() as f64;
                     let line = format!(
@@ -344,6 +358,9 @@ pub fn run(args: &Args) -> Result<()> {
         result.map(|()| (done, failed + not_finite, model_secs))
     })?;
     bar.finish_and_clear();
+    if let Some(recorder) = recorder {
+        recorder.finish()?;
+    }
     let fps = if model_secs > 0.0 { done as f64 / model_secs } else { 0.0 };
     let overall_fps = done as f64 / run_start.elapsed().as_secs_f64().max(1e-9);
     println!(
@@ -533,7 +550,7 @@ fn write_outputs(
     estimate: &DepthEstimate,
     camera: Option<&CameraIntrinsics>,
     pose: Option<Pose>,
-) -> Result<()> {
+) -> Result<Option<PointCloud>> {
     let format = DepthFormat::from(args.format);
     let stem = &sample.stem;
     let depth_m = &estimate.depth_m;
@@ -560,8 +577,43 @@ fn write_outputs(
         let options = CloudOptions { max_depth_m: args.max_depth, max_sigma_m: args.max_sigma, pose };
         let cloud = uwdepth_pipeline::unproject(depth_m, estimate.sigma_m.as_ref(), &sample.rgb, &k_input, &options)?;
         cloud.write_ply(&args.out.join(format!("{stem}.ply")))?;
+        return Ok(Some(cloud));
     }
-    Ok(())
+    Ok(None)
+}
+
+/// What a recorded frame has beside its sample and estimate.
+struct RecordedFrame<'a> {
+    index: usize,
+    camera: Option<CameraIntrinsics>,
+    pose: Option<Pose>,
+    cloud: Option<&'a PointCloud>,
+    /// The prior grid's size (width, height).
+    grid: (usize, usize),
+}
+
+/// One frame into the Rerun recording.
+fn record_frame(
+    recorder: &mut Recorder,
+    sample: &Sample,
+    estimate: &DepthEstimate,
+    view: &RecordedFrame,
+) -> Result<()> {
+    let frame = Frame {
+        index: view.index,
+        name: &sample.stem,
+        rgb: Some(&sample.rgb),
+        camera: view.camera,
+        pose: view.pose,
+        priors: Some(RecordedPriors { points: &sample.priors, grid_size: view.grid }),
+        s1_depth_m: Some(&sample.prior_maps.s1_depth_m),
+        s2_proximity: Some(&sample.prior_maps.s2_proximity),
+        depth_m: Some(&estimate.depth_m),
+        sigma_m: estimate.sigma_m.as_ref(),
+        cloud: view.cloud.map(|c| Cloud { points: &c.points, in_world_frame: c.in_world_frame }),
+        ..Frame::default()
+    };
+    recorder.log(&frame)
 }
 
 /// Padding of the side-by-side image, like torchvision's `make_grid` (2 px, black).

@@ -23,6 +23,8 @@ use uwdepth_viz::{Colormap, Normalisation, heatmap};
 use crate::commands::priors;
 use crate::input::file_stem;
 use crate::progress;
+use crate::recording::Recorder;
+use uwdepth_rerun::{Cloud, Frame, Priors as RecordedPriors};
 
 /// The water type when `--water` is not given.
 const DEFAULT_WATER: &str = "jerlov-iii";
@@ -87,6 +89,8 @@ pub struct Args {
     /// camera poses (map frame) on /slam/camera_pose, stamped with the frames' times.
     #[arg(long, value_name = "FILE")]
     bag: Option<PathBuf>,
+    #[arg(long, value_name = "FILE.rrd", help = crate::recording::RERUN_HELP)]
+    rerun: Option<PathBuf>,
     /// Vehicle lamps beside the camera.
     #[arg(long)]
     lights: bool,
@@ -216,6 +220,7 @@ pub fn run(args: &Args) -> Result<()> {
         },
     };
     check_out_dir(&args.out, args.overwrite)?;
+    let recorder = Recorder::open(args.rerun.as_deref(), "uwdepth synth")?;
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let start = Instant::now();
     let bar = progress::bar(args.frames, "rendering");
@@ -258,6 +263,52 @@ pub fn run(args: &Args) -> Result<()> {
         let frames = write_bag(&args.out, &summary.index, &config.intrinsics, bag)?;
         println!("bag: {} ({frames} frames)", bag.display());
     }
+    if let Some(recorder) = recorder {
+        record_sequence(recorder, &args.out, &summary.index, &config.intrinsics)?;
+    }
+    Ok(())
+}
+
+/// The written sequence as the network sees it, into a recording: each frame's image (640x480), priors, S1/S2,
+/// its exact depth at the prior grid (320x240) with a coloured cloud of it in the world frame, and its pose.
+fn record_sequence(mut recorder: Recorder, out: &Path, index: &Path, camera: &CameraIntrinsics) -> Result<()> {
+    let samples = uwdepth_data::index::read_index_csv(index)?.samples;
+    let poses = uwdepth_synth::sequence::read_tum_poses(&out.join("poses.txt"))?;
+    if poses.len() != samples.len() {
+        bail!("{} poses for {} frames in {}", poses.len(), samples.len(), out.display());
+    }
+    let options = uwdepth_data::LoadOptions::default();
+    let bar = progress::bar(samples.len(), "recording");
+    for (i, (files, (_, pose))) in samples.iter().zip(&poses).enumerate() {
+        let sample = uwdepth_data::load_sample(files, i, &options)?;
+        let depth_m = sample.target.as_ref().map(|t| t.masked_depth_m());
+        let k_input = camera.resized(sample.rgb.width(), sample.rgb.height());
+        let cloud_options = uwdepth_pipeline::CloudOptions { pose: Some(*pose), ..Default::default() };
+        let cloud = depth_m
+            .as_ref()
+            .map(|d| uwdepth_pipeline::unproject(d, None, &sample.rgb, &k_input, &cloud_options))
+            .transpose()?;
+        let frame = Frame {
+            index: i,
+            name: &sample.stem,
+            rgb: Some(&sample.rgb),
+            camera: Some(*camera),
+            pose: Some(*pose),
+            priors: Some(RecordedPriors {
+                points: &sample.priors,
+                grid_size: (options.prior.width, options.prior.height),
+            }),
+            s1_depth_m: Some(&sample.prior_maps.s1_depth_m),
+            s2_proximity: Some(&sample.prior_maps.s2_proximity),
+            depth_m: depth_m.as_ref(),
+            cloud: cloud.as_ref().map(|c| Cloud { points: &c.points, in_world_frame: c.in_world_frame }),
+            ..Frame::default()
+        };
+        recorder.log(&frame)?;
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    recorder.finish()?;
     Ok(())
 }
 
