@@ -10,8 +10,7 @@ use std::process::Command;
 use common::{s, scratch, uwdepth};
 use uwdepth_testkit::peak_rss::run_measuring_peak_rss;
 
-/// The larger run may use at most this much more peak memory (the bound; docs/reliability.md quotes it and
-/// the 2.9-8.6 % measured for `train`).
+/// The larger run may use at most this much more peak memory (the bound; docs/reliability.md quotes it).
 const MAX_GROWTH: f64 = 1.10;
 
 fn peak_kb(args: &[&str]) -> Option<u64> {
@@ -41,7 +40,10 @@ fn train_peak_memory_does_not_grow_with_the_data_set() {
     let first_8: String = full.lines().take(8).map(|l| format!("{l}\n")).collect();
     std::fs::write(seq.join("first8.csv"), first_8).unwrap();
     let mut peaks = Vec::new();
-    for index in ["first8.csv", "dataset.csv"] {
+    // The same number of steps (40 of batch 2) and of validation forwards (80) either way, so that only the data
+    // set's size differs: 8 frames for 10 epochs, 80 frames for 1. (With 1 epoch of each, the longer run's extra
+    // steps alone, through the allocator's fragmentation, gave 3-10 % more.)
+    for (index, epochs) in [("first8.csv", "10"), ("dataset.csv", "1")] {
         let csv = seq.join(index);
         let out = dir.join(format!("run-{index}"));
         let args = [
@@ -52,7 +54,7 @@ fn train_peak_memory_does_not_grow_with_the_data_set() {
             s(&csv),
             "--from-scratch",
             "--epochs",
-            "1",
+            epochs,
             "--batch-size",
             "2",
             "--input-size",
