@@ -618,9 +618,8 @@ fn values(t: Tensor<4>) -> Result<Vec<f32>, TrainError> {
     t.into_data().try_into_vec::<f32>().map_err(|e| TrainError::Input { what: "validation", reason: format!("{e:?}") })
 }
 
-/// Validation: the objective without infguidance and the test.py metrics, eval mode.
-/// The validation objective and metrics over `val_set`, read a batch at a time (validation sets are not held in
-/// memory either).
+/// Validation: the objective without infguidance and the test.py metrics, eval mode, over `val_set` read a batch at
+/// a time (validation sets are not held in memory either).
 fn validate<V: TrainSamples + ?Sized>(
     model: &UdfNet,
     val_set: &V,
@@ -643,9 +642,8 @@ fn validate<V: TrainSamples + ?Sized>(
         for sample in &chunk {
             check_loaded_size(sample, config)?;
         }
-        let chunk = chunk.as_slice();
-        let batch = training_batch(chunk, &device)?;
-        let out = model.forward(batch.rgb.clone(), batch.prior.clone())?;
+        let batch = training_batch(&chunk, &device)?;
+        let out = model.forward(batch.rgb, batch.prior)?;
         let depth = out.depth_m.detach();
         let centers = bin_centers(&out.bin_edges_m.detach());
         let obj = objective(&depth, &batch.target_m, &centers, &batch.mask, false)?;

@@ -17,8 +17,8 @@ use uwdepth_ros::list_topics;
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::progress;
-use crate::recording::Recorder;
-use uwdepth_rerun::{Cloud, Frame, Priors as RecordedPriors};
+use crate::recording::{self, Recorder, network_inputs};
+use uwdepth_rerun::Frame;
 
 /// Arguments of `uwdepth bag`.
 #[derive(clap::Args, Debug)]
@@ -180,7 +180,7 @@ pub fn run(args: &Args) -> Result<()> {
     let (topics, report) = process_bag(&estimator, &args.input, out, &options, |event| {
         bar.inc(1);
         if let (Some(recorder), Some(details), None) = (recorder.as_mut(), &event.details, &record_error) {
-            record_error = record_frame(recorder, recorded, event, details, load.prior.width, load.prior.height).err();
+            record_error = record_frame(recorder, recorded, event, details).err();
             recorded += 1;
         }
         if let FrameOutcome::Skipped(reason) = &event.outcome {
@@ -232,31 +232,18 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 /// One frame's details into the recording, at its stamp.
-fn record_frame(
-    recorder: &mut Recorder,
-    index: usize,
-    event: &FrameEvent,
-    details: &FrameDetails,
-    grid_width: usize,
-    grid_height: usize,
-) -> Result<()> {
+fn record_frame(recorder: &mut Recorder, index: usize, event: &FrameEvent, details: &FrameDetails) -> Result<()> {
     let input = &details.input;
-    let frame = Frame {
+    recorder.log(&Frame {
         index,
-        name: &event.name,
         stamp_ns: Some(event.stamp_ns),
-        rgb: Some(&input.rgb),
         camera: details.camera,
         pose: details.pose,
-        priors: Some(RecordedPriors { points: &input.priors, grid_size: (grid_width, grid_height) }),
-        s1_depth_m: Some(&input.prior_maps.s1_depth_m),
-        s2_proximity: Some(&input.prior_maps.s2_proximity),
         depth_m: Some(&details.estimate.depth_m),
         sigma_m: details.estimate.sigma_m.as_ref(),
-        cloud: details.cloud.as_ref().map(|c| Cloud { points: &c.points, in_world_frame: c.in_world_frame }),
-        ..Frame::default()
-    };
-    recorder.log(&frame)
+        cloud: details.cloud.as_ref().map(recording::cloud),
+        ..network_inputs(&event.name, &input.rgb, &input.priors, &input.prior_maps)
+    })
 }
 
 /// Skipped frames reported one by one, at most.

@@ -17,12 +17,12 @@ use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFr
 use uwdepth_eval::{GroundTruth, Pooling, plots};
 use uwdepth_pipeline::evaluation::{EvalFrame, EvalResults, Evaluation, Method, SweepCount, load_eval_frame};
 use uwdepth_pipeline::{DepthEstimator, EstimatorOptions};
-use uwdepth_rerun::{Frame, Priors as RecordedPriors};
+use uwdepth_rerun::Frame;
 
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::DatasetArgs;
 use crate::progress;
-use crate::recording::Recorder;
+use crate::recording::{Recorder, network_inputs};
 
 /// What is evaluated.
 #[derive(clap::ValueEnum, Debug, Clone, Copy, PartialEq, Eq, PartialOrd, Ord)]
@@ -101,20 +101,14 @@ pub struct Args {
 
 /// One evaluated frame into the recording: its inputs, the prediction drawn in panels, and the ground truth at the
 /// prediction's resolution (NaN where it is invalid), so that the recording shows the error too.
-fn record_frame(recorder: &mut Recorder, l: &EvalFrame, pred_m: &Grid<f32>, grid_size: (usize, usize)) -> Result<()> {
+fn record_frame(recorder: &mut Recorder, l: &EvalFrame, pred_m: &Grid<f32>) -> Result<()> {
     let truth = l.truth.target.masked_depth_m();
-    let frame = Frame {
+    recorder.log(&Frame {
         index: l.index,
-        name: &l.sample.stem,
-        rgb: Some(&l.sample.rgb),
-        priors: Some(RecordedPriors { points: &l.sample.priors, grid_size }),
-        s1_depth_m: Some(&l.sample.prior_maps.s1_depth_m),
-        s2_proximity: Some(&l.sample.prior_maps.s2_proximity),
         depth_m: Some(pred_m),
         ground_truth_m: Some(&truth),
-        ..Frame::default()
-    };
-    recorder.log(&frame)
+        ..network_inputs(&l.sample.stem, &l.sample.rgb, &l.sample.priors, &l.sample.prior_maps)
+    })
 }
 
 /// What a panel column needs.
@@ -189,7 +183,7 @@ pub fn run(args: &Args) -> Result<()> {
         let preds = evaluation.add_chunk(&chunk)?;
         if let Some(recorder) = recorder.as_mut() {
             for (l, pred_m) in chunk.iter().zip(&preds) {
-                record_frame(recorder, l, pred_m, (options.prior.width, options.prior.height))?;
+                record_frame(recorder, l, pred_m)?;
             }
         }
         for (k, l) in chunk.into_iter().enumerate() {

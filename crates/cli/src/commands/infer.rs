@@ -20,7 +20,7 @@ use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::{
     CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, PointCloud, undistort_grid_points,
 };
-use uwdepth_rerun::{Cloud, Frame, Priors as RecordedPriors};
+use uwdepth_rerun::Frame;
 use uwdepth_sparse::fundamental::{DEFAULT_RANSAC_THRESHOLD_PX, Method};
 use uwdepth_sparse::map_projection::MapPriors;
 use uwdepth_sparse::sources::{DEFAULT_MAX_ROW_DIFF_PX, SequenceTriangulator, StereoRig, to_grid};
@@ -32,7 +32,7 @@ use crate::commands::priors::map::{load_frame_poses, load_map_priors};
 use crate::compute::{ComputeArgs, load_model};
 use crate::input::{file_stem, image_files, only_with};
 use crate::progress;
-use crate::recording::Recorder;
+use crate::recording::{self, Recorder, network_inputs};
 
 /// Arguments of `uwdepth infer`.
 #[derive(clap::Args, Debug)]
@@ -311,11 +311,15 @@ pub fn run(args: &Args) -> Result<()> {
                     let pose = cloud_poses.and_then(|p| p.get(&sample.stem).copied());
                     let cloud = write_outputs(args, sample, estimate, point_cloud_camera.as_ref(), pose)?;
                     if let Some(recorder) = recorder.as_mut() {
-                        let pose = known_poses.as_ref().and_then(|p| p.get(&sample.stem).copied());
-                        let grid = (options.prior.width, options.prior.height);
-                        let view =
-                            RecordedFrame { index: done + not_finite, camera, pose, cloud: cloud.as_ref(), grid };
-                        record_frame(recorder, sample, estimate, &view)?;
+                        recorder.log(&Frame {
+                            index: done + not_finite,
+                            camera,
+                            pose: known_poses.as_ref().and_then(|p| p.get(&sample.stem).copied()),
+                            depth_m: Some(depth_m),
+                            sigma_m: estimate.sigma_m.as_ref(),
+                            cloud: cloud.as_ref().map(recording::cloud),
+                            ..network_inputs(&sample.stem, &sample.rgb, &sample.priors, &sample.prior_maps)
+                        })?;
                     }
                     let (near_m, far_m) = depth_m.value_range();
                     let per_image_ms = 1e3 * secs / samples.len() as f64;
@@ -580,40 +584,6 @@ fn write_outputs(
         return Ok(Some(cloud));
     }
     Ok(None)
-}
-
-/// What a recorded frame has beside its sample and estimate.
-struct RecordedFrame<'a> {
-    index: usize,
-    camera: Option<CameraIntrinsics>,
-    pose: Option<Pose>,
-    cloud: Option<&'a PointCloud>,
-    /// The prior grid's size (width, height).
-    grid: (usize, usize),
-}
-
-/// One frame into the Rerun recording.
-fn record_frame(
-    recorder: &mut Recorder,
-    sample: &Sample,
-    estimate: &DepthEstimate,
-    view: &RecordedFrame,
-) -> Result<()> {
-    let frame = Frame {
-        index: view.index,
-        name: &sample.stem,
-        rgb: Some(&sample.rgb),
-        camera: view.camera,
-        pose: view.pose,
-        priors: Some(RecordedPriors { points: &sample.priors, grid_size: view.grid }),
-        s1_depth_m: Some(&sample.prior_maps.s1_depth_m),
-        s2_proximity: Some(&sample.prior_maps.s2_proximity),
-        depth_m: Some(&estimate.depth_m),
-        sigma_m: estimate.sigma_m.as_ref(),
-        cloud: view.cloud.map(|c| Cloud { points: &c.points, in_world_frame: c.in_world_frame }),
-        ..Frame::default()
-    };
-    recorder.log(&frame)
 }
 
 /// Padding of the side-by-side image, like torchvision's `make_grid` (2 px, black).

@@ -5,11 +5,12 @@ use std::time::Instant;
 
 use anyhow::{Context, Result, bail};
 use clap::ValueEnum;
-use uwdepth_core::RgbImage;
 use uwdepth_core::io::atomic::write_bytes_atomic;
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::rgb::{read_rgb, write_rgb_png};
 use uwdepth_core::validity::is_valid_depth;
+use uwdepth_core::{Pose, RgbImage};
+use uwdepth_data::SampleFiles;
 use uwdepth_sparse::SelectOptions;
 use uwdepth_synth::render::{Caustics, Lights};
 use uwdepth_synth::scene::{DEFAULT_GRID_SPACING_M, DEFAULT_WATER_DEPTH_M};
@@ -23,8 +24,8 @@ use uwdepth_viz::{Colormap, Normalisation, heatmap};
 use crate::commands::priors;
 use crate::input::file_stem;
 use crate::progress;
-use crate::recording::Recorder;
-use uwdepth_rerun::{Cloud, Frame, Priors as RecordedPriors};
+use crate::recording::{self, Recorder, network_inputs};
+use uwdepth_rerun::Frame;
 
 /// The water type when `--water` is not given.
 const DEFAULT_WATER: &str = "jerlov-iii";
@@ -272,14 +273,10 @@ pub fn run(args: &Args) -> Result<()> {
 /// The written sequence as the network sees it, into a recording: each frame's image (640x480), priors, S1/S2,
 /// its exact depth at the prior grid (320x240) with a coloured cloud of it in the world frame, and its pose.
 fn record_sequence(mut recorder: Recorder, out: &Path, index: &Path, camera: &CameraIntrinsics) -> Result<()> {
-    let samples = uwdepth_data::index::read_index_csv(index)?.samples;
-    let poses = uwdepth_synth::sequence::read_tum_poses(&out.join("poses.txt"))?;
-    if poses.len() != samples.len() {
-        bail!("{} poses for {} frames in {}", poses.len(), samples.len(), out.display());
-    }
+    let frames = written_frames(out, index)?;
     let options = uwdepth_data::LoadOptions::default();
-    let bar = progress::bar(samples.len(), "recording");
-    for (i, (files, (_, pose))) in samples.iter().zip(&poses).enumerate() {
+    let bar = progress::bar(frames.len(), "recording");
+    for (i, (files, _, pose)) in frames.iter().enumerate() {
         let sample = uwdepth_data::load_sample(files, i, &options)?;
         let depth_m = sample.target.as_ref().map(|t| t.masked_depth_m());
         let k_input = camera.resized(sample.rgb.width(), sample.rgb.height());
@@ -290,19 +287,11 @@ fn record_sequence(mut recorder: Recorder, out: &Path, index: &Path, camera: &Ca
             .transpose()?;
         let frame = Frame {
             index: i,
-            name: &sample.stem,
-            rgb: Some(&sample.rgb),
             camera: Some(*camera),
             pose: Some(*pose),
-            priors: Some(RecordedPriors {
-                points: &sample.priors,
-                grid_size: (options.prior.width, options.prior.height),
-            }),
-            s1_depth_m: Some(&sample.prior_maps.s1_depth_m),
-            s2_proximity: Some(&sample.prior_maps.s2_proximity),
             depth_m: depth_m.as_ref(),
-            cloud: cloud.as_ref().map(|c| Cloud { points: &c.points, in_world_frame: c.in_world_frame }),
-            ..Frame::default()
+            cloud: cloud.as_ref().map(recording::cloud),
+            ..network_inputs(&sample.stem, &sample.rgb, &sample.priors, &sample.prior_maps)
         };
         recorder.log(&frame)?;
         bar.inc(1);
@@ -312,18 +301,24 @@ fn record_sequence(mut recorder: Recorder, out: &Path, index: &Path, camera: &Ca
     Ok(())
 }
 
-/// The written sequence (index, priors, poses) as a ROS 2 bag; returns the frames written.
-fn write_bag(out: &Path, index: &Path, camera: &CameraIntrinsics, bag: &Path) -> Result<usize> {
-    use uwdepth_ros::msg::Time;
-    use uwdepth_ros::sequence::{SequenceFrame, SequenceTopics, write_frame};
+/// The written sequence's frames (from its index), each with its time (seconds) and camera-to-world pose.
+fn written_frames(out: &Path, index: &Path) -> Result<Vec<(SampleFiles, f64, Pose)>> {
     let samples = uwdepth_data::index::read_index_csv(index)?.samples;
     let poses = uwdepth_synth::sequence::read_tum_poses(&out.join("poses.txt"))?;
     if poses.len() != samples.len() {
         bail!("{} poses for {} frames in {}", poses.len(), samples.len(), out.display());
     }
+    Ok(samples.into_iter().zip(poses).map(|(files, (time_s, pose))| (files, time_s, pose)).collect())
+}
+
+/// The written sequence (index, priors, poses) as a ROS 2 bag; returns the frames written.
+fn write_bag(out: &Path, index: &Path, camera: &CameraIntrinsics, bag: &Path) -> Result<usize> {
+    use uwdepth_ros::msg::Time;
+    use uwdepth_ros::sequence::{SequenceFrame, SequenceTopics, write_frame};
+    let frames = written_frames(out, index)?;
     let topics = SequenceTopics::default();
     let mut writer = uwdepth_ros::BagWriter::create(bag)?;
-    for (sample, (time_s, pose)) in samples.iter().zip(&poses) {
+    for (sample, time_s, pose) in &frames {
         let image = read_rgb(&sample.rgb)?;
         let grid = match &sample.features {
             Some(csv) => uwdepth_core::io::prior_csv::read_sparse_priors(csv)?.points,
@@ -336,7 +331,7 @@ fn write_bag(out: &Path, index: &Path, camera: &CameraIntrinsics, bag: &Path) ->
         write_frame(&mut writer, &topics, &frame)?;
     }
     writer.finish()?;
-    Ok(samples.len())
+    Ok(frames.len())
 }
 
 /// `--prior-source sift`: the reference extractor over the written frames into `features/`, and the index's
