@@ -2,7 +2,7 @@
 //!
 //! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
-//!   tensors without building it, with bias and activation fused.
+//!   tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
 //! * [`im2col`]: the same convolution by im2col and the GEMM, for deep layers on small maps.
 //! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
@@ -16,6 +16,7 @@
 
 pub mod batch_norm;
 pub mod conv_grad;
+pub mod conv_input;
 pub mod depthwise_train;
 pub mod gemm;
 pub mod head;
@@ -25,6 +26,7 @@ pub mod mobilenet;
 pub mod resize;
 pub mod winograd;
 
+pub use conv_input::Input;
 pub use head::BinHead;
 pub use im2col::GemmConv3x3;
 pub use resize::resize_bilinear_aligned;

@@ -6,8 +6,11 @@ use rayon::prelude::*;
 
 use crate::KernelError;
 
+/// One output index's two source indices and the weight of the second.
+pub(crate) type Tap = (usize, usize, f32);
+
 /// One axis: for each output index, the two source indices and the weight of the second.
-fn taps(input: usize, output: usize) -> Vec<(usize, usize, f32)> {
+pub(crate) fn taps(input: usize, output: usize) -> Vec<Tap> {
     let scale = if output > 1 { (input as f32 - 1.0) / (output as f32 - 1.0) } else { 0.0 };
     (0..output)
         .map(|i| {

@@ -6,8 +6,9 @@
 //! `c_in x tiles`), which need 36 multiplies per tile and channel pair instead of the direct method's 144: a
 //! quarter of the arithmetic. The filter transform `U = G g Gᵀ` is done once, in f64, at construction.
 //!
-//! The input may be several NCHW tensors read as one channel concatenation (the decoder's
-//! `cat([x, skip, prior])` is never built), and the bias and activation are applied in the output transform.
+//! The input may be several NCHW tensors read as one channel concatenation, some of them resized as they are
+//! read ([`crate::conv_input`]: the decoder's `cat([resize(x), skip, resize(prior)])` is never built), and the
+//! bias and activation are applied in the output transform, which writes the tiles straight into the output.
 //!
 //! Work is split into chunks of up to 64 tiles (raster order) whose transformed input fits the L2 cache; a layer
 //! with few chunks runs its input channels, 36 GEMMs and output channels in parallel inside each chunk instead, so
@@ -15,6 +16,7 @@
 
 use rayon::prelude::*;
 
+use crate::conv_input::{Input, InputPlanes, PlaneRows};
 use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
 use crate::{KernelError, grow};
 
@@ -156,7 +158,24 @@ impl WinogradConv3x3 {
         width: usize,
         activation: Activation,
     ) -> Result<Vec<f32>, KernelError> {
-        check_inputs(inputs, self.c_in, batch, height, width)?;
+        let inputs: Vec<Input> = inputs.iter().map(|&p| Input::Full(p)).collect();
+        self.forward_inputs(&inputs, batch, height, width, activation)
+    }
+
+    /// [`WinogradConv3x3::forward`] on inputs of which some are resized as they are read.
+    ///
+    /// # Shapes
+    /// `inputs` `[batch, c_i, h_i, w_i]` (`height x width` unless [`Input::Resized`]) with `Σ c_i = c_in` →
+    /// `[batch, c_out, height, width]`
+    pub fn forward_inputs(
+        &self,
+        inputs: &[Input<'_>],
+        batch: usize,
+        height: usize,
+        width: usize,
+        activation: Activation,
+    ) -> Result<Vec<f32>, KernelError> {
+        let inputs = InputPlanes::new(inputs, self.c_in, batch, height, width)?;
         let plane = height * width;
         let mut output = vec![0f32; batch * self.c_out * plane];
         if plane == 0 {
@@ -167,41 +186,30 @@ impl WinogradConv3x3 {
         let n_chunks = batch * per_image;
         // Few chunks (the small, deep layers): parallel inside each chunk instead.
         let inner = n_chunks < CHUNKS_PER_THREAD * rayon::current_num_threads();
-        let results: Vec<Vec<f32>> = (0..n_chunks)
-            .into_par_iter()
-            .map_init(ChunkScratch::default, |scratch, index| {
-                let image = index / per_image;
-                let p0 = (index % per_image) * grid.chunk_tiles;
-                let tiles = p0..(p0 + grid.chunk_tiles).min(grid.tiles());
-                let planes: Vec<&[f32]> = inputs
-                    .iter()
-                    .flat_map(|p| (0..p.channels).map(move |c| &p.data[(image * p.channels + c) * plane..][..plane]))
-                    .collect();
-                self.chunk(&planes, &grid, tiles, activation, inner, scratch)
-            })
-            .collect();
-        output.par_chunks_mut(plane).enumerate().for_each(|(index, out)| {
-            let (image, k) = (index / self.c_out, index % self.c_out);
-            for (chunk, y) in results[image * per_image..(image + 1) * per_image].iter().enumerate() {
-                let p0 = chunk * grid.chunk_tiles;
-                let tiles = p0..(p0 + grid.chunk_tiles).min(grid.tiles());
-                scatter(&y[k * TILE * TILE * grid.ncols..][..TILE * TILE * grid.ncols], &grid, tiles, out);
-            }
+        let pieces = output_pieces(&mut output, &grid, self.c_out, per_image);
+        pieces.into_par_iter().enumerate().for_each_init(ChunkScratch::default, |scratch, (index, pieces)| {
+            let image = index / per_image;
+            let p0 = (index % per_image) * grid.chunk_tiles;
+            let tiles = p0..(p0 + grid.chunk_tiles).min(grid.tiles());
+            self.chunk(&inputs.image(image), &grid, tiles, activation, inner, scratch, pieces);
         });
         Ok(output)
     }
 
     /// Tiles `tiles` (raster order) of one image: input transform, 36 GEMMs, output transform with bias and
-    /// activation. Returns `[c_out][4 rows][4 columns][ncols]`. `inner`: parallel over channels and ξ.
+    /// activation, written into the chunk's output row `pieces` ([`output_pieces`]). `inner`: parallel over
+    /// channels, ξ and output channels.
+    #[allow(clippy::too_many_arguments)]
     fn chunk(
         &self,
-        planes: &[&[f32]],
+        planes: &[PlaneRows<'_>],
         grid: &TileGrid,
         tiles: std::ops::Range<usize>,
         activation: Activation,
         inner: bool,
         scratch: &mut ChunkScratch,
-    ) -> Vec<f32> {
+        mut pieces: Vec<&mut [f32]>,
+    ) {
         let ncols = grid.ncols;
         let segments = grid.segments(tiles);
         let kp = self.filters[0].padded_rows();
@@ -214,13 +222,16 @@ impl WinogradConv3x3 {
         // in parallel: then [c_in][ξ][ncols], one disjoint block per channel.
         let (xi_stride, row_stride) = if inner { (ncols, XI * ncols) } else { (self.c_in * ncols, ncols) };
         if inner {
-            v.par_chunks_mut(XI * ncols).zip(planes.par_iter()).for_each_init(Vec::new, |buf, (vc, plane)| {
-                segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, buf));
-            });
+            v.par_chunks_mut(XI * ncols).zip(planes.par_iter()).for_each_init(
+                InputScratch::default,
+                |buf, (vc, plane)| {
+                    segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, buf));
+                },
+            );
         } else {
             for (c, plane) in planes.iter().enumerate() {
                 let vc = &mut v[c * ncols..];
-                segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, &mut scratch.buf));
+                segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, &mut scratch.input));
             }
         }
         // M: [ξ][c_out padded][ncols]
@@ -235,17 +246,21 @@ impl WinogradConv3x3 {
             m.chunks_mut(kp * ncols).zip(self.filters.iter()).enumerate().for_each(multiply);
         }
         let m = &*m;
-        let mut y = vec![0f32; self.c_out * TILE * TILE * ncols];
-        let transform_out = |buf: &mut Vec<f32>, (k, yk): (usize, &mut [f32])| {
+        let transform_out = |(y, buf): &mut (Vec<f32>, Vec<f32>), (k, out): (usize, &mut [&mut [f32]])| {
             let m_k: [&[f32]; XI] = std::array::from_fn(|xi| &m[(xi * kp + k) * ncols..][..ncols]);
-            output_transform(&m_k, ncols, self.bias[k], activation, yk, buf);
+            grow(y, TILE * TILE * ncols);
+            let y = &mut y[..TILE * TILE * ncols];
+            output_transform(&m_k, ncols, self.bias[k], activation, y, buf);
+            scatter(y, grid, &segments, out);
         };
+        let per_channel = (pieces.len() / self.c_out).max(1);
         if inner {
-            y.par_chunks_mut(TILE * TILE * ncols).enumerate().for_each_init(Vec::new, transform_out);
+            pieces.par_chunks_mut(per_channel).enumerate().for_each_init(Default::default, transform_out);
         } else {
-            y.chunks_mut(TILE * TILE * ncols).enumerate().for_each(|pair| transform_out(&mut scratch.buf, pair));
+            let mut bufs = (std::mem::take(&mut scratch.y), std::mem::take(&mut scratch.buf));
+            pieces.chunks_mut(per_channel).enumerate().for_each(|pair| transform_out(&mut bufs, pair));
+            (scratch.y, scratch.buf) = bufs;
         }
-        y
     }
 }
 
@@ -258,6 +273,19 @@ struct ChunkScratch {
     m: Vec<f32>,
     /// The transforms' rows.
     buf: Vec<f32>,
+    /// One output channel's tiles.
+    y: Vec<f32>,
+    /// The input transform's.
+    input: InputScratch,
+}
+
+/// Buffers of [`input_transform`].
+#[derive(Default)]
+struct InputScratch {
+    /// The input rows, transformed and split.
+    rows: Vec<f32>,
+    /// Resized source rows ([`PlaneRows::read_rows`]).
+    resized: Vec<f32>,
 }
 
 /// Chunks per thread below which a layer is parallelised inside its chunks.
@@ -372,70 +400,61 @@ fn output_rows(m: [&[f32]; ALPHA], out: &mut [f32], out_stride: usize, len: usiz
 /// `V = Bᵀ d B` for the tiles of one segment of one channel `plane`, into `vc`: transform element ξ of the
 /// segment's tiles at `vc[ξ·xi_stride + seg.col..][..tiles]`.
 ///
-/// Each input row is split by column phase (column mod 4), so that the 6 columns of every tile become 6
-/// contiguous vectors over the tiles and both transforms run element-wise over the segment.
+/// The segment's 6 input rows are copied as contiguous runs (zero padding outside the image) and transformed
+/// along the rows first, element-wise over the whole run; only then is each transformed row split by column
+/// phase (column mod 4), in L1, so that the 6 columns of every tile become 6 contiguous vectors over the tiles
+/// for the transform along the columns. Reading the plane in whole runs keeps its cache misses few and
+/// sequential.
 fn input_transform(
-    plane: &[f32],
+    plane: &PlaneRows<'_>,
     grid: &TileGrid,
     seg: &Segment,
     vc: &mut [f32],
     xi_stride: usize,
-    scratch: &mut Vec<f32>,
+    scratch: &mut InputScratch,
 ) {
     let (h, w) = (grid.height, grid.width);
     let tx = seg.tx1 - seg.tx0;
     let np = tx + 1; // phase length: one tile more for the overlap
-    grow(scratch, 2 * TILE * ALPHA * np);
-    // phases: [phase m][input row r][np], phase m of quad t being column 4·(tx0 + t) + m - 1; rows_t likewise
-    // after Bᵀ along the rows.
-    let (phases, rows_t) = scratch[..2 * TILE * ALPHA * np].split_at_mut(TILE * ALPHA * np);
-    for r in 0..ALPHA {
-        // Input row y = 4·ty + r - 1 (zero padding outside).
-        let row = (TILE * seg.ty + r).checked_sub(1).filter(|&y| y < h).map(|y| &plane[y * w..(y + 1) * w]);
-        let value = |col: usize| row.and_then(|row| col.checked_sub(1).and_then(|c| row.get(c))).copied();
-        let [p0, p1, p2, p3] = phase_rows(phases, r, np);
-        // Quads whose 4 columns are all inside the image: t in t_lo..t_hi.
-        let t_lo = usize::from(seg.tx0 == 0);
-        let t_hi = ((w + 1) / TILE).saturating_sub(seg.tx0).clamp(t_lo, np);
-        for t in (0..t_lo).chain(t_hi..np) {
-            let first = TILE * (seg.tx0 + t); // column + 1 of phase 0
-            let quad: [f32; TILE] = std::array::from_fn(|m| value(first + m).unwrap_or(0.0));
-            [p0[t], p1[t], p2[t], p3[t]] = quad;
-        }
-        match row {
-            Some(row) if t_hi > t_lo => {
-                let start = TILE * (seg.tx0 + t_lo) - 1;
-                let quads = row[start..start + TILE * (t_hi - t_lo)].chunks_exact(TILE);
-                let dst = p0[t_lo..t_hi]
-                    .iter_mut()
-                    .zip(&mut p1[t_lo..t_hi])
-                    .zip(&mut p2[t_lo..t_hi])
-                    .zip(&mut p3[t_lo..t_hi]);
-                for ((((a, b), c), d), q) in dst.zip(quads) {
-                    (*a, *b, *c, *d) = (q[0], q[1], q[2], q[3]);
-                }
-            }
-            Some(_) => {}
-            None => [p0, p1, p2, p3].into_iter().for_each(|p| p[t_lo..t_hi].fill(0.0)),
+    let run = TILE * np; // run index j is column 4·tx0 - 1 + j
+    grow(&mut scratch.rows, 2 * ALPHA * run);
+    let (rows, rows_t) = scratch.rows[..2 * ALPHA * run].split_at_mut(ALPHA * run);
+    // The run's columns inside the image: j in j_lo..j_hi.
+    let x0 = (TILE * seg.tx0).checked_sub(1);
+    let j_lo = usize::from(x0.is_none());
+    let j_hi = (w + 1 - TILE * seg.tx0).min(run);
+    // Input rows y = 4·ty + r - 1 inside the image: r in r_lo..r_hi (zero padding outside).
+    let r_lo = usize::from(seg.ty == 0);
+    let r_hi = (h + 1 - TILE * seg.ty).min(ALPHA);
+    for (r, out) in rows.chunks_exact_mut(run).enumerate() {
+        if (r_lo..r_hi).contains(&r) {
+            out[..j_lo].fill(0.0);
+            out[j_hi..].fill(0.0);
+        } else {
+            out.fill(0.0);
         }
     }
-    for m in 0..TILE {
-        let block = &phases[m * ALPHA * np..(m + 1) * ALPHA * np];
-        let r: [&[f32]; ALPHA] = std::array::from_fn(|k| &block[k * np..(k + 1) * np]);
-        input_rows(r, &mut rows_t[m * ALPHA * np..], np, np);
+    let y0 = TILE * seg.ty + r_lo - 1;
+    let columns = (TILE * seg.tx0 + j_lo - 1, j_hi - j_lo);
+    plane.read_rows(y0..y0 + r_hi - r_lo, columns, &mut rows[r_lo * run + j_lo..], run, &mut scratch.resized);
+    let r: [&[f32]; ALPHA] = std::array::from_fn(|k| &rows[k * run..(k + 1) * run]);
+    input_rows(r, rows_t, run, run);
+    // rows: [i][phase m][np] after the split.
+    for (row_t, split) in rows_t.chunks_exact(run).zip(rows.chunks_exact_mut(run)) {
+        let (p0, rest) = split.split_at_mut(np);
+        let (p1, rest) = rest.split_at_mut(np);
+        let (p2, p3) = rest.split_at_mut(np);
+        let dst = p0.iter_mut().zip(p1.iter_mut()).zip(p2.iter_mut()).zip(p3.iter_mut());
+        for ((((a, b), c), d), q) in dst.zip(row_t.chunks_exact(TILE)) {
+            (*a, *b, *c, *d) = (q[0], q[1], q[2], q[3]);
+        }
     }
-    for i in 0..ALPHA {
+    for (i, split) in rows.chunks_exact(run).enumerate() {
         // The tile's 6 columns: phases 0-3 of its own quad, then phases 0-1 of the next.
-        let e = |m: usize, shift: usize| &rows_t[(m * ALPHA + i) * np + shift..][..tx];
+        let e = |m: usize, shift: usize| &split[m * np + shift..][..tx];
         let cols = [e(0, 0), e(1, 0), e(2, 0), e(3, 0), e(0, 1), e(1, 1)];
         input_rows(cols, &mut vc[i * ALPHA * xi_stride + seg.col..], xi_stride, tx);
     }
-}
-
-/// The 4 phase rows of input row `r` in `phases` (`[phase m][row r][np]`).
-fn phase_rows(phases: &mut [f32], r: usize, np: usize) -> [&mut [f32]; TILE] {
-    let mut rows = phases.chunks_exact_mut(ALPHA * np).map(|block| &mut block[r * np..(r + 1) * np]);
-    std::array::from_fn(|_| rows.next().unwrap_or_default())
 }
 
 /// `Y = Aᵀ M A` plus bias and activation for one output channel (`m[ξ]` over a chunk's columns) into `y`
@@ -462,22 +481,49 @@ fn output_transform(
     y.iter_mut().for_each(|v| *v = activation.apply(*v + bias));
 }
 
-/// Writes a chunk's output tiles of one channel (`y`: `[4 rows][4 columns][ncols]`) into its plane.
-fn scatter(y: &[f32], grid: &TileGrid, tiles: std::ops::Range<usize>, out: &mut [f32]) {
-    let (h, w) = (grid.height, grid.width);
-    for seg in grid.segments(tiles) {
-        for r in 0..TILE {
-            let row = TILE * seg.ty + r;
-            if row >= h {
-                break;
-            }
-            let out_row = &mut out[row * w..(row + 1) * w];
-            let x0 = TILE * seg.tx0;
-            let x1 = w.min(TILE * seg.tx1);
+/// Writes a chunk's output tiles of one channel (`y`: `[4 rows][4 columns][ncols]`) into its row pieces `out`
+/// (per segment, the tile rows inside the image).
+fn scatter(y: &[f32], grid: &TileGrid, segments: &[Segment], out: &mut [&mut [f32]]) {
+    let mut out = out.iter_mut();
+    for seg in segments {
+        for r in (0..TILE).take_while(|&r| TILE * seg.ty + r < grid.height) {
+            let Some(out_row) = out.next() else { return };
             let cols: [&[f32]; TILE] = std::array::from_fn(|c| &y[(r * TILE + c) * grid.ncols + seg.col..]);
-            for (x, o) in out_row[x0..x1].iter_mut().enumerate() {
-                *o = cols[x % TILE][x / TILE];
+            for (q, quad) in out_row.chunks_mut(TILE).enumerate() {
+                for (c, o) in quad.iter_mut().enumerate() {
+                    *o = cols[c][q];
+                }
             }
         }
     }
+}
+
+/// Cuts `output` (`[batch][c_out][height][width]`) into the row pieces each chunk of [`TileGrid::chunk_tiles`]
+/// tiles (raster order per image) writes: per chunk, ordered by output channel, then the chunk's segments, then
+/// the tile rows inside the image, as [`scatter`] reads them.
+fn output_pieces<'o>(
+    output: &'o mut [f32],
+    grid: &TileGrid,
+    c_out: usize,
+    per_image: usize,
+) -> Vec<Vec<&'o mut [f32]>> {
+    let (h, w) = (grid.height, grid.width);
+    let batch = output.len() / (c_out * h * w);
+    let mut pieces: Vec<Vec<&mut [f32]>> = (0..batch * per_image).map(|_| Vec::new()).collect();
+    for (index, plane) in output.chunks_exact_mut(h * w).enumerate() {
+        let image = index / c_out;
+        for (y, row) in plane.chunks_exact_mut(w).enumerate() {
+            // The row's tiles in raster order, cut where chunks end.
+            let (mut p, end) = ((y / TILE) * grid.tiles_x, (y / TILE + 1) * grid.tiles_x);
+            let mut row = row;
+            while p < end && !row.is_empty() {
+                let chunk = p / grid.chunk_tiles;
+                let next = ((chunk + 1) * grid.chunk_tiles).min(end);
+                let (piece, rest) = row.split_at_mut((TILE * (next - p)).min(row.len()));
+                pieces[image * per_image + chunk].push(piece);
+                (row, p) = (rest, next);
+            }
+        }
+    }
+    pieces
 }

@@ -1,7 +1,7 @@
 //! Winograd F(4x4, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
 //! input tensors, both activations).
 
-use uwdepth_kernels::{Activation, GemmConv3x3, KernelError, Planes, WinogradConv3x3};
+use uwdepth_kernels::{Activation, GemmConv3x3, Input, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned};
 
 mod common;
 
@@ -90,6 +90,60 @@ fn matches_direct_convolution_on_random_shapes() {
     }
 }
 
+/// Inputs resized as they are read give exactly what resizing them first gives (the same arithmetic), on odd
+/// sizes, upsampling and downsampling, one-pixel sources and batch > 1.
+#[test]
+fn resized_inputs_match_resizing_first_exactly() {
+    let mut rng = Lcg(5);
+    /// An input's channels and its size before resizing (None: the convolution's size).
+    type Spec = (usize, Option<(usize, usize)>);
+    // (batch, height, width, inputs, c_out)
+    let cases: Vec<(usize, usize, usize, Vec<Spec>, usize)> = vec![
+        (1, 8, 10, vec![(3, Some((4, 5))), (2, None), (2, Some((4, 5)))], 4),
+        (2, 15, 21, vec![(5, Some((7, 11))), (1, None)], 7),
+        (3, 9, 70, vec![(2, Some((1, 1))), (3, Some((20, 100)))], 5),
+        (1, 1, 1, vec![(1, Some((3, 2)))], 1),
+        (2, 33, 47, vec![(4, Some((17, 24))), (2, None), (2, Some((16, 23)))], 9),
+    ];
+    for (batch, h, w, specs, c_out) in cases {
+        let c_in: usize = specs.iter().map(|s| s.0).sum();
+        let conv = WinogradConv3x3::new(c_in, c_out, &rng.vec(c_out * c_in * 9), &rng.vec(c_out)).unwrap();
+        let sources: Vec<Vec<f32>> = specs
+            .iter()
+            .map(|&(c, size)| {
+                let (sh, sw) = size.unwrap_or((h, w));
+                rng.vec(batch * c * sh * sw)
+            })
+            .collect();
+        let resized: Vec<Vec<f32>> = sources
+            .iter()
+            .zip(&specs)
+            .map(|(d, &(c, size))| {
+                let (sh, sw) = size.unwrap_or((h, w));
+                resize_bilinear_aligned(d, batch * c, (sh, sw), (h, w)).unwrap()
+            })
+            .collect();
+        let inputs: Vec<Input> = sources
+            .iter()
+            .zip(&specs)
+            .map(|(d, &(channels, size))| {
+                let planes = Planes { data: d, channels };
+                match size {
+                    Some((height, width)) => Input::Resized { planes, height, width },
+                    None => Input::Full(planes),
+                }
+            })
+            .collect();
+        let planes: Vec<Planes> = resized.iter().zip(&specs).map(|(d, s)| Planes { data: d, channels: s.0 }).collect();
+        let act = Activation::LeakyRelu(0.1);
+        let want = conv.forward(&planes, batch, h, w, act).unwrap();
+        let got = conv.forward_inputs(&inputs, batch, h, w, act).unwrap();
+        assert_eq!(got.len(), want.len());
+        let same = got.iter().zip(&want).all(|(g, r)| g.to_bits() == r.to_bits());
+        assert!(same, "batch {batch} {h}x{w} {specs:?}: resized on the fly differs from resized first");
+    }
+}
+
 #[test]
 fn wrong_shapes_are_errors() {
     let conv = WinogradConv3x3::new(3, 2, &[0.0; 54], &[0.0; 2]).unwrap();
@@ -100,6 +154,12 @@ fn wrong_shapes_are_errors() {
     assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("expected 1x3x4x4")));
     assert!(WinogradConv3x3::new(3, 2, &[0.0; 53], &[0.0; 2]).is_err());
     assert!(WinogradConv3x3::new(0, 2, &[], &[0.0; 2]).is_err());
+    let resized = |height, width| [Input::Resized { planes: Planes { data: &data, channels: 3 }, height, width }];
+    let err = conv.forward_inputs(&resized(2, 3), 1, 4, 4, Activation::Identity);
+    assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("expected 1x3x2x3")));
+    let empty = [Input::Resized { planes: Planes { data: &[], channels: 3 }, height: 0, width: 4 }];
+    let err = conv.forward_inputs(&empty, 1, 4, 4, Activation::Identity);
+    assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("cannot resize 0x4 to 4x4")));
     let gemm_conv = GemmConv3x3::new(3, 2, &[0.0; 54], &[0.0; 2]).unwrap();
     let err = gemm_conv.forward(&[Planes { data: &data, channels: 2 }], 1, 4, 4, Activation::Identity);
     assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("3 input channels")));

@@ -10,7 +10,7 @@
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::{
-    Activation, BinHead, GemmConv3x3, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned,
+    Activation, BinHead, GemmConv3x3, Input, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned,
 };
 
 use crate::error::{ModelError, Result};
@@ -175,20 +175,37 @@ impl CpuStage {
     }
 
     /// `x` and `prior` are resized to the skip's size (bilinear, `align_corners=True`), then convA and convB
-    /// with LeakyReLU(`slope`) run on `[x, skip, prior]`.
+    /// with LeakyReLU(`slope`) run on `[x, skip, prior]`. A Winograd convA resizes them as it reads them.
     ///
     /// # Shapes
     /// x `[N, Cx, h, w]`, skip `[N, Cs, H, W]`, prior `[N, 2, Hp, Wp]` → `[N, c_out, H, W]`
     pub fn forward(&self, x: Tensor<4>, skip: Tensor<4>, prior: Tensor<4>, slope: f32) -> Result<Tensor<4>> {
         let [n, _, h, w] = skip.dims();
         let device = skip.device();
-        let channels = [x.dims()[1], skip.dims()[1], prior.dims()[1]];
-        let data = [resized(x, h, w)?, values(skip)?, resized(prior, h, w)?];
-        let planes: Vec<Planes> = data.iter().zip(channels).map(|(d, channels)| Planes { data: d, channels }).collect();
         let act = Activation::LeakyRelu(slope);
-        let y = self.conv_a.forward(&planes, n, h, w, act)?;
-        drop(planes);
-        drop(data);
+        let y = match &self.conv_a {
+            Conv3x3::Winograd(conv) => {
+                let sizes = [x.dims(), skip.dims(), prior.dims()];
+                let data = [values(x)?, values(skip)?, values(prior)?];
+                let inputs: Vec<Input> = data
+                    .iter()
+                    .zip(sizes)
+                    .map(|(data, [_, channels, height, width])| Input::Resized {
+                        planes: Planes { data, channels },
+                        height,
+                        width,
+                    })
+                    .collect();
+                conv.forward_inputs(&inputs, n, h, w, act).map_err(kernel)?
+            }
+            Conv3x3::Gemm(_) => {
+                let channels = [x.dims()[1], skip.dims()[1], prior.dims()[1]];
+                let data = [resized(x, h, w)?, values(skip)?, resized(prior, h, w)?];
+                let planes: Vec<Planes> =
+                    data.iter().zip(channels).map(|(d, channels)| Planes { data: d, channels }).collect();
+                self.conv_a.forward(&planes, n, h, w, act)?
+            }
+        };
         let c_mid = self.conv_a.c_out();
         let z = self.conv_b.forward(&[Planes { data: &y, channels: c_mid }], n, h, w, act)?;
         Ok(Tensor::from_data(TensorData::new(z, [n, self.conv_b.c_out(), h, w]), &device))
