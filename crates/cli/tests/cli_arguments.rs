@@ -26,6 +26,8 @@ fn zero_counts_and_huge_sizes_are_refused_by_the_parser() {
         (&["bench", "model", "--iters", "0"], at_least_one),
         (&["bench", "train-step", "--batch-size", "0"], at_least_one),
         (&["bench", "priors", "--iters", "0"], at_least_one),
+        (&["bench", "conv3x3", "--iters", "0"], at_least_one),
+        (&["bench", "conv3x3", "--layer", "up9.convA"], "unknown --layer up9.convA; one of up5.convA"),
         // The patch count was checked only after every frame had been loaded at this size.
         (&["train", "--dataset", csv, "--out", out, "--from-scratch", "--input-size", "32000x32000"], "patches"),
         (&["train", "--dataset", csv, "--out", out, "--from-scratch", "--input-size", "100x64"], "multiples of 32"),

@@ -1,5 +1,7 @@
 //! `uwdepth bench`: in-process timing of components (median of repeated runs after a warm-up).
 
+mod conv3x3;
+
 use std::time::Instant;
 
 use std::path::{Path, PathBuf};
@@ -89,6 +91,19 @@ enum What {
         #[arg(long, value_parser = crate::compute::parse_threads)]
         threads: Option<usize>,
     },
+    /// The decoder's Winograd 3x3 convolutions at their 480x640 shapes on random values (each convA also with
+    /// its x input resized first or as it is read), medians of in-process runs.
+    Conv3x3 {
+        /// Timed runs per layer (after 2 warm-up runs).
+        #[arg(long, default_value_t = 10, value_parser = crate::counts::parse_count)]
+        iters: usize,
+        /// Only this layer (up5.convA, up5.convB, up4.convA, up4.convB, up3.convA, up2.convA).
+        #[arg(long)]
+        layer: Option<String>,
+        /// CPU threads (default: all cores; at most 4 per core).
+        #[arg(long, value_parser = crate::compute::parse_threads)]
+        threads: Option<usize>,
+    },
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
     TrainStep {
@@ -125,6 +140,10 @@ pub fn run(args: &Args) -> Result<()> {
         What::Priors { iters, threads } => {
             crate::compute::set_threads(*threads)?;
             bench_priors(*iters)
+        }
+        What::Conv3x3 { iters, layer, threads } => {
+            crate::compute::set_threads(*threads)?;
+            conv3x3::run(*iters, layer.as_deref())
         }
         What::TrainStep { weights, compute, iters, batch_size } => {
             bench_train_step(weights, &compute.device()?.autodiff(), *iters, *batch_size)
