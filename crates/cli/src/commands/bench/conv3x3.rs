@@ -68,7 +68,6 @@ pub fn run(iters: usize, only: Option<&str>) -> Result<()> {
             inputs[0] = Input::Resized { planes: Planes { data: &small, channels: split[0] }, height: hx, width: wx };
             report("x resized as read", time_ms(2, iters, || keep(conv.forward_inputs(&inputs, 1, h, w, act))));
         }
-        drop(keep);
         if let Some(e) = failed {
             return Err(e.into());
         }
