@@ -91,19 +91,21 @@ pub(crate) fn kernel(e: KernelError) -> ModelError {
     ModelError::Input(e.to_string())
 }
 
-/// A tensor's values (moved out of the tensor where the backend allows).
+/// A tensor's values as a vector (a copy: flex's buffers are not a `Vec<f32>`'s allocation).
 pub(crate) fn values<const D: usize>(t: Tensor<D>) -> Result<Vec<f32>> {
     t.into_data().try_into_vec::<f32>().map_err(kernel_data)
+}
+
+/// A tensor's values, read in place from its data (`Tensor::into_data` moves a tensor that is not shared).
+pub(crate) fn f32s(data: &TensorData) -> Result<&[f32]> {
+    data.as_slice::<f32>().map_err(kernel_data)
 }
 
 /// Bilinear `align_corners=True` resize of `[N, C, h, w]` values to `height x width`.
 fn resized(t: Tensor<4>, height: usize, width: usize) -> Result<Vec<f32>> {
     let [n, c, h, w] = t.dims();
-    let v = values(t)?;
-    if (h, w) == (height, width) {
-        return Ok(v);
-    }
-    resize_bilinear_aligned(&v, n * c, (h, w), (height, width)).map_err(kernel)
+    let data = t.into_data();
+    resize_bilinear_aligned(f32s(&data)?, n * c, (h, w), (height, width)).map_err(kernel)
 }
 
 /// UDFNet's head with the range attention maps folded in: `conv_out(RAM)` with `RAM = K·x` is `(W·K)·x + b`,
@@ -186,23 +188,20 @@ impl CpuStage {
         let y = match &self.conv_a {
             Conv3x3::Winograd(conv) => {
                 let sizes = [x.dims(), skip.dims(), prior.dims()];
-                let data = [values(x)?, values(skip)?, values(prior)?];
-                let inputs: Vec<Input> = data
-                    .iter()
-                    .zip(sizes)
-                    .map(|(data, [_, channels, height, width])| Input::Resized {
-                        planes: Planes { data, channels },
-                        height,
-                        width,
-                    })
-                    .collect();
+                let data = [x.into_data(), skip.into_data(), prior.into_data()];
+                let mut inputs = Vec::with_capacity(data.len());
+                for (data, [_, channels, height, width]) in data.iter().zip(sizes) {
+                    inputs.push(Input::Resized { planes: Planes { data: f32s(data)?, channels }, height, width });
+                }
                 conv.forward_inputs(&inputs, n, h, w, act).map_err(kernel)?
             }
             Conv3x3::Gemm(_) => {
                 let channels = [x.dims()[1], skip.dims()[1], prior.dims()[1]];
-                let data = [resized(x, h, w)?, values(skip)?, resized(prior, h, w)?];
+                let (x, prior) = (resized(x, h, w)?, resized(prior, h, w)?);
+                let skip = skip.into_data();
+                let data = [x.as_slice(), f32s(&skip)?, prior.as_slice()];
                 let planes: Vec<Planes> =
-                    data.iter().zip(channels).map(|(d, channels)| Planes { data: d, channels }).collect();
+                    data.iter().zip(channels).map(|(&d, channels)| Planes { data: d, channels }).collect();
                 self.conv_a.forward(&planes, n, h, w, act)?
             }
         };

@@ -7,7 +7,7 @@ use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{CpuStage, conv_values, is_plain_cpu, kernel, values};
+use crate::cpu_stage::{CpuStage, conv_values, f32s, is_plain_cpu, kernel};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
@@ -91,7 +91,8 @@ impl CombinedUpsample {
 fn padded_conv1x1_cpu(conv: &mobilenet::Pointwise, x: Tensor<4>) -> Result<Tensor<4>> {
     let [n, _, h, w] = x.dims();
     let device = x.device();
-    let inner = conv.forward(&values(x)?, n, h * w).map_err(kernel)?;
+    let data = x.into_data();
+    let inner = conv.forward(f32s(&data)?, n, h * w).map_err(kernel)?;
     let bias = conv.bias();
     let (hp, wp) = (h + 2, w + 2);
     let mut out = Vec::with_capacity(n * bias.len() * hp * wp);

@@ -9,7 +9,7 @@ use burn::tensor::module::batch_norm;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{conv_values, is_plain_cpu, kernel, values};
+use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel};
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{
@@ -234,8 +234,8 @@ impl CpuEncoder {
         let to_tensor = |v: &[f32], c: usize, h: usize, w: usize| {
             Tensor::<4>::from_data(TensorData::new(v.to_vec(), [n, c, h, w]), &device)
         };
-        let rgb = values(rgb)?;
-        let mut x = self.stem.forward(&rgb, n, h, w).map_err(kernel)?;
+        let rgb = rgb.into_data();
+        let mut x = self.stem.forward(f32s(&rgb)?, n, h, w).map_err(kernel)?;
         let (mut h, mut w) = (h.div_ceil(2), w.div_ceil(2));
         lap(0);
         let mut skips = Vec::with_capacity(SKIP_INDICES.len());

@@ -7,7 +7,7 @@ use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor};
 use serde::{Deserialize, Serialize};
 
-use crate::cpu_stage::{CpuHead, is_plain_cpu, values};
+use crate::cpu_stage::{CpuHead, f32s, is_plain_cpu};
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
@@ -286,11 +286,12 @@ impl UdfNet {
         let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&x.device()));
         // The CPU kernels read x's values once, for the patch embedding and the head.
         let x_dims = x.dims();
-        let x_values = cpu_head.map(|_| values(x.clone())).transpose()?;
+        let x_data = cpu_head.map(|_| x.clone().into_data());
+        let x_values = x_data.as_ref().map(f32s).transpose()?;
         // The range attention maps are only materialised for burn's head and for the trace.
         let ram = cpu_head.is_none() || trace.is_some();
         let mvit_trace = trace.as_deref_mut().map(|t| &mut t.mvit);
-        let bins = self.mvit.forward(x, x_values.as_deref(), mvit_trace, dropout_p, ram)?;
+        let bins = self.mvit.forward(x, x_values, mvit_trace, dropout_p, ram)?;
         if let Some(t) = trace.as_deref_mut() {
             t.times_s.push(("mViT (with the range attention maps)".into(), clock.elapsed().as_secs_f64()));
         }
@@ -305,7 +306,7 @@ impl UdfNet {
         if let Some(t) = trace.as_deref_mut() {
             t.bins = Some((bins.clone(), centers.clone()));
         }
-        let (depth, sigma_m) = match (cpu_head.zip(x_values.as_deref()), bins.range_attention_maps) {
+        let (depth, sigma_m) = match (cpu_head.zip(x_values), bins.range_attention_maps) {
             (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers, spread)?,
             (None, Some(ram)) => {
                 let depth = bin_head(&self.conv_out, ram.clone(), centers.clone()); // [N, 1, h, w]
