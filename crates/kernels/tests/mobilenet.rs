@@ -110,7 +110,10 @@ fn inverted_residual_matches_plain_convolutions() {
 #[test]
 fn stem_and_pointwise_match_plain_convolutions() {
     let mut rng = Lcg(4);
-    for (batch, c_in, c_out, h, w) in [(1, 3, 32, 20, 30), (2, 3, 5, 7, 9), (1, 2, 3, 1, 2)] {
+    // Even and odd widths and heights, one-pixel rows and columns, batch > 1.
+    for (batch, c_in, c_out, h, w) in
+        [(1, 3, 32, 20, 30), (2, 3, 5, 7, 9), (1, 2, 3, 1, 2), (2, 3, 4, 5, 1), (1, 3, 6, 2, 3), (3, 1, 2, 9, 4)]
+    {
         let x = rng.vec(batch * c_in * h * w);
         let xf: Vec<f64> = x.iter().map(|&v| f64::from(v)).collect();
         let (wt, b) = (rng.vec(c_out * c_in * 9), rng.vec(c_out));

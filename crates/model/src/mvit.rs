@@ -137,16 +137,17 @@ impl MiniVit {
     /// (the caller reads them once for this and the head).
     pub fn forward(
         &self,
-        x: Tensor<4>,
-        cpu_x: Option<&[f32]>,
+        x: MvitInput<'_>,
         mut trace: Option<&mut MvitTrace>,
         dropout_p: f64,
         ram: bool,
     ) -> Result<MvitOutput> {
-        let [n, c, h, w] = x.dims();
-        let emb = match (self.cpu_patch.as_ref().filter(|_| is_plain_cpu(&x.device())), cpu_x) {
-            (Some(pw), Some(values)) => patch_embed_cpu(pw, values, x.dims(), &x.device())?,
-            _ => conv_forward(&self.embedding_conv, x.clone()), // [N, 48, h/16, w/16]
+        let MvitInput { tensor, values, dims, device } = x;
+        let [n, c, h, w] = dims;
+        let missing = || ModelError::Input("the mViT needs its input as a tensor here".into());
+        let emb = match (self.cpu_patch.as_ref().filter(|_| is_plain_cpu(&device)), values) {
+            (Some(pw), Some(values)) => patch_embed_cpu(pw, values, dims, &device)?,
+            _ => conv_forward(&self.embedding_conv, tensor.clone().ok_or_else(missing)?), // [N, 48, h/16, w/16]
         };
         let [_, e, ph, pw] = emb.dims();
         let s = ph * pw;
@@ -173,11 +174,28 @@ impl MiniVit {
         let max_depth = y.clone().narrow(1, 0, 1); // [N, 1]
         let raw = y.narrow(1, 1, bins); // [N, n_bins]
         let widths = raw.clone() / raw.sum_dim(1); // [N, n_bins]
-        let range_attention_maps = ram.then(|| {
-            kernels.clone().matmul(x.reshape([n, c, h * w])).reshape([n, NUM_QUERY_KERNELS, h, w]) // [N, 48, H, W]
-        });
+        let range_attention_maps = match (ram, tensor) {
+            (false, _) => None,
+            (true, Some(x)) => {
+                Some(kernels.clone().matmul(x.reshape([n, c, h * w])).reshape([n, NUM_QUERY_KERNELS, h, w])) // [N, 48, H, W]
+            }
+            (true, None) => return Err(missing()),
+        };
         Ok(MvitOutput { max_depth, widths, kernels, range_attention_maps })
     }
+}
+
+/// The mViT's input `[N, 48, H, W]`: the tensor (burn's patch embedding and the range attention maps need it),
+/// its values (the CPU patch embedding reads them), or both.
+pub struct MvitInput<'a> {
+    /// The input as a tensor.
+    pub tensor: Option<Tensor<4>>,
+    /// Its values, NCHW.
+    pub values: Option<&'a [f32]>,
+    /// Its shape.
+    pub dims: [usize; 4],
+    /// Its device.
+    pub device: Device,
 }
 
 /// The patch embedding (16x16 conv, stride 16) as im2col + the 1x1 kernel.

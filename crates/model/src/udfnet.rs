@@ -13,7 +13,7 @@ use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, config_path};
 use crate::layers::{ConvSpec, bin_head, bin_spread, conv2d_from};
-use crate::mvit::{MiniVit, MvitOutput, MvitTrace};
+use crate::mvit::{MiniVit, MvitInput, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
 
@@ -282,16 +282,24 @@ impl UdfNet {
             t.times_s.append(&mut t.decoder.times_s);
         }
         let mut clock = std::time::Instant::now();
-        let x = Tensor::cat(vec![decoder_out, prior], 1); // [N, 48, h, w]
-        let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&x.device()));
-        // The CPU kernels read x's values once, for the patch embedding and the head.
-        let x_dims = x.dims();
-        let x_data = cpu_head.map(|_| x.clone().into_data());
-        let x_values = x_data.as_ref().map(f32s).transpose()?;
+        let device = prior.device();
+        let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&device));
         // The range attention maps are only materialised for burn's head and for the trace.
         let ram = cpu_head.is_none() || trace.is_some();
+        let [n, c_dec, h, w] = decoder_out.dims();
+        let x_dims = [n, c_dec + prior.dims()[1], h, w]; // [N, 48, h, w]
+        // The CPU kernels read x's values once, for the patch embedding and the head, concatenated straight
+        // from the parts; only the range attention maps (and burn's patch embedding) need x as a tensor.
+        let x = ram.then(|| Tensor::cat(vec![decoder_out.clone(), prior.clone()], 1));
+        let x_data = cpu_head.map(|_| concatenated_values(decoder_out, prior)).transpose()?;
+        let x_values = x_data.as_deref();
         let mvit_trace = trace.as_deref_mut().map(|t| &mut t.mvit);
-        let bins = self.mvit.forward(x, x_values, mvit_trace, dropout_p, ram)?;
+        let bins = self.mvit.forward(
+            MvitInput { tensor: x, values: x_values, dims: x_dims, device },
+            mvit_trace,
+            dropout_p,
+            ram,
+        )?;
         if let Some(t) = trace.as_deref_mut() {
             t.times_s.push(("mViT (with the range attention maps)".into(), clock.elapsed().as_secs_f64()));
         }
@@ -320,6 +328,22 @@ impl UdfNet {
         }
         Ok(UdfNetOutput { depth_m: depth, bin_edges_m: edges, sigma_m })
     }
+}
+
+/// `cat([a, b], 1)`'s values, read in place from the two tensors' data.
+///
+/// # Shapes
+/// `[N, Ca, H, W]`, `[N, Cb, H, W]` → `[N, Ca + Cb, H, W]` values
+fn concatenated_values(a: Tensor<4>, b: Tensor<4>) -> Result<Vec<f32>> {
+    let ([n, ca, h, w], cb) = (a.dims(), b.dims()[1]);
+    let (a, b) = (a.into_data(), b.into_data());
+    let (a, b) = (f32s(&a)?, f32s(&b)?);
+    let mut out = Vec::with_capacity(n * (ca + cb) * h * w);
+    for (a, b) in a.chunks_exact(ca * h * w).zip(b.chunks_exact(cb * h * w)) {
+        out.extend_from_slice(a);
+        out.extend_from_slice(b);
+    }
+    Ok(out)
 }
 
 /// What `UdfNet::run` records while tracing.
