@@ -133,8 +133,9 @@ impl MiniVit {
     ///
     /// # Shapes
     /// `[N, 48, H, W]` → max_depth `[N, 1]`, widths `[N, n_bins]`, RAM `[N, 48, H, W]`
-    /// With `ram`, the range attention maps are computed too. `cpu_x`: `x`'s values, for the CPU patch embedding
-    /// (the caller reads them once for this and the head).
+    /// With `ram`, the range attention maps are computed too (they need `x.tensor`). `x.values` feed the CPU
+    /// patch embedding (the caller reads them once for this and the head); without them, or off the CPU, burn's
+    /// patch embedding runs on `x.tensor`.
     pub fn forward(
         &self,
         x: MvitInput<'_>,
