@@ -71,7 +71,8 @@ pub struct Planes<'a> {
     pub channels: usize,
 }
 
-/// Checks that `inputs` are `batch` images of `height x width` with `c_in` channels in all.
+/// Checks that `inputs` are `batch` images of `height x width` with `c_in` channels in all (the checks of
+/// [`InputPlanes::new`]).
 pub(crate) fn check_inputs(
     inputs: &[Planes<'_>],
     c_in: usize,
@@ -79,19 +80,8 @@ pub(crate) fn check_inputs(
     height: usize,
     width: usize,
 ) -> Result<(), KernelError> {
-    let channels: usize = inputs.iter().map(|p| p.channels).sum();
-    if channels != c_in {
-        return Err(KernelError::Shape(format!("conv3x3 expects {c_in} input channels, got {channels}")));
-    }
-    if let Some(p) = inputs.iter().find(|p| p.data.len() != batch * p.channels * height * width) {
-        return Err(KernelError::Shape(format!(
-            "conv3x3 input of {} channels has {} values, expected {batch}x{}x{height}x{width}",
-            p.channels,
-            p.data.len(),
-            p.channels
-        )));
-    }
-    Ok(())
+    let inputs: Vec<Input> = inputs.iter().map(|&p| p.into()).collect();
+    InputPlanes::new(&inputs, c_in, batch, height, width).map(drop)
 }
 
 /// A 3x3 convolution (stride 1, padding 1, with bias) with its filters transformed for F(4x4, 3x3).
@@ -158,7 +148,7 @@ impl WinogradConv3x3 {
         width: usize,
         activation: Activation,
     ) -> Result<Vec<f32>, KernelError> {
-        let inputs: Vec<Input> = inputs.iter().map(|&p| Input::Full(p)).collect();
+        let inputs: Vec<Input> = inputs.iter().map(|&p| p.into()).collect();
         self.forward_inputs(&inputs, batch, height, width, activation)
     }
 
@@ -246,7 +236,7 @@ impl WinogradConv3x3 {
             m.chunks_mut(kp * ncols).zip(self.filters.iter()).enumerate().for_each(multiply);
         }
         let m = &*m;
-        let transform_out = |(y, buf): &mut (Vec<f32>, Vec<f32>), (k, out): (usize, &mut [&mut [f32]])| {
+        let transform_out = |(y, buf): &mut OutputScratch, (k, out): (usize, &mut [&mut [f32]])| {
             let m_k: [&[f32]; XI] = std::array::from_fn(|xi| &m[(xi * kp + k) * ncols..][..ncols]);
             grow(y, TILE * TILE * ncols);
             let y = &mut y[..TILE * TILE * ncols];
@@ -257,9 +247,7 @@ impl WinogradConv3x3 {
         if inner {
             pieces.par_chunks_mut(per_channel).enumerate().for_each_init(Default::default, transform_out);
         } else {
-            let mut bufs = (std::mem::take(&mut scratch.y), std::mem::take(&mut scratch.buf));
-            pieces.chunks_mut(per_channel).enumerate().for_each(|pair| transform_out(&mut bufs, pair));
-            (scratch.y, scratch.buf) = bufs;
+            pieces.chunks_mut(per_channel).enumerate().for_each(|pair| transform_out(&mut scratch.output, pair));
         }
     }
 }
@@ -271,13 +259,14 @@ struct ChunkScratch {
     v: Vec<f32>,
     /// GEMM output.
     m: Vec<f32>,
-    /// The transforms' rows.
-    buf: Vec<f32>,
-    /// One output channel's tiles.
-    y: Vec<f32>,
+    /// The output transform's.
+    output: OutputScratch,
     /// The input transform's.
     input: InputScratch,
 }
+
+/// One output channel's tiles and the output transform's rows.
+type OutputScratch = (Vec<f32>, Vec<f32>);
 
 /// Buffers of [`input_transform`].
 #[derive(Default)]
@@ -420,8 +409,7 @@ fn input_transform(
     grow(&mut scratch.rows, 2 * ALPHA * run);
     let (rows, rows_t) = scratch.rows[..2 * ALPHA * run].split_at_mut(ALPHA * run);
     // The run's columns inside the image: j in j_lo..j_hi.
-    let x0 = (TILE * seg.tx0).checked_sub(1);
-    let j_lo = usize::from(x0.is_none());
+    let j_lo = usize::from(seg.tx0 == 0);
     let j_hi = (w + 1 - TILE * seg.tx0).min(run);
     // Input rows y = 4·ty + r - 1 inside the image: r in r_lo..r_hi (zero padding outside).
     let r_lo = usize::from(seg.ty == 0);
