@@ -7,6 +7,8 @@
 
 use pulp::{Simd, WithSimd};
 
+use crate::grow;
+
 /// Rows of C computed per register block (and the panel height of [`PackedLhs`]).
 pub const MR: usize = 8;
 /// The right operand's width and C's width must be multiples of this: two vectors of the widest SIMD (AVX-512).
@@ -172,37 +174,80 @@ impl WithSimd for GemmOp<'_> {
         let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
         let nr = 2 * lanes;
         let depth = k_range.len();
-        let size = (a.depth * MR).max(1);
         // Column strips outside, row panels inside: a strip of B (`depth x 2·lanes`, 32 KB for a 256-deep block
-        // with AVX-512) stays in L1 while every panel of A passes over it.
+        // with AVX-512) stays in L1 while every panel of A passes over it. A strided strip is copied into a
+        // contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction of L1's sets, so the
+        // strip would not stay there (320 columns, im2col's 15x20 maps: 75 instead of 150 GFLOP/s).
+        let pack = ldb != nr && panels.len() > 1;
+        // Taken out of the thread-local and put back, not borrowed in a closure: closures do not inherit the
+        // SIMD target features of this function.
+        let mut strip = if pack { STRIP.take() } else { Vec::new() };
+        if pack {
+            grow(&mut strip, depth * nr);
+        }
         for j0 in (0..ncols).step_by(nr) {
-            for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
-                let panel = &full_panel[k_range.start * MR..k_range.end * MR];
-                let c_panel = &mut c[p * MR * ldc..];
-                let mut acc = [[simd.splat_f32s(0.0); 2]; MR];
-                if accumulate {
-                    for (i, pair) in acc.iter_mut().enumerate() {
-                        let row = &c_panel[i * ldc + j0..i * ldc + j0 + nr];
-                        *pair = [load::<S>(&row[..lanes]), load::<S>(&row[lanes..])];
-                    }
+            let (b, ldb, jb) = if pack {
+                for (k, dst) in strip.chunks_exact_mut(nr).take(depth).enumerate() {
+                    dst.copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + nr]);
                 }
-                for k in 0..depth {
-                    let row = &b[k * ldb + j0..k * ldb + j0 + nr];
-                    let b0 = load::<S>(&row[..lanes]);
-                    let b1 = load::<S>(&row[lanes..]);
-                    let col = &panel[k * MR..k * MR + MR];
-                    for i in 0..MR {
-                        let av = simd.splat_f32s(col[i]);
-                        acc[i][0] = simd.mul_add_f32s(av, b0, acc[i][0]);
-                        acc[i][1] = simd.mul_add_f32s(av, b1, acc[i][1]);
-                    }
-                }
-                for (i, pair) in acc.iter().enumerate() {
-                    let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
-                    store::<S>(&mut out[..lanes], pair[0]);
-                    store::<S>(&mut out[lanes..], pair[1]);
-                }
+                (&strip[..depth * nr], nr, 0)
+            } else {
+                (b, ldb, j0)
+            };
+            strip_panels(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), (&mut *c, ldc, j0));
+        }
+        if pack {
+            STRIP.set(strip);
+        }
+    }
+}
+
+thread_local! {
+    /// The current strip of B, copied contiguous ([`GemmOp`]).
+    static STRIP: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
+}
+
+/// `C[:, j0..j0 + 2·lanes] (+)= A[panels, k_range] · B_strip` for one strip of B (`b` with its row stride and the
+/// strip's first column) and of C.
+#[inline(always)]
+fn strip_panels<S: Simd>(
+    simd: S,
+    a: &PackedLhs,
+    panels: std::ops::Range<usize>,
+    k_range: &std::ops::Range<usize>,
+    accumulate: bool,
+    (b, ldb, jb): (&[f32], usize, usize),
+    (c, ldc, j0): (&mut [f32], usize, usize),
+) {
+    let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
+    let nr = 2 * lanes;
+    let depth = k_range.len();
+    let size = (a.depth * MR).max(1);
+    for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
+        let panel = &full_panel[k_range.start * MR..k_range.end * MR];
+        let c_panel = &mut c[p * MR * ldc..];
+        let mut acc = [[simd.splat_f32s(0.0); 2]; MR];
+        if accumulate {
+            for (i, pair) in acc.iter_mut().enumerate() {
+                let row = &c_panel[i * ldc + j0..i * ldc + j0 + nr];
+                *pair = [load::<S>(&row[..lanes]), load::<S>(&row[lanes..])];
             }
+        }
+        for k in 0..depth {
+            let row = &b[k * ldb + jb..k * ldb + jb + nr];
+            let b0 = load::<S>(&row[..lanes]);
+            let b1 = load::<S>(&row[lanes..]);
+            let col = &panel[k * MR..k * MR + MR];
+            for i in 0..MR {
+                let av = simd.splat_f32s(col[i]);
+                acc[i][0] = simd.mul_add_f32s(av, b0, acc[i][0]);
+                acc[i][1] = simd.mul_add_f32s(av, b1, acc[i][1]);
+            }
+        }
+        for (i, pair) in acc.iter().enumerate() {
+            let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
+            store::<S>(&mut out[..lanes], pair[0]);
+            store::<S>(&mut out[lanes..], pair[1]);
         }
     }
 }
