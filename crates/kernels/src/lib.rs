@@ -3,6 +3,7 @@
 //! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
 //!   tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
+//! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase split and interleave.
 //! * [`im2col`]: the same convolution by im2col and the GEMM, for deep layers on small maps.
 //! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
@@ -14,6 +15,8 @@
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+mod avx512;
 pub mod batch_norm;
 pub mod conv_grad;
 pub mod conv_input;

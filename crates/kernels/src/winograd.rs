@@ -10,6 +10,9 @@
 //! read ([`crate::conv_input`]: the decoder's `cat([resize(x), skip, resize(prior)])` is never built), and the
 //! bias and activation are applied in the output transform, which writes the tiles straight into the output.
 //!
+//! The transforms run with the widest SIMD the CPU has; on CPUs with AVX-512 the column-phase split of the input
+//! rows and the interleave of the output tiles are done 16 tiles at a time in registers (module `avx512`).
+//!
 //! Work is split into chunks of up to 64 tiles (raster order) whose transformed input fits the L2 cache; a layer
 //! with few chunks runs its input channels, 36 GEMMs and output channels in parallel inside each chunk instead, so
 //! that small, deep layers use every thread too.
@@ -212,16 +215,15 @@ impl WinogradConv3x3 {
         // in parallel: then [c_in][ξ][ncols], one disjoint block per channel.
         let (xi_stride, row_stride) = if inner { (ncols, XI * ncols) } else { (self.c_in * ncols, ncols) };
         if inner {
-            v.par_chunks_mut(XI * ncols).zip(planes.par_iter()).for_each_init(
-                InputScratch::default,
-                |buf, (vc, plane)| {
-                    segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, buf));
-                },
-            );
+            v.par_chunks_mut(XI * ncols)
+                .zip(planes.par_iter())
+                .for_each_init(InputScratch::default, |buf, (vc, plane)| {
+                    transform_channel(plane, grid, &segments, vc, xi_stride, buf)
+                });
         } else {
             for (c, plane) in planes.iter().enumerate() {
                 let vc = &mut v[c * ncols..];
-                segments.iter().for_each(|seg| input_transform(plane, grid, seg, vc, xi_stride, &mut scratch.input));
+                transform_channel(plane, grid, &segments, vc, xi_stride, &mut scratch.input);
             }
         }
         // M: [ξ][c_out padded][ncols]
@@ -240,8 +242,16 @@ impl WinogradConv3x3 {
             let m_k: [&[f32]; XI] = std::array::from_fn(|xi| &m[(xi * kp + k) * ncols..][..ncols]);
             grow(y, TILE * TILE * ncols);
             let y = &mut y[..TILE * TILE * ncols];
-            output_transform(&m_k, ncols, self.bias[k], activation, y, buf);
-            scatter(y, grid, &segments, out);
+            output_channel(OutputChannel {
+                m: &m_k,
+                bias: self.bias[k],
+                activation,
+                y,
+                buf,
+                grid,
+                segments: &segments,
+                out,
+            });
         };
         let per_channel = (pieces.len() / self.c_out).max(1);
         if inner {
@@ -386,6 +396,120 @@ fn output_rows(m: [&[f32]; ALPHA], out: &mut [f32], out_stride: usize, len: usiz
     }
 }
 
+/// [`input_transform`] of one channel's `segments`, with the widest SIMD this CPU has (and AVX-512's in-register
+/// phase split where it has that).
+fn transform_channel(
+    plane: &PlaneRows<'_>,
+    grid: &TileGrid,
+    segments: &[Segment],
+    vc: &mut [f32],
+    xi_stride: usize,
+    scratch: &mut InputScratch,
+) {
+    #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+    if let Some(simd) = pulp::x86::V4::try_new() {
+        let op = ChannelInput { plane, grid, segments, vc, xi_stride, scratch };
+        return pulp::Simd::vectorize(simd, WithSplit(op, V4Split(simd)));
+    }
+    pulp::Arch::new().dispatch(WithSplit(ChannelInput { plane, grid, segments, vc, xi_stride, scratch }, PlainSplit));
+}
+
+/// The arguments of [`input_transform`] for all segments of one channel.
+struct ChannelInput<'a, 'p> {
+    plane: &'a PlaneRows<'p>,
+    grid: &'a TileGrid,
+    segments: &'a [Segment],
+    vc: &'a mut [f32],
+    xi_stride: usize,
+    scratch: &'a mut InputScratch,
+}
+
+impl<P: PhaseSplit> pulp::WithSimd for WithSplit<ChannelInput<'_, '_>, P> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let WithSplit(ChannelInput { plane, grid, segments, vc, xi_stride, scratch }, split) = self;
+        for seg in segments {
+            input_transform(split, plane, grid, seg, vc, xi_stride, scratch);
+        }
+    }
+}
+
+/// Splits a transformed input row (`4·np` values) by column phase: `split[m·np + q] = row[4·q + m]`.
+trait PhaseSplit: Copy {
+    fn split(self, row: &[f32], split: &mut [f32], np: usize);
+
+    /// The inverse, for the output tiles: `out[4·q + m] = phases[m][q]` over `out`'s length (which may end
+    /// inside the last quad).
+    fn interleave(self, phases: [&[f32]; TILE], out: &mut [f32]);
+}
+
+/// The split one float at a time.
+#[derive(Clone, Copy)]
+struct PlainSplit;
+
+impl PhaseSplit for PlainSplit {
+    #[inline(always)]
+    fn split(self, row: &[f32], split: &mut [f32], np: usize) {
+        split_from(row, split, np, 0);
+    }
+
+    #[inline(always)]
+    fn interleave(self, phases: [&[f32]; TILE], out: &mut [f32]) {
+        interleave_from(phases, out, 0);
+    }
+}
+
+/// The split 16 quads at a time in AVX-512 registers, the rest one float at a time.
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+#[derive(Clone, Copy)]
+struct V4Split(pulp::x86::V4);
+
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+impl PhaseSplit for V4Split {
+    #[inline(always)]
+    fn split(self, row: &[f32], split: &mut [f32], np: usize) {
+        let done = crate::avx512::split_phases(self.0, row, split, np);
+        split_from(row, split, np, done);
+    }
+
+    #[inline(always)]
+    fn interleave(self, phases: [&[f32]; TILE], out: &mut [f32]) {
+        use crate::avx512::{QUADS, interleave_phases};
+        let steps = (out.len() / TILE).min(phases[0].len()) / QUADS;
+        let (blocks, _) = pulp::as_arrays_mut::<{ TILE * QUADS }, f32>(&mut out[..steps * TILE * QUADS]);
+        let groups = phases.map(|p| pulp::as_arrays::<QUADS, f32>(&p[..steps * QUADS]).0);
+        for (step, block) in blocks.iter_mut().enumerate() {
+            let step_phases = [&groups[0][step], &groups[1][step], &groups[2][step], &groups[3][step]];
+            interleave_phases(self.0, step_phases, &mut block[..]);
+        }
+        interleave_from(phases, out, steps * QUADS);
+    }
+}
+
+/// [`PhaseSplit::interleave`] from quad `first` on.
+#[inline(always)]
+fn interleave_from(phases: [&[f32]; TILE], out: &mut [f32], first: usize) {
+    for (q, quad) in out[TILE * first..].chunks_mut(TILE).enumerate() {
+        for (c, o) in quad.iter_mut().enumerate() {
+            *o = phases[c][first + q];
+        }
+    }
+}
+
+/// [`PhaseSplit::split`] of quads `first..np`.
+#[inline(always)]
+fn split_from(row: &[f32], split: &mut [f32], np: usize, first: usize) {
+    let (p0, rest) = split.split_at_mut(np);
+    let (p1, rest) = rest.split_at_mut(np);
+    let (p2, p3) = rest.split_at_mut(np);
+    let dst = p0[first..].iter_mut().zip(&mut p1[first..]).zip(&mut p2[first..]).zip(&mut p3[first..np]);
+    for ((((a, b), c), d), q) in dst.zip(row[TILE * first..].chunks_exact(TILE)) {
+        (*a, *b, *c, *d) = (q[0], q[1], q[2], q[3]);
+    }
+}
+
 /// `V = Bᵀ d B` for the tiles of one segment of one channel `plane`, into `vc`: transform element ξ of the
 /// segment's tiles at `vc[ξ·xi_stride + seg.col..][..tiles]`.
 ///
@@ -394,7 +518,9 @@ fn output_rows(m: [&[f32]; ALPHA], out: &mut [f32], out_stride: usize, len: usiz
 /// phase (column mod 4), in L1, so that the 6 columns of every tile become 6 contiguous vectors over the tiles
 /// for the transform along the columns. Reading the plane in whole runs keeps its cache misses few and
 /// sequential.
+#[inline(always)]
 fn input_transform(
+    split: impl PhaseSplit,
     plane: &PlaneRows<'_>,
     grid: &TileGrid,
     seg: &Segment,
@@ -428,14 +554,8 @@ fn input_transform(
     let r: [&[f32]; ALPHA] = std::array::from_fn(|k| &rows[k * run..(k + 1) * run]);
     input_rows(r, rows_t, run, run);
     // rows: [i][phase m][np] after the split.
-    for (row_t, split) in rows_t.chunks_exact(run).zip(rows.chunks_exact_mut(run)) {
-        let (p0, rest) = split.split_at_mut(np);
-        let (p1, rest) = rest.split_at_mut(np);
-        let (p2, p3) = rest.split_at_mut(np);
-        let dst = p0.iter_mut().zip(p1.iter_mut()).zip(p2.iter_mut()).zip(p3.iter_mut());
-        for ((((a, b), c), d), q) in dst.zip(row_t.chunks_exact(TILE)) {
-            (*a, *b, *c, *d) = (q[0], q[1], q[2], q[3]);
-        }
+    for (row_t, phases) in rows_t.chunks_exact(run).zip(rows.chunks_exact_mut(run)) {
+        split.split(row_t, phases, np);
     }
     for (i, split) in rows.chunks_exact(run).enumerate() {
         // The tile's 6 columns: phases 0-3 of its own quad, then phases 0-1 of the next.
@@ -445,8 +565,44 @@ fn input_transform(
     }
 }
 
+/// One output channel of a chunk: [`output_transform`] and [`scatter`].
+struct OutputChannel<'a, 'o> {
+    m: &'a [&'a [f32]; XI],
+    bias: f32,
+    activation: Activation,
+    y: &'a mut [f32],
+    buf: &'a mut Vec<f32>,
+    grid: &'a TileGrid,
+    segments: &'a [Segment],
+    out: &'a mut [&'o mut [f32]],
+}
+
+/// [`OutputChannel`] with the widest SIMD this CPU has (and AVX-512's in-register interleave where it has that).
+fn output_channel(op: OutputChannel<'_, '_>) {
+    #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+    if let Some(simd) = pulp::x86::V4::try_new() {
+        return pulp::Simd::vectorize(simd, WithSplit(op, V4Split(simd)));
+    }
+    pulp::Arch::new().dispatch(WithSplit(op, PlainSplit));
+}
+
+/// An operation with the phase split it uses.
+struct WithSplit<T, P>(T, P);
+
+impl<P: PhaseSplit> pulp::WithSimd for WithSplit<OutputChannel<'_, '_>, P> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let WithSplit(OutputChannel { m, bias, activation, y, buf, grid, segments, out }, split) = self;
+        output_transform(m, grid.ncols, bias, activation, y, buf);
+        scatter(split, y, grid, segments, out);
+    }
+}
+
 /// `Y = Aᵀ M A` plus bias and activation for one output channel (`m[ξ]` over a chunk's columns) into `y`
 /// (`[4 rows][4 columns][ncols]`).
+#[inline(always)]
 fn output_transform(
     m: &[&[f32]; XI],
     ncols: usize,
@@ -471,17 +627,17 @@ fn output_transform(
 
 /// Writes a chunk's output tiles of one channel (`y`: `[4 rows][4 columns][ncols]`) into its row pieces `out`
 /// (per segment, the tile rows inside the image).
-fn scatter(y: &[f32], grid: &TileGrid, segments: &[Segment], out: &mut [&mut [f32]]) {
+#[inline(always)]
+fn scatter(split: impl PhaseSplit, y: &[f32], grid: &TileGrid, segments: &[Segment], out: &mut [&mut [f32]]) {
     let mut out = out.iter_mut();
     for seg in segments {
-        for r in (0..TILE).take_while(|&r| TILE * seg.ty + r < grid.height) {
-            let Some(out_row) = out.next() else { return };
-            let cols: [&[f32]; TILE] = std::array::from_fn(|c| &y[(r * TILE + c) * grid.ncols + seg.col..]);
-            for (q, quad) in out_row.chunks_mut(TILE).enumerate() {
-                for (c, o) in quad.iter_mut().enumerate() {
-                    *o = cols[c][q];
-                }
+        for r in 0..TILE {
+            if TILE * seg.ty + r >= grid.height {
+                break;
             }
+            let Some(out_row) = out.next() else { return };
+            let at = |c: usize| &y[(r * TILE + c) * grid.ncols + seg.col..][..seg.tx1 - seg.tx0];
+            split.interleave([at(0), at(1), at(2), at(3)], out_row);
         }
     }
 }
@@ -514,4 +670,36 @@ fn output_pieces<'o>(
         }
     }
     pieces
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// Both phase splits (the portable one and, on CPUs with AVX-512, the in-register one) against the
+    /// definition, on lengths around the 16-quad step and on outputs that end inside a quad.
+    #[test]
+    fn phase_split_and_interleave_match_their_definition() {
+        fn check(split: impl PhaseSplit) {
+            for np in [1usize, 15, 16, 17, 40] {
+                let row: Vec<f32> = (0..TILE * np).map(|i| i as f32 - 3.5).collect();
+                let mut phases = vec![f32::NAN; TILE * np];
+                split.split(&row, &mut phases, np);
+                for (i, &v) in row.iter().enumerate() {
+                    assert_eq!(phases[(i % TILE) * np + i / TILE], v, "np {np}, value {i}");
+                }
+                for len in [TILE * np, TILE * np - 1, TILE * np - 3] {
+                    let mut out = vec![f32::NAN; len];
+                    let p: [&[f32]; TILE] = std::array::from_fn(|m| &phases[m * np..(m + 1) * np]);
+                    split.interleave(p, &mut out);
+                    assert_eq!(out, row[..len], "np {np}, length {len}");
+                }
+            }
+        }
+        check(PlainSplit);
+        #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+        if let Some(simd) = pulp::x86::V4::try_new() {
+            check(V4Split(simd));
+        }
+    }
 }

@@ -1,0 +1,145 @@
+//! AVX-512 shuffles for the Winograd transforms: splitting a row into its four column phases (column mod 4) and
+//! interleaving four phases back into a row, 16 quads at a time in registers (two-source permutes), where the
+//! portable loops move one float at a time. Safe: the intrinsics are called through `pulp`'s [`V4`] token,
+//! which exists only on CPUs that have AVX-512.
+
+use core::arch::x86_64::{__m512, __m512i};
+
+use pulp::x86::V4;
+
+/// Quads (groups of four columns) per step: one vector per phase.
+pub(crate) const QUADS: usize = 16;
+
+/// `row[4·q + m]` for `q` in 0..8 from two vectors (32 values) into lanes 0..8, per phase `m` (lanes 8..16
+/// unused).
+const SPLIT: [[i32; QUADS]; 4] = {
+    let mut idx = [[0; QUADS]; 4];
+    let mut m = 0;
+    while m < 4 {
+        let mut q = 0;
+        while q < 8 {
+            idx[m][q] = (4 * q + m) as i32;
+            q += 1;
+        }
+        m += 1;
+    }
+    idx
+};
+
+/// Lanes 0..4 (128-bit blocks 0 and 1) of the first source, then of the second: `_mm512_shuffle_f32x4`'s mask.
+const LOW_HALVES: i32 = 0b01_00_01_00;
+
+/// Interleaves two phase vectors, quads `offset..offset + 8`: `[a[offset], b[offset], a[offset + 1], …]`.
+const fn pairs(offset: i32) -> [i32; QUADS] {
+    let mut idx = [0; QUADS];
+    let mut i = 0;
+    while i < 8 {
+        idx[2 * i] = offset + i as i32;
+        idx[2 * i + 1] = QUADS as i32 + offset + i as i32;
+        i += 1;
+    }
+    idx
+}
+
+/// Joins two pair vectors into quads: pairs `offset..offset + 4` of each, `[a₀ a₁ b₀ b₁]` per quad.
+const fn quads(offset: i32) -> [i32; QUADS] {
+    let mut idx = [0; QUADS];
+    let mut q = 0;
+    while q < 4 {
+        let src = 2 * (offset + q as i32);
+        idx[4 * q] = src;
+        idx[4 * q + 1] = src + 1;
+        idx[4 * q + 2] = QUADS as i32 + src;
+        idx[4 * q + 3] = QUADS as i32 + src + 1;
+        q += 1;
+    }
+    idx
+}
+
+const PAIRS_LOW: [i32; QUADS] = pairs(0);
+const PAIRS_HIGH: [i32; QUADS] = pairs(8);
+const QUADS_LOW: [i32; QUADS] = quads(0);
+const QUADS_HIGH: [i32; QUADS] = quads(4);
+
+#[inline(always)]
+fn vector(values: &[f32; QUADS]) -> __m512 {
+    pulp::cast(*values)
+}
+
+#[inline(always)]
+fn indices(idx: [i32; QUADS]) -> __m512i {
+    pulp::cast(idx)
+}
+
+#[inline(always)]
+fn store(out: &mut [f32], v: __m512) {
+    out[..QUADS].copy_from_slice(&pulp::cast::<__m512, [f32; QUADS]>(v));
+}
+
+/// Splits the first `16·steps` quads of `row` by phase: `split[m·np + q] = row[4·q + m]`. Returns the quads done.
+#[inline(always)]
+pub(crate) fn split_phases(simd: V4, row: &[f32], split: &mut [f32], np: usize) -> usize {
+    let avx = simd.avx512f;
+    // No closures in here: they would not inherit the function's AVX-512 target features.
+    let idx = [indices(SPLIT[0]), indices(SPLIT[1]), indices(SPLIT[2]), indices(SPLIT[3])];
+    let steps = (row.len() / 4).min(np) / QUADS;
+    let (vectors, _) = pulp::as_arrays::<QUADS, f32>(&row[..steps * 4 * QUADS]);
+    for (step, block) in vectors.chunks_exact(4).enumerate() {
+        let (v0, v1, v2, v3) = (vector(&block[0]), vector(&block[1]), vector(&block[2]), vector(&block[3]));
+        for (m, &id) in idx.iter().enumerate() {
+            let low = avx._mm512_permutex2var_ps(v0, id, v1);
+            let high = avx._mm512_permutex2var_ps(v2, id, v3);
+            store(&mut split[m * np + step * QUADS..], avx._mm512_shuffle_f32x4::<LOW_HALVES>(low, high));
+        }
+    }
+    steps * QUADS
+}
+
+/// Interleaves 16 quads of the four phase vectors `phases` into 64 consecutive values of `out`:
+/// `out[4·q + m] = phases[m][q]`.
+#[inline(always)]
+pub(crate) fn interleave_phases(simd: V4, phases: [&[f32; QUADS]; 4], out: &mut [f32]) {
+    let avx = simd.avx512f;
+    let (c0, c1, c2, c3) = (vector(phases[0]), vector(phases[1]), vector(phases[2]), vector(phases[3]));
+    let (pl, ph, ql, qh) = (indices(PAIRS_LOW), indices(PAIRS_HIGH), indices(QUADS_LOW), indices(QUADS_HIGH));
+    let (a_lo, a_hi) = (avx._mm512_permutex2var_ps(c0, pl, c1), avx._mm512_permutex2var_ps(c0, ph, c1));
+    let (b_lo, b_hi) = (avx._mm512_permutex2var_ps(c2, pl, c3), avx._mm512_permutex2var_ps(c2, ph, c3));
+    store(&mut out[..QUADS], avx._mm512_permutex2var_ps(a_lo, ql, b_lo));
+    store(&mut out[QUADS..], avx._mm512_permutex2var_ps(a_lo, qh, b_lo));
+    store(&mut out[2 * QUADS..], avx._mm512_permutex2var_ps(a_hi, ql, b_hi));
+    store(&mut out[3 * QUADS..], avx._mm512_permutex2var_ps(a_hi, qh, b_hi));
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn split_and_interleave_match_the_plain_loops() {
+        let Some(simd) = V4::try_new() else {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        };
+        for quads_n in [0usize, 15, 16, 17, 33, 48] {
+            let row: Vec<f32> = (0..4 * quads_n + 3).map(|i| i as f32 * 0.5 - 7.0).collect();
+            let np = quads_n + 1;
+            let mut split = vec![f32::NAN; 4 * np];
+            let done = split_phases(simd, &row, &mut split, np);
+            assert_eq!(done, quads_n / QUADS * QUADS);
+            for m in 0..4 {
+                for q in 0..done {
+                    assert_eq!(split[m * np + q], row[4 * q + m], "{quads_n} quads, phase {m}, quad {q}");
+                }
+            }
+        }
+        let phases: [[f32; QUADS]; 4] = std::array::from_fn(|m| std::array::from_fn(|q| (100 * m + q) as f32));
+        let mut out = vec![f32::NAN; 4 * QUADS + 1];
+        interleave_phases(simd, [&phases[0], &phases[1], &phases[2], &phases[3]], &mut out);
+        for q in 0..QUADS {
+            for m in 0..4 {
+                assert_eq!(out[4 * q + m], phases[m][q]);
+            }
+        }
+        assert!(out[4 * QUADS].is_nan());
+    }
+}
