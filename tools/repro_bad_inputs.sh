@@ -6,7 +6,8 @@
 #   tools/repro_bad_inputs.sh BIN [WORKDIR]      # e.g. $CARGO_TARGET_DIR/release/uwdepth /tmp/repro
 #
 # Needs python3 (standard library only) and, for the NaN-weights case, a Python with torch (PYTHON, default
-# /var/tmp/torch-venv/bin/python; the case is skipped without it). Every case runs under a 4 GB address-space limit
+# /var/tmp/torch-venv/bin/python; the case is skipped without it). The full-disk case mounts a small tmpfs and
+# needs root (it says "not run" otherwise); the stereo cases need ../shared's Middlebury pair. Every case runs under a 4 GB address-space limit
 # and a 60 s timeout, so that an unbounded allocation fails instead of swapping and a hang shows as exit 124.
 set -uo pipefail
 cd "$(dirname "$0")/.."
@@ -15,6 +16,7 @@ work="${2:-/tmp/uwdepth-repro}"
 py="${PYTHON:-/var/tmp/torch-venv/bin/python}"
 weights="$(realpath ../shared/fixtures/reference/uw_1.pth)"
 ex="$(realpath examples/flsea)"
+mb="$(realpath ../shared/data/middlebury-motorcycle 2>/dev/null)"
 rm -rf "$work" && mkdir -p "$work" && cd "$work" || exit 1
 
 # Inputs: headers claiming huge images, a huge npy shape, duplicate stems, bad CSVs, a 1x1 ground truth.
@@ -105,3 +107,67 @@ run "index CSV with CR-only line ends" "$bin" prior-maps --dataset cr.csv --out 
 run "index CSV with a byte-order mark" "$bin" prior-maps --dataset bom.csv --out out-bom
 run "--panel-frames 99,nosuch" "$bin" eval --weights "$weights" --dataset "$ex/dataset.csv" --methods priors --no-plots --prior-counts none --panel-frames 99,nosuch --out out-panels
 run "an output folder under a file" "${infer[@]}" --weights "$weights" --image "$ex/rgb/0000.tiff" --out /etc/hostname/out
+
+# Geometry: a synthetic sequence with poses, and intrinsics that are not a camera.
+"$bin" synth --frames 4 --priors 0 --seed 2 --size 320x240 --out seq >/dev/null 2>&1
+python3 - <<'PY'
+import json
+k = json.load(open("seq/intrinsics.json"))
+for name, fx in (("k0.json", 0.0), ("k1e160.json", 1e160)):
+    json.dump(dict(k, fx=fx), open(name, "w"))
+PY
+export bin weights
+# The helpers below run inside `run` (bash -c): each prints what it wrote after the command and exits with the
+# command's status.
+rows_in() { # folder: the prior rows written and how many have a non-finite depth
+  local files=("$1"/*_features.csv)
+  if [ -e "${files[0]}" ]; then
+    echo "$(cat "${files[@]}" | grep -vc '^row') rows written, $(cat "${files[@]}" | grep -ciE 'nan|inf') of them not finite"
+  else
+    echo "no prior file written"
+  fi
+}
+poses_case() { # intrinsics gap out
+  "$bin" priors --images seq/imgs --poses seq/poses.txt --intrinsics "$1" --gap "$2" --out "$3"; local status=$?
+  rows_in "$3"; return $status
+}
+stereo_case() { # left right doffs out
+  "$bin" priors --stereo "$1" "$2" --focal-px 994.978 --baseline-m 0.193001 --doffs-px "$3" --out "$4" --overwrite
+  local status=$?; rows_in "$4"; return $status
+}
+resume_case() { # run folder, batch size: resume to a second epoch; says the batch size the run then records
+  "$bin" train --resume "$1" --dataset two.csv --epochs 2 --batch-size "$2" --input-size 320x256 --threads 2
+  local status=$?; echo "config.json: $(tr -d ' \n' < "$1/config.json" | grep -o '"batch_size":[0-9]*')"; return $status
+}
+export -f rows_in poses_case stereo_case resume_case
+run "intrinsics with fx = 0" bash -c 'poses_case k0.json 1 out-k0'
+run "intrinsics with fx = 1e160" bash -c 'poses_case k1e160.json 1 out-k160'
+run "priors --poses --gap 0" bash -c 'poses_case seq/intrinsics.json 0 out-gap0'
+
+# Stereo: the Middlebury pair given twice, swapped, with a NaN or a negative offset, and a folder missing a right image.
+if [ -f "$mb/motorcycle_left.png" ]; then
+  export L="$mb/motorcycle_left.png" R="$mb/motorcycle_right.png"
+  run "--stereo with one image twice" bash -c 'stereo_case "$L" "$L" 31.086 out-twice'
+  run "--stereo with the pair swapped" bash -c 'stereo_case "$R" "$L" 31.086 out-swap'
+  run "--doffs-px nan" bash -c 'stereo_case "$L" "$R" nan out-nan-doffs'
+  run "--doffs-px -31 (a negative number)" bash -c 'stereo_case "$L" "$R" -31 out-neg'
+  mkdir -p pairs/left pairs/right && cp "$L" pairs/left/a.png && cp "$L" pairs/left/b.png && cp "$R" pairs/right/a.png
+  run "a stereo folder without one right image" bash -c 'stereo_case pairs/left pairs/right 31.086 out-pairs'
+fi
+
+# A full disk: a 256 KB tmpfs (needs root) as the output folder of a 1.2 MB depth TIFF.
+mkdir -p tiny
+if mount -t tmpfs -o size=256k tmpfs tiny 2>/dev/null; then
+  run "a full disk while writing the depth TIFF" "${infer[@]}" --weights "$weights" --image "$ex/rgb/0000.tiff" --out tiny/out
+  umount tiny
+else
+  echo "| a full disk while writing the depth TIFF | not run | mounting a tmpfs needs root |"
+fi
+
+# Resume: a two-frame run, then --resume with another batch size, and a killed writer's temporary file.
+head -2 "$ex/dataset.csv" | sed "s|^|$ex/|; s|,|,$ex/|g" > two.csv
+"$bin" train --dataset two.csv --from-scratch --epochs 1 --batch-size 2 --input-size 320x256 --threads 2 --out run >/dev/null 2>&1
+cp -r run run-tmp
+head -c 1000000 /dev/zero > run-tmp/.step_000001.safetensors.tmp-4194303
+run "train --resume with another --batch-size" bash -c 'resume_case run 1'
+run "a killed writer's temporary file, then --resume" bash -c 'resume_case run-tmp 2; echo "temporaries left: $(ls -a run-tmp | grep -c tmp-)"'
