@@ -292,11 +292,9 @@ fn infer_with_map_points_equals_priors_then_infer() {
         let cam = read_map_points(&camera_cloud.join(&name)).unwrap();
         let world = read_map_points(&world_cloud.join(&name)).unwrap();
         assert_eq!(cam.len(), world.len());
-        let worst = cam
-            .iter()
-            .zip(&world)
-            .map(|(c, w)| (pose.camera_to_world(c.position_m) - w.position_m).length())
-            .fold(0.0f64, f64::max);
+        let worst = uwdepth_testkit::max_or_nan(
+            cam.iter().zip(&world).map(|(c, w)| (pose.camera_to_world(c.position_m) - w.position_m).length()),
+        );
         // float32 coordinates some metres from the origin.
         assert!(worst <= 1e-5, "{name}: world points differ from the posed camera points by {worst:e} m");
     }

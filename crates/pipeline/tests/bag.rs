@@ -54,7 +54,8 @@ fn depth_images(bag: &Path, topic: &str) -> Vec<DepthMap> {
 
 fn max_diff(a: &[DepthMap], b: &[DepthMap]) -> f32 {
     assert_eq!(a.len(), b.len());
-    a.iter().zip(b).map(|(a, b)| uwdepth_testkit::max_abs_diff(a.as_slice(), b.as_slice())).fold(0.0, f32::max)
+    let per_frame = a.iter().zip(b).map(|(a, b)| uwdepth_testkit::max_abs_diff(a.as_slice(), b.as_slice()));
+    uwdepth_testkit::max_or_nan(per_frame.map(f64::from)) as f32
 }
 
 /// Relative difference, failing on NaN.

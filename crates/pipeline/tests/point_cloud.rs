@@ -33,14 +33,10 @@ fn a_rendered_sphere_unprojects_onto_the_sphere_in_the_camera_frame() {
     let hits = depth.as_slice().iter().filter(|&&d| d > 0.0).count();
     assert_eq!(cloud.points.len(), hits, "one point per pixel with depth");
     assert!(hits > 5000, "{hits}");
-    let worst = cloud
-        .points
-        .iter()
-        .map(|p| {
-            let [x, y, z] = p.xyz_m.map(f64::from);
-            ((Vec3::new(x, y, z) - center).length() - radius).abs()
-        })
-        .fold(0.0f64, f64::max);
+    let worst = uwdepth_testkit::max_or_nan(cloud.points.iter().map(|p| {
+        let [x, y, z] = p.xyz_m.map(f64::from);
+        ((Vec3::new(x, y, z) - center).length() - radius).abs()
+    }));
     // Measured 1.8e-7 m: f32 depth (2.4e-7 m rounding at 5 m) and f32 coordinates.
     assert!(worst <= 4e-7, "farthest point from the sphere: {worst:e} m");
     assert!(!cloud.in_world_frame && cloud.points.iter().all(|p| p.rgb == [128; 3]));
@@ -57,7 +53,7 @@ fn a_rendered_seafloor_lands_on_the_plane_in_the_world_frame_and_filters_apply()
     let world = CloudOptions { pose: Some(pose), ..CloudOptions::default() };
     let cloud = unproject(&depth, None, &grey(&k), &k, &world).unwrap();
     assert!(cloud.in_world_frame && cloud.points.len() > k.width * k.height / 2);
-    let worst = cloud.points.iter().map(|p| (f64::from(p.xyz_m[2]) - floor_z).abs()).fold(0.0f64, f64::max);
+    let worst = uwdepth_testkit::max_or_nan(cloud.points.iter().map(|p| (f64::from(p.xyz_m[2]) - floor_z).abs()));
     // Measured 0: within the f32 rounding of 10 m (9.5e-7 m) every point is on the plane.
     assert!(worst <= 1e-6, "farthest point from the seafloor plane: {worst:e} m");
 

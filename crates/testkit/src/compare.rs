@@ -12,6 +12,12 @@ pub fn max_abs_diff(a: &[f32], b: &[f32]) -> f32 {
     })
 }
 
+/// The largest of `values` (0 for none); NaN if any is NaN (so `d <= tol` fails), where `fold(0.0, f64::max)`
+/// would drop it.
+pub fn max_or_nan(values: impl IntoIterator<Item = f64>) -> f64 {
+    values.into_iter().fold(0.0, |m, d| if m.is_nan() || d.is_nan() { f64::NAN } else { m.max(d) })
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -27,5 +33,8 @@ mod tests {
         }
         let inf = max_abs_diff(&[f32::INFINITY], &[f32::INFINITY]);
         assert!(inf.is_nan(), "inf - inf is NaN: {inf}");
+        assert_eq!(max_or_nan([0.5, 2.0, 1.0]), 2.0);
+        assert_eq!(max_or_nan([]), 0.0);
+        assert!(max_or_nan([1.0, f64::NAN, 3.0]).is_nan() && max_or_nan([f64::NAN, 1.0]).is_nan());
     }
 }

@@ -15,7 +15,7 @@ mod scratch;
 use std::io::Write as _;
 use std::path::PathBuf;
 
-pub use compare::max_abs_diff;
+pub use compare::{max_abs_diff, max_or_nan};
 pub use golden::{csv_record, median};
 use safetensors::{Dtype, SafeTensors};
 pub use scratch::{ScratchDir, ScratchFile};
