@@ -1,5 +1,5 @@
 //! A register-blocked f32 GEMM, `C = A · B`, with the left operand packed once (weights) and the right operand a
-//! plain row-major block whose width is a multiple of [`COL_ALIGN`].
+//! plain row-major block of any width (C's rows are padded to a multiple of [`COL_ALIGN`]).
 //!
 //! The inner kernel computes an [`MR`] x `2·lanes` block of C in registers (16 AVX-512 or 8 AVX2 accumulators
 //! of 2 vectors each), with the SIMD width picked at run time by `pulp` (AVX-512, AVX2/FMA or scalar). No
@@ -84,10 +84,11 @@ impl PackedLhs {
 }
 
 /// `C = A · B`: `b` holds `A.depth()` rows of `ncols` values at row stride `ldb`; `c` receives
-/// `A.padded_rows()` rows of `ncols` values at row stride `ldc` (the padding rows get zeros).
+/// `A.padded_rows()` rows of `ncols` rounded up to [`COL_ALIGN`] values at row stride `ldc` (the padding rows and
+/// columns get zeros).
 ///
 /// # Panics
-/// If `ncols` is not a multiple of [`COL_ALIGN`] or a slice is too short for the strides (programming errors).
+/// If a slice is too short for the strides (programming errors).
 pub fn gemm(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
     gemm_panels(a, 0..a.rows.div_ceil(MR), b, ldb, ncols, c, ldc);
 }
@@ -143,13 +144,13 @@ fn gemm_block(
     ldc: usize,
 ) {
     let (kd, a_depth) = (depth.len(), a.depth);
-    assert!(ncols.is_multiple_of(COL_ALIGN), "gemm: ncols {ncols} is not a multiple of {COL_ALIGN}");
-    assert!(ldb >= ncols && ldc >= ncols, "gemm: strides shorter than the rows");
+    let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
+    assert!(ldb >= ncols && ldc >= c_cols, "gemm: strides shorter than the rows");
     assert!(panels.end <= a.rows.div_ceil(MR) && depth.end <= a_depth, "gemm: panels out of range");
     if kd > 0 {
         assert!(b.len() >= (kd - 1) * ldb + ncols, "gemm: right operand too short");
     }
-    assert!(c.len() >= (panels.len().max(1) * MR - 1) * ldc + ncols, "gemm: output too short");
+    assert!(c.len() >= (panels.len().max(1) * MR - 1) * ldc + c_cols, "gemm: output too short");
     pulp::Arch::new().dispatch(GemmOp { a, panels, depth, accumulate, b, ldb, ncols, c, ldc });
 }
 
@@ -178,17 +179,19 @@ impl WithSimd for GemmOp<'_> {
         // with AVX-512) stays in L1 while every panel of A passes over it. A strided strip is copied into a
         // contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction of L1's sets, so the
         // strip would not stay there (320 columns, im2col's 15x20 maps: 75 instead of 150 GFLOP/s).
+        // The last strip of a width that is not a multiple of the strip's is copied too, zero-padded.
         let pack = ldb != nr && panels.len() > 1;
+        let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
         // Taken out of the thread-local and put back, not borrowed in a closure: closures do not inherit the
         // SIMD target features of this function.
-        let mut strip = if pack { STRIP.take() } else { Vec::new() };
-        if pack {
-            grow(&mut strip, depth * nr);
-        }
-        for j0 in (0..ncols).step_by(nr) {
-            let (b, ldb, jb) = if pack {
+        let mut strip = STRIP.take();
+        grow(&mut strip, depth * nr);
+        for j0 in (0..c_cols).step_by(nr) {
+            let width = ncols.saturating_sub(j0).min(nr);
+            let (b, ldb, jb) = if pack || width < nr {
                 for (k, dst) in strip.chunks_exact_mut(nr).take(depth).enumerate() {
-                    dst.copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + nr]);
+                    dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
+                    dst[width..].fill(0.0);
                 }
                 (&strip[..depth * nr], nr, 0)
             } else {
@@ -196,9 +199,7 @@ impl WithSimd for GemmOp<'_> {
             };
             strip_panels(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), (&mut *c, ldc, j0));
         }
-        if pack {
-            STRIP.set(strip);
-        }
+        STRIP.set(strip);
     }
 }
 
@@ -276,18 +277,30 @@ mod tests {
     #[test]
     fn matches_the_plain_product_on_odd_shapes() {
         let mut seed = 3;
-        let shapes = [(1, 1, 32, 0), (7, 5, 32, 3), (13, 114, 64, 0), (46, 3, 96, 17), (9, 600, 32, 1)];
+        // Widths that are not a multiple of the strip (1, 20, 45, 300) are zero-padded to COL_ALIGN in C.
+        let shapes = [
+            (1, 1, 32, 0),
+            (7, 5, 32, 3),
+            (13, 114, 64, 0),
+            (46, 3, 96, 17),
+            (9, 600, 32, 1),
+            (1, 4, 1, 0),
+            (17, 9, 20, 0),
+            (8, 300, 45, 2),
+            (24, 40, 300, 0),
+        ];
         for &(rows, depth, ncols, ldb_extra) in &shapes {
             let a: Vec<f32> = (0..rows * depth).map(|_| lcg(&mut seed)).collect();
             let ldb = ncols + ldb_extra;
             let b: Vec<f32> = (0..depth * ldb).map(|_| lcg(&mut seed)).collect();
             let packed = PackedLhs::from_fn(rows, depth, |r, k| a[r * depth + k]);
-            let ldc = ncols + 5;
+            let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
+            let ldc = c_cols + 5;
             let mut c = vec![f32::NAN; packed.padded_rows() * ldc];
             gemm(&packed, &b, ldb, ncols, &mut c, ldc);
             for r in 0..packed.padded_rows() {
-                for j in 0..ncols {
-                    let want: f64 = if r < rows {
+                for j in 0..c_cols {
+                    let want: f64 = if r < rows && j < ncols {
                         (0..depth).map(|k| f64::from(a[r * depth + k]) * f64::from(b[k * ldb + j])).sum()
                     } else {
                         0.0
@@ -300,10 +313,11 @@ mod tests {
     }
 
     #[test]
-    #[should_panic(expected = "multiple of")]
-    fn unaligned_width_is_refused() {
+    #[should_panic(expected = "output too short")]
+    fn an_output_without_room_for_the_padded_width_is_refused() {
         let packed = PackedLhs::from_fn(1, 1, |_, _| 1.0);
-        let mut c = vec![0.0; 40];
-        gemm(&packed, &[0.0; 40], 40, 20, &mut c, 40);
+        // 20 columns are written as 32: 8 padded rows of 32 need 256 values.
+        let mut c = vec![0.0; 7 * 32 + 20];
+        gemm(&packed, &[0.0; 20], 20, 20, &mut c, 32);
     }
 }

@@ -53,9 +53,9 @@ impl Pointwise {
     }
 
     /// `out[o][p] = act(W·x[:, p] + b)` for `n` pixels of `x` (`[c_in][n]`, rows `ld` apart), into `out`
-    /// (`[c_out][n_padded]` with `n_padded = n` rounded up to [`COL_ALIGN`]). `packed` is scratch.
-    fn apply(&self, x: &[f32], ld: usize, n: usize, out: &mut Vec<f32>, packed: &mut Vec<f32>) -> usize {
-        self.apply_panels(0..self.c_out().div_ceil(MR), x, ld, n, out, packed)
+    /// (`[c_out][n_padded]` with `n_padded = n` rounded up to [`COL_ALIGN`]).
+    fn apply(&self, x: &[f32], ld: usize, n: usize, out: &mut Vec<f32>) -> usize {
+        self.apply_panels(0..self.c_out().div_ceil(MR), x, ld, n, out)
     }
 
     /// [`apply`](Self::apply) for the output rows of the weight's row panels `panels` only.
@@ -66,22 +66,12 @@ impl Pointwise {
         ld: usize,
         n: usize,
         out: &mut Vec<f32>,
-        packed: &mut Vec<f32>,
     ) -> usize {
         let np = n.div_ceil(COL_ALIGN) * COL_ALIGN;
         let rows = panels.len() * MR;
         grow(out, rows * np);
         let first = panels.start * MR;
-        if np == n {
-            gemm_panels(&self.weight, panels, x, ld, np, out, np);
-        } else {
-            packed.clear();
-            packed.resize(self.c_in() * np, 0.0);
-            for (c, row) in packed.chunks_exact_mut(np).enumerate() {
-                row[..n].copy_from_slice(&x[c * ld..c * ld + n]);
-            }
-            gemm_panels(&self.weight, panels, packed, np, np, out, np);
-        }
+        gemm_panels(&self.weight, panels, x, ld, n, out, np);
         for (row, &b) in out.chunks_exact_mut(np).take(rows).zip(&self.bias[first.min(self.bias.len())..]) {
             if self.relu6 {
                 row.iter_mut().for_each(|v| *v = (*v + b).clamp(0.0, RELU6_MAX));
@@ -191,7 +181,6 @@ struct BandScratch {
     hidden: Vec<f32>,
     dw: Vec<f32>,
     out: Vec<f32>,
-    packed: Vec<f32>,
     taps: Vec<f32>,
 }
 
@@ -280,11 +269,11 @@ impl InvertedResidual {
         let in_hi = (s * (rows.end - 1) + 2).min(h);
         let n_in = (in_hi - in_lo) * w;
         let hidden_c = self.depthwise.bias.len();
-        let BandScratch { hidden, dw, out, packed, taps } = scratch;
+        let BandScratch { hidden, dw, out, taps } = scratch;
         // Hidden activations of the band's input rows: `[hidden][n_in]` at row stride `ld_hidden`.
         let (hidden_values, ld_hidden): (&[f32], usize) = match &self.expand {
             Some(e) => {
-                let np = e.apply(&x[in_lo * w..], h * w, n_in, hidden, packed);
+                let np = e.apply(&x[in_lo * w..], h * w, n_in, hidden);
                 (&hidden[..], np)
             }
             None => (&x[in_lo * w..], h * w),
@@ -295,7 +284,7 @@ impl InvertedResidual {
             let input = &hidden_values[c * ld_hidden..c * ld_hidden + n_in];
             self.depthwise.channel(c, input, in_lo, (h, w), rows.clone(), dw_c, taps);
         }
-        let np = self.project.apply(dw, n_out, n_out, out, packed);
+        let np = self.project.apply(dw, n_out, n_out, out);
         let residual = self.residual();
         for (o, band) in out_bands.iter_mut().enumerate() {
             let values = &out[o * np..o * np + n_out];
@@ -342,8 +331,8 @@ impl Stem {
             }
         }
         bands.into_par_iter().enumerate().for_each_init(
-            || (Vec::new(), Vec::new(), Vec::new()),
-            |(cols, out, packed), (task, mut out_bands)| {
+            || (Vec::new(), Vec::new()),
+            |(cols, out), (task, mut out_bands)| {
                 let image = task / bands_per_image;
                 let r0 = (task % bands_per_image) * band_rows;
                 let rows = r0..(r0 + band_rows).min(ho);
@@ -364,7 +353,7 @@ impl Stem {
                         }
                     }
                 }
-                let np = self.conv.apply(cols, n, n, out, packed);
+                let np = self.conv.apply(cols, n, n, out);
                 for (o, band) in out_bands.iter_mut().enumerate() {
                     band.copy_from_slice(&out[o * np..o * np + n]);
                 }
@@ -390,17 +379,14 @@ impl Pointwise {
         let pixels = out_image.len() / self.c_out();
         let panels = self.c_out().div_ceil(MR);
         let per_task = panels.div_ceil(BANDS_PER_THREAD * rayon::current_num_threads()).max(1);
-        out_image.par_chunks_mut(per_task * MR * pixels).enumerate().for_each_init(
-            || (Vec::new(), Vec::new()),
-            |(out, packed), (task, dst)| {
-                let p0 = task * per_task;
-                let range = p0..(p0 + per_task).min(panels);
-                let np = self.apply_panels(range, x, ld, n, out, packed);
-                for (row, d) in dst.chunks_exact_mut(pixels).enumerate() {
-                    d.iter_mut().zip(&out[row * np..row * np + pixels]).for_each(|(d, &v)| *d = post(v));
-                }
-            },
-        );
+        out_image.par_chunks_mut(per_task * MR * pixels).enumerate().for_each_init(Vec::new, |out, (task, dst)| {
+            let p0 = task * per_task;
+            let range = p0..(p0 + per_task).min(panels);
+            let np = self.apply_panels(range, x, ld, n, out);
+            for (row, d) in dst.chunks_exact_mut(pixels).enumerate() {
+                d.iter_mut().zip(&out[row * np..row * np + pixels]).for_each(|(d, &v)| *d = post(v));
+            }
+        });
     }
 
     /// # Shapes
