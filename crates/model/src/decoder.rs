@@ -117,6 +117,8 @@ pub struct DecoderTrace {
     pub up: Vec<Tensor<4>>,
     /// Wall time of each step (`conv1x1`, `up0`..`up5`) in seconds.
     pub times_s: Vec<(String, f64)>,
+    /// Whether the outputs are kept (`conv1x1`, `up`), or only the times.
+    pub keep_tensors: bool,
 }
 
 /// `Decoder(in_channels=1280, out_channels=46, prior_channels=2)`.
@@ -184,14 +186,18 @@ impl Decoder {
             None => conv_forward(&self.conv1x1, f19), // [N, 768, h + 2, w + 2]
         };
         if let Some(t) = trace.as_deref_mut() {
-            t.conv1x1 = Some(x.clone());
+            if t.keep_tensors {
+                t.conv1x1 = Some(x.clone());
+            }
             t.times_s.push(("decoder conv1x1".into(), clock.elapsed().as_secs_f64()));
         }
         for (i, (stage, skip)) in self.up.iter().zip([f18, f15, f9, f6, f4, f2]).enumerate() {
             clock = std::time::Instant::now();
             x = stage.forward(x, skip, prior.clone())?;
             if let Some(t) = trace.as_deref_mut() {
-                t.up.push(x.clone());
+                if t.keep_tensors {
+                    t.up.push(x.clone());
+                }
                 t.times_s.push((format!("decoder up{i}"), clock.elapsed().as_secs_f64()));
             }
         }

@@ -240,10 +240,22 @@ impl UdfNet {
         self.encoder.update_running_stats(stats, momentum);
     }
 
-    /// [`forward`](Self::forward) keeping every intermediate.
-    pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
+    /// [`forward`](Self::forward) with the wall time of each part (every encoder block, the decoder's steps, the
+    /// mViT, the head) in seconds, in order, and nothing else kept: the same computation as `forward`.
+    pub fn forward_timed(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<(UdfNetOutput, Vec<(String, f64)>)> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
         let mut parts = TraceParts::default();
+        let output = self.run(rgb, prior, Some(&mut parts), None, 0.0, false)?;
+        Ok((output, parts.times_s))
+    }
+
+    /// [`forward`](Self::forward) keeping every intermediate. Keeping them makes the parts slower than in
+    /// `forward` (each next part's input is shared, so it is copied when read, and the range attention maps are
+    /// built): [`forward_timed`](Self::forward_timed) times the plain pass.
+    pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
+        Self::check_inputs(rgb.dims(), prior.dims())?;
+        let mut parts = TraceParts { tensors: true, ..TraceParts::default() };
+        parts.decoder.keep_tensors = true;
         let output = self.run(rgb, prior, Some(&mut parts), None, 0.0, false)?;
         let missing = || ModelError::Input("tracing recorded no intermediates".into());
         let (bins, bin_centers_m) = parts.bins.ok_or_else(missing)?;
@@ -272,20 +284,25 @@ impl UdfNet {
         spread: bool,
     ) -> Result<UdfNetOutput> {
         let encoder = self.encoder.forward(rgb, stats, trace.as_deref_mut().map(|t| &mut t.times_s))?;
+        let tensors = trace.as_ref().is_some_and(|t| t.tensors);
         let dec_trace = trace.as_deref_mut().map(|t| {
-            t.encoder = Some(encoder.clone());
+            if tensors {
+                t.encoder = Some(encoder.clone());
+            }
             &mut t.decoder
         });
         let decoder_out = self.decoder.forward(encoder, prior.clone(), dec_trace)?; // [N, 46, h, w]
         if let Some(t) = trace.as_deref_mut() {
-            t.decoder_out = Some(decoder_out.clone());
+            if tensors {
+                t.decoder_out = Some(decoder_out.clone());
+            }
             t.times_s.append(&mut t.decoder.times_s);
         }
         let mut clock = std::time::Instant::now();
         let device = prior.device();
         let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&device));
         // The range attention maps are only materialised for burn's head and for the trace.
-        let ram = cpu_head.is_none() || trace.is_some();
+        let ram = cpu_head.is_none() || tensors;
         let [n, c_dec, h, w] = decoder_out.dims();
         let x_dims = [n, c_dec + prior.dims()[1], h, w]; // [N, 48, h, w]
         // The CPU kernels read x's values once, for the patch embedding and the head, concatenated straight
@@ -293,7 +310,7 @@ impl UdfNet {
         let x = ram.then(|| Tensor::cat(vec![decoder_out.clone(), prior.clone()], 1));
         let x_data = cpu_head.map(|_| concatenated_values(decoder_out, prior)).transpose()?;
         let x_values = x_data.as_deref();
-        let mvit_trace = trace.as_deref_mut().map(|t| &mut t.mvit);
+        let mvit_trace = trace.as_deref_mut().filter(|_| tensors).map(|t| &mut t.mvit);
         let bins = self.mvit.forward(
             MvitInput { tensor: x, values: x_values, dims: x_dims, device },
             mvit_trace,
@@ -301,7 +318,8 @@ impl UdfNet {
             ram,
         )?;
         if let Some(t) = trace.as_deref_mut() {
-            t.times_s.push(("mViT (with the range attention maps)".into(), clock.elapsed().as_secs_f64()));
+            let part = if ram { "mViT (with the range attention maps)" } else { "mViT" };
+            t.times_s.push((part.into(), clock.elapsed().as_secs_f64()));
         }
         clock = std::time::Instant::now();
         let [n, _] = bins.widths.dims();
@@ -311,7 +329,7 @@ impl UdfNet {
         let edges = edges_normed * bins.max_depth.clone(); // [N, n_bins + 1]
         let nb = self.n_bins;
         let centers = (edges.clone().narrow(1, 0, nb) + edges.clone().narrow(1, 1, nb)).mul_scalar(0.5); // [N, n_bins]
-        if let Some(t) = trace.as_deref_mut() {
+        if let Some(t) = trace.as_deref_mut().filter(|_| tensors) {
             t.bins = Some((bins.clone(), centers.clone()));
         }
         let (depth, sigma_m) = match (cpu_head.zip(x_values), bins.range_attention_maps) {
@@ -346,9 +364,10 @@ fn concatenated_values(a: Tensor<4>, b: Tensor<4>) -> Result<Vec<f32>> {
     Ok(out)
 }
 
-/// What `UdfNet::run` records while tracing.
+/// What `UdfNet::run` records while tracing: the times, and the intermediates with `tensors`.
 #[derive(Default)]
 struct TraceParts {
+    tensors: bool,
     encoder: Option<EncoderFeatures>,
     decoder: DecoderTrace,
     decoder_out: Option<Tensor<4>>,

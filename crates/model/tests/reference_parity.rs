@@ -89,6 +89,13 @@ fn check_every_intermediate(model: &UdfNet, conv1x1_tol: f32) {
     let null = model.forward(input(&fx, "rgb"), zeros).unwrap();
     check.compare("prediction_nullprior", common::values(null.depth_m), 1e-5);
     check.compare("bin_edges_nullprior", common::values(null.bin_edges_m), 1e-5);
+    // `forward_timed` (bench model --profile) is the plain forward with a clock per part: the same prediction,
+    // and 19 encoder blocks, the bottleneck, 6 decoder stages, the mViT and the head.
+    let plain = model.forward(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
+    let (timed, parts) = model.forward_timed(input(&fx, "rgb"), input(&fx, "prior")).unwrap();
+    assert_eq!(common::values(timed.depth_m), common::values(plain.depth_m));
+    assert_eq!(parts.len(), 19 + 1 + 6 + 2, "{parts:?}");
+    assert!(parts.iter().all(|(_, t)| t.is_finite() && *t >= 0.0), "{parts:?}");
     println!("{}", check.report.join("\n"));
     assert!(check.failures.is_empty(), "out of tolerance:\n{}", check.failures.join("\n"));
 }

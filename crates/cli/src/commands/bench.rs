@@ -250,16 +250,16 @@ fn bench_model(
         1e3 / per_image
     );
     if profile {
-        // One warm-up pass, then `iters` traced passes.
+        // One warm-up pass, then `iters` timed passes (the plain forward, nothing kept).
         let runs = (0..=iters)
-            .map(|_| model.forward_traced(rgb.clone(), prior.clone()).map(|t| t.times_s))
+            .map(|_| model.forward_timed(rgb.clone(), prior.clone()).map(|(_, times)| times))
             .collect::<Result<Vec<_>, _>>()?;
         print_model_profile(&runs[1..]);
     }
     Ok(())
 }
 
-/// Per-part medians over traced passes, with each part's share of their sum.
+/// Per-part medians over timed passes, with each part's share of their sum.
 fn print_model_profile(runs: &[Vec<(String, f64)>]) {
     let names: Vec<String> = runs[0].iter().map(|(n, _)| n.clone()).collect();
     let medians: Vec<f64> = (0..names.len())
