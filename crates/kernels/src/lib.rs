@@ -11,6 +11,7 @@
 //! * [`depthwise_train`]: MobileNetV2's depthwise convolution and its gradients, for training.
 //! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass; [`head_train`]: its
 //!   backward pass, for training.
+//! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
@@ -27,6 +28,7 @@ pub mod head_train;
 pub mod im2col;
 pub mod mobilenet;
 pub mod resize;
+pub mod transformer;
 pub mod winograd;
 
 pub use conv_input::Input;

@@ -10,8 +10,9 @@ use burn::tensor::activation::{leaky_relu, softplus};
 use burn::tensor::{Device, Tensor, TensorData};
 use rayon::prelude::*;
 use uwdepth_kernels::mobilenet;
+use uwdepth_kernels::transformer as cpu_transformer;
 
-use crate::cpu_stage::{conv_values, is_plain_cpu, kernel};
+use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel};
 
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
@@ -71,6 +72,9 @@ pub struct MiniVit {
     /// The patch embedding as an im2col 1x1 convolution for the CPU kernels (inference form on the CPU only).
     #[module(skip)]
     cpu_patch: Option<Arc<mobilenet::Pointwise>>,
+    /// The transformer layers for the CPU kernels (inference form on the CPU only, eval mode).
+    #[module(skip)]
+    cpu_layers: Option<Arc<Vec<cpu_transformer::EncoderLayer>>>,
 }
 
 impl MiniVit {
@@ -95,7 +99,7 @@ impl MiniVit {
         let spec = ConvSpec { c_in: e, c_out: e, kernel: PATCH_SIZE, stride: PATCH_SIZE, padding: 0, groups: 1 };
         let embedding_conv = conv2d_from(sd, &format!("{p}.embedding_convPxP"), spec, device)?;
         let pos = sd.require(&format!("{p}.positional_encodings"), &[e, MAX_PATCHES])?;
-        let layers = (0..NUM_LAYERS)
+        let layers: Vec<TransformerEncoderLayer> = (0..NUM_LAYERS)
             .map(|i| {
                 TransformerEncoderLayer::from_state_dict(sd, &format!("{p}.transformer_encoder.layers.{i}"), device)
             })
@@ -112,8 +116,13 @@ impl MiniVit {
         } else {
             None
         };
+        let cpu_layers = if cpu_kernels && is_plain_cpu(device) {
+            Some(Arc::new(layers.iter().map(TransformerEncoderLayer::cpu_kernel).collect::<Result<Vec<_>>>()?))
+        } else {
+            None
+        };
         let positional_encodings = Param::from_tensor(to_tensor(pos, device));
-        Ok(Self { embedding_conv, positional_encodings, layers, mlp, cpu_patch })
+        Ok(Self { embedding_conv, positional_encodings, layers, mlp, cpu_patch, cpu_layers })
     }
 
     /// The patch grid of an input of `height x width`, or an error when it does not fit the model.
@@ -156,14 +165,24 @@ impl MiniVit {
             t.patch_conv = Some(emb.clone());
         }
         let pos = self.positional_encodings.val().narrow(1, 0, s).unsqueeze_dim::<3>(0); // [1, 48, S]
-        let mut tokens = (emb.reshape([n, e, s]) + pos).swap_dims(1, 2); // [N, S, 48]
+        let features = emb.reshape([n, e, s]) + pos; // [N, 48, S]
+        let mut tokens = features.clone().swap_dims(1, 2); // [N, S, 48]
         if let Some(t) = trace.as_deref_mut() {
             t.tokens_in = Some(tokens.clone());
         }
-        for layer in &self.layers {
-            tokens = layer.forward(tokens, dropout_p);
-            if let Some(t) = trace.as_deref_mut() {
-                t.layer_out.push(tokens.clone());
+        match self.cpu_layers.as_ref().filter(|_| is_plain_cpu(&device) && dropout_p == 0.0) {
+            Some(layers) => {
+                drop(tokens);
+                tokens = transformer_cpu(layers, features, trace.as_deref_mut().map(|t| &mut t.layer_out))?;
+            }
+            None => {
+                drop(features);
+                for layer in &self.layers {
+                    tokens = layer.forward(tokens, dropout_p);
+                    if let Some(t) = trace.as_deref_mut() {
+                        t.layer_out.push(tokens.clone());
+                    }
+                }
             }
         }
         let head = tokens.clone().narrow(1, 0, 1).reshape([n, e]); // [N, 48]
@@ -203,6 +222,47 @@ pub struct MvitInput<'a> {
 ///
 /// # Shapes
 /// `values` `[N, 48, H, W]` (`dims`) → `[N, 48, H/16, W/16]`
+/// The transformer layers on the CPU kernels: `features` `[N, E, S]` (feature-major per image, as the kernels
+/// keep it) → tokens `[N, S, E]`; with `layer_out`, each layer's output too.
+fn transformer_cpu(
+    layers: &[cpu_transformer::EncoderLayer],
+    features: Tensor<3>,
+    mut layer_out: Option<&mut Vec<Tensor<3>>>,
+) -> Result<Tensor<3>> {
+    let [n, e, s] = features.dims();
+    let device = features.device();
+    let data = features.into_data();
+    let ld = cpu_transformer::EncoderLayer::stride(s);
+    // Per image, [E][ld]: the rows padded to the GEMM's strip width.
+    let mut images: Vec<Vec<f32>> = f32s(&data)?
+        .chunks_exact(e * s)
+        .map(|image| {
+            let mut x = vec![0f32; e * ld];
+            for (dst, src) in x.chunks_exact_mut(ld).zip(image.chunks_exact(s)) {
+                dst[..s].copy_from_slice(src);
+            }
+            x
+        })
+        .collect();
+    let as_tokens = |images: &[Vec<f32>]| {
+        let mut values = Vec::with_capacity(n * e * s);
+        for x in images {
+            x.chunks_exact(ld).for_each(|row| values.extend_from_slice(&row[..s]));
+        }
+        Tensor::<3>::from_data(TensorData::new(values, [n, e, s]), &device).swap_dims(1, 2) // [N, S, E]
+    };
+    let mut scratch = cpu_transformer::Scratch::default();
+    for layer in layers {
+        for x in &mut images {
+            layer.forward(x, s, &mut scratch).map_err(kernel)?;
+        }
+        if let Some(out) = layer_out.as_deref_mut() {
+            out.push(as_tokens(&images));
+        }
+    }
+    Ok(as_tokens(&images))
+}
+
 fn patch_embed_cpu(pw: &mobilenet::Pointwise, values: &[f32], dims: [usize; 4], device: &Device) -> Result<Tensor<4>> {
     let [n, c, h, w] = dims;
     let (ph, pw_cols) = (h / PATCH_SIZE, w / PATCH_SIZE);

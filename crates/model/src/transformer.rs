@@ -6,9 +6,12 @@ use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::{relu, softmax};
 use burn::tensor::{Device, Distribution, Tensor};
 
-use crate::error::Result;
+use uwdepth_kernels::transformer as cpu;
+
+use crate::cpu_stage::{kernel, values};
+use crate::error::{ModelError, Result};
 use crate::export::Exporter;
-use crate::layers::{layer_norm_from, linear, linear_from};
+use crate::layers::{LN_EPS, layer_norm_from, linear, linear_from};
 use crate::state_dict::StateDict;
 
 /// Embedding width of the mini-ViT.
@@ -69,6 +72,21 @@ impl TransformerEncoderLayer {
         })
     }
 
+    /// The same layer for the CPU kernels ([`uwdepth_kernels::transformer`], eval mode only).
+    pub fn cpu_kernel(&self) -> Result<cpu::EncoderLayer> {
+        let layer = cpu::EncoderLayer {
+            in_proj: cpu_linear(&self.in_proj)?,
+            out_proj: cpu_linear(&self.out_proj)?,
+            linear1: cpu_linear(&self.linear1)?,
+            linear2: cpu_linear(&self.linear2)?,
+            norm1: cpu_layer_norm(&self.norm1)?,
+            norm2: cpu_layer_norm(&self.norm2)?,
+            heads: NUM_HEADS,
+        };
+        layer.check().map_err(kernel)?;
+        Ok(layer)
+    }
+
     /// `dropout_p` is applied where PyTorch applies it in train mode (attention weights, after attention, inside
     /// the FFN, after the FFN); 0 in eval mode.
     ///
@@ -99,4 +117,25 @@ impl TransformerEncoderLayer {
         let context = dropout(softmax(scores, 3), dropout_p).matmul(v); // [N, heads, S, head_dim]
         self.out_proj.forward(context.swap_dims(1, 2).reshape([n, s, e]))
     }
+}
+
+/// burn's `Linear` (weight `[in, out]`) as the kernels' (PyTorch's `[out, in]`).
+fn cpu_linear(l: &Linear) -> Result<cpu::Linear> {
+    let [d_in, d_out] = l.weight.dims();
+    let w = values(l.weight.val())?;
+    let transposed: Vec<f32> = (0..d_out * d_in).map(|k| w[(k % d_in) * d_out + k / d_in]).collect();
+    let bias = match &l.bias {
+        Some(b) => values(b.val())?,
+        None => vec![0.0; d_out],
+    };
+    cpu::Linear::new(d_in, d_out, &transposed, &bias).map_err(kernel)
+}
+
+fn cpu_layer_norm(n: &LayerNorm) -> Result<cpu::LayerNorm> {
+    let gamma = values(n.gamma.val())?;
+    let beta = match &n.beta {
+        Some(b) => values(b.val())?,
+        None => return Err(ModelError::Input("a LayerNorm without its bias".into())),
+    };
+    cpu::LayerNorm::new(&gamma, &beta, LN_EPS as f32).map_err(kernel)
 }

@@ -1,0 +1,238 @@
+//! The mini-ViT's transformer encoder layer on the packed GEMM: PyTorch's `nn.TransformerEncoderLayer` in eval
+//! mode (post-norm, ReLU, no dropout), `x = LN1(x + MHA(x)); x = LN2(x + W2 relu(W1 x + b1) + b2)`, with
+//! multi-head attention `softmax(Q Kᵀ / √d) V` per head.
+//!
+//! Tokens are kept feature-major, `[E][S]` (each feature a row over the sequence), so that every linear layer
+//! is one GEMM with its packed weight as the left operand, and LayerNorm and softmax run along contiguous rows
+//! or vectorise across tokens.
+
+use crate::KernelError;
+use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+use crate::head::exp_f32;
+
+/// A linear layer `y = W x + b` (PyTorch's `weight` `[out, in]`).
+#[derive(Clone, Debug, PartialEq)]
+pub struct Linear {
+    weight: PackedLhs,
+    bias: Vec<f32>,
+}
+
+impl Linear {
+    /// From PyTorch's layout: `weight` `[d_out, d_in]` and `bias` `[d_out]`.
+    pub fn new(d_in: usize, d_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self, KernelError> {
+        if d_in == 0 || d_out == 0 || weight.len() != d_in * d_out || bias.len() != d_out {
+            return Err(KernelError::Shape(format!(
+                "linear {d_in} -> {d_out}: weight {} values, bias {}",
+                weight.len(),
+                bias.len()
+            )));
+        }
+        Ok(Self { weight: PackedLhs::from_fn(d_out, d_in, |o, i| weight[o * d_in + i]), bias: bias.to_vec() })
+    }
+
+    /// `out[o][t] = Σ_i W[o][i]·x[i][t] + b[o]` for `s` tokens; `x` and `out` are feature-major at row stride
+    /// `ld` (at least `s` rounded up to [`COL_ALIGN`]).
+    fn apply(&self, x: &[f32], s: usize, ld: usize, out: &mut Vec<f32>) {
+        crate::grow(out, self.weight.padded_rows() * ld);
+        gemm(&self.weight, x, ld, s, out, ld);
+        for (row, &b) in out.chunks_exact_mut(ld).zip(&self.bias) {
+            row[..s].iter_mut().for_each(|v| *v += b);
+        }
+    }
+}
+
+/// LayerNorm over the features of each token: `γ (x - mean) / √(var + eps) + β`, biased variance.
+#[derive(Clone, Debug, PartialEq)]
+pub struct LayerNorm {
+    gamma: Vec<f32>,
+    beta: Vec<f32>,
+    eps: f32,
+}
+
+impl LayerNorm {
+    /// `gamma` and `beta` `[E]`.
+    pub fn new(gamma: &[f32], beta: &[f32], eps: f32) -> Result<Self, KernelError> {
+        if gamma.is_empty() || gamma.len() != beta.len() {
+            return Err(KernelError::Shape(format!("layer norm: gamma {} values, beta {}", gamma.len(), beta.len())));
+        }
+        Ok(Self { gamma: gamma.to_vec(), beta: beta.to_vec(), eps })
+    }
+
+    /// `x` (`[E][ld]`, tokens `0..s`) normalised in place; `stats` is scratch.
+    fn apply(&self, x: &mut [f32], s: usize, ld: usize, stats: &mut Vec<f32>) {
+        let e = self.gamma.len();
+        stats.clear();
+        stats.resize(2 * s, 0.0);
+        let (mean, var) = stats.split_at_mut(s);
+        for row in x.chunks_exact(ld).take(e) {
+            mean.iter_mut().zip(&row[..s]).for_each(|(m, &v)| *m += v);
+        }
+        let inv_e = 1.0 / e as f32;
+        mean.iter_mut().for_each(|m| *m *= inv_e);
+        for row in x.chunks_exact(ld).take(e) {
+            var.iter_mut().zip(&row[..s]).zip(&*mean).for_each(|((q, &v), &m)| *q += (v - m) * (v - m));
+        }
+        // var becomes 1 / √(var + eps).
+        var.iter_mut().for_each(|q| *q = 1.0 / (*q * inv_e + self.eps).sqrt());
+        for ((row, &g), &b) in x.chunks_exact_mut(ld).zip(&self.gamma).zip(&self.beta) {
+            let values = row[..s].iter_mut().zip(&*mean).zip(&*var);
+            values.for_each(|((v, &m), &r)| *v = (*v - m) * r * g + b);
+        }
+    }
+}
+
+/// One encoder layer's weights.
+#[derive(Clone, Debug, PartialEq)]
+pub struct EncoderLayer {
+    /// `self_attn.in_proj`: q, k and v stacked, `3E x E`.
+    pub in_proj: Linear,
+    /// `self_attn.out_proj`, `E x E`.
+    pub out_proj: Linear,
+    /// `linear1`, `F x E`.
+    pub linear1: Linear,
+    /// `linear2`, `E x F`.
+    pub linear2: Linear,
+    /// `norm1`.
+    pub norm1: LayerNorm,
+    /// `norm2`.
+    pub norm2: LayerNorm,
+    /// Attention heads.
+    pub heads: usize,
+}
+
+/// Buffers of [`EncoderLayer::forward`], reused across layers.
+#[derive(Default)]
+pub struct Scratch {
+    qkv: Vec<f32>,
+    scores: Vec<f32>,
+    transposed: Vec<f32>,
+    head_out: Vec<f32>,
+    context: Vec<f32>,
+    projected: Vec<f32>,
+    hidden: Vec<f32>,
+    stats: Vec<f32>,
+}
+
+impl EncoderLayer {
+    /// The embedding width `E`.
+    pub fn width(&self) -> usize {
+        self.norm1.gamma.len()
+    }
+
+    /// Checks that the parts fit together (`E` divisible by the heads, every shape consistent).
+    pub fn check(&self) -> Result<(), KernelError> {
+        let e = self.width();
+        let f = self.linear1.weight.rows();
+        let fits = self.heads > 0
+            && e.is_multiple_of(self.heads)
+            && (self.in_proj.weight.rows(), self.in_proj.weight.depth()) == (3 * e, e)
+            && (self.out_proj.weight.rows(), self.out_proj.weight.depth()) == (e, e)
+            && self.linear1.weight.depth() == e
+            && (self.linear2.weight.rows(), self.linear2.weight.depth()) == (e, f)
+            && self.norm2.gamma.len() == e;
+        if fits { Ok(()) } else { Err(KernelError::Shape("transformer layer parts do not fit together".into())) }
+    }
+
+    /// Row stride of the feature-major tokens of a sequence of `s`: `s` rounded up to [`COL_ALIGN`].
+    pub fn stride(s: usize) -> usize {
+        s.div_ceil(COL_ALIGN) * COL_ALIGN
+    }
+
+    /// # Shapes
+    /// `x` `[E][ld]` (feature-major, tokens `0..s`, `ld` = [`EncoderLayer::stride`]) → the same, in place
+    pub fn forward(&self, x: &mut [f32], s: usize, scratch: &mut Scratch) -> Result<(), KernelError> {
+        let (e, ld) = (self.width(), Self::stride(s));
+        if s == 0 || x.len() < e * ld {
+            return Err(KernelError::Shape(format!("transformer input has {} values for {e}x{s}", x.len())));
+        }
+        let Scratch { qkv, scores, transposed, head_out, context, projected, hidden, stats } = scratch;
+        let hd = e / self.heads;
+        let scale = 1.0 / (hd as f32).sqrt();
+        self.in_proj.apply(x, s, ld, qkv); // [3E][ld]
+        crate::grow(context, e * ld);
+        for h in 0..self.heads {
+            let row = |part: usize, d: usize| &qkv[(part * e + h * hd + d) * ld..][..s];
+            // scores[i][j] = q_i · k_j / √d: Qᵀ (scaled) packed as the left operand, K as the right.
+            let q = PackedLhs::from_fn(s, hd, |i, d| row(0, d)[i] * scale);
+            crate::grow(scores, q.padded_rows() * ld);
+            gemm(&q, &qkv[(e + h * hd) * ld..], ld, s, scores, ld);
+            // Softmax over the keys j of each query i.
+            pulp::Arch::new().dispatch(Softmax { scores, s, ld });
+            // contextᵀ[i][d] = Σ_j P[i][j]·v_j[d]: P packed as the left operand (its rows read as 8 streams),
+            // Vᵀ (`s x hd`) as the right.
+            let p = PackedLhs::from_fn(s, s, |i, j| scores[i * ld + j]);
+            transposed.clear();
+            transposed.resize(s * hd, 0.0);
+            for d in 0..hd {
+                for (j, &v) in row(2, d).iter().enumerate() {
+                    transposed[j * hd + d] = v;
+                }
+            }
+            let ctx_cols = EncoderLayer::stride(hd);
+            crate::grow(head_out, p.padded_rows() * ctx_cols);
+            gemm(&p, transposed, hd, hd, head_out, ctx_cols);
+            for d in 0..hd {
+                let dst = &mut context[(h * hd + d) * ld..][..s];
+                dst.iter_mut().zip(head_out.chunks_exact(ctx_cols)).for_each(|(c, r)| *c = r[d]);
+            }
+        }
+        self.out_proj.apply(context, s, ld, projected);
+        add_rows(x, projected, e, s, ld);
+        self.norm1.apply(x, s, ld, stats);
+        self.linear1.apply(x, s, ld, hidden);
+        hidden.iter_mut().for_each(|v| *v = v.max(0.0));
+        self.linear2.apply(hidden, s, ld, projected);
+        add_rows(x, projected, e, s, ld);
+        self.norm2.apply(x, s, ld, stats);
+        Ok(())
+    }
+}
+
+/// Lanes of the reductions in [`softmax`]: independent partial maxima and sums, so that they vectorise (a single
+/// running value would wait on each addition in turn).
+const LANES: usize = 16;
+
+/// The softmax of the first `s` values of each of the first `s` rows of `scores` (row stride `ld`), with the
+/// widest SIMD the CPU has.
+struct Softmax<'a> {
+    scores: &'a mut [f32],
+    s: usize,
+    ld: usize,
+}
+
+impl pulp::WithSimd for Softmax<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        for r in self.scores.chunks_exact_mut(self.ld).take(self.s) {
+            softmax(&mut r[..self.s]);
+        }
+    }
+}
+
+/// `r[j] = exp(r[j] - max) / Σ exp(r - max)` in place.
+#[inline(always)]
+fn softmax(r: &mut [f32]) {
+    let (chunks, tail) = r.split_at(r.len() / LANES * LANES);
+    let mut lanes = [f32::NEG_INFINITY; LANES];
+    for chunk in chunks.chunks_exact(LANES) {
+        lanes.iter_mut().zip(chunk).for_each(|(m, &v)| *m = m.max(v));
+    }
+    let max = lanes.iter().chain(tail).fold(f32::NEG_INFINITY, |m, &v| m.max(v));
+    r.iter_mut().for_each(|v| *v = exp_f32(*v - max));
+    let (chunks, tail) = r.split_at(r.len() / LANES * LANES);
+    let mut sums = [0f32; LANES];
+    for chunk in chunks.chunks_exact(LANES) {
+        sums.iter_mut().zip(chunk).for_each(|(s, &v)| *s += v);
+    }
+    let inv = 1.0 / (sums.iter().sum::<f32>() + tail.iter().sum::<f32>());
+    r.iter_mut().for_each(|v| *v *= inv);
+}
+
+/// `x[r][..s] += y[r][..s]` for the first `rows` rows at stride `ld`.
+fn add_rows(x: &mut [f32], y: &[f32], rows: usize, s: usize, ld: usize) {
+    for (a, b) in x.chunks_exact_mut(ld).zip(y.chunks_exact(ld)).take(rows) {
+        a[..s].iter_mut().zip(&b[..s]).for_each(|(a, &b)| *a += b);
+    }
+}
