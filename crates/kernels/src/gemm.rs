@@ -105,6 +105,30 @@ pub fn gemm_accumulate(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &m
     }
 }
 
+/// `C (+)= A[:, depth] · B` for the shared-dimension range `depth` of A only, `b` holding its `depth.len()` rows;
+/// with `accumulate`, added to C. Operands as in [`gemm`].
+///
+/// # Panics
+/// As [`gemm`], and if `depth` is out of A's range.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_depth(
+    a: &PackedLhs,
+    depth: std::ops::Range<usize>,
+    accumulate: bool,
+    b: &[f32],
+    ldb: usize,
+    ncols: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    let panels = 0..a.rows.div_ceil(MR);
+    for (i, k0) in depth.clone().step_by(DEPTH_BLOCK).enumerate() {
+        let block = k0..(k0 + DEPTH_BLOCK).min(depth.end);
+        let rows = &b[((k0 - depth.start) * ldb).min(b.len())..];
+        gemm_block(a, panels.clone(), block, accumulate || i > 0, rows, ldb, ncols, c, ldc);
+    }
+}
+
 /// [`gemm`] for the row panels `panels` of A only (rows `panels.start·MR ..`): `c` receives
 /// `panels.len()·MR` rows.
 pub fn gemm_panels(

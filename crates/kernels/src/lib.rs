@@ -11,6 +11,7 @@
 //! * [`depthwise_train`]: MobileNetV2's depthwise convolution and its gradients, for training.
 //! * [`head`]: UDFNet's 1x1 `conv_out`, softmax over bins and bin mixture in one pass; [`head_train`]: its
 //!   backward pass, for training.
+//! * [`patch`]: the mViT's 16x16 stride-16 patch embedding as a GEMM over channel blocks.
 //! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //!
@@ -27,6 +28,7 @@ pub mod head;
 pub mod head_train;
 pub mod im2col;
 pub mod mobilenet;
+pub mod patch;
 pub mod resize;
 pub mod transformer;
 pub mod winograd;

@@ -8,8 +8,7 @@ use burn::nn::Linear;
 use burn::nn::conv::Conv2d;
 use burn::tensor::activation::{leaky_relu, softplus};
 use burn::tensor::{Device, Tensor, TensorData};
-use rayon::prelude::*;
-use uwdepth_kernels::mobilenet;
+use uwdepth_kernels::patch::PatchEmbed;
 use uwdepth_kernels::transformer as cpu_transformer;
 
 use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel};
@@ -69,9 +68,9 @@ pub struct MiniVit {
     layers: Vec<TransformerEncoderLayer>,
     /// `mlp.0`, `mlp.2`, `mlp.4`.
     mlp: Vec<Linear>,
-    /// The patch embedding as an im2col 1x1 convolution for the CPU kernels (inference form on the CPU only).
+    /// The patch embedding for the CPU kernels (inference form on the CPU only).
     #[module(skip)]
-    cpu_patch: Option<Arc<mobilenet::Pointwise>>,
+    cpu_patch: Option<Arc<PatchEmbed>>,
     /// The transformer layers for the CPU kernels (inference form on the CPU only, eval mode).
     #[module(skip)]
     cpu_layers: Option<Arc<Vec<cpu_transformer::EncoderLayer>>>,
@@ -111,8 +110,7 @@ impl MiniVit {
         ];
         let cpu_patch = if cpu_kernels && is_plain_cpu(device) {
             let (w, b) = conv_values(&embedding_conv)?;
-            let pw = mobilenet::Pointwise::new(e * PATCH_SIZE * PATCH_SIZE, e, &w, &b, false).map_err(kernel)?;
-            Some(Arc::new(pw))
+            Some(Arc::new(PatchEmbed::new(e, e, PATCH_SIZE, &w, &b).map_err(kernel)?))
         } else {
             None
         };
@@ -263,25 +261,8 @@ fn transformer_cpu(
     Ok(as_tokens(&images))
 }
 
-fn patch_embed_cpu(pw: &mobilenet::Pointwise, values: &[f32], dims: [usize; 4], device: &Device) -> Result<Tensor<4>> {
-    let [n, c, h, w] = dims;
-    let (ph, pw_cols) = (h / PATCH_SIZE, w / PATCH_SIZE);
-    let patches = ph * pw_cols;
-    let k = PATCH_SIZE * PATCH_SIZE;
-    // cols[b][(c, ky, kx)][(py, px)] = x[b][c][16·py + ky][16·px + kx]
-    let mut cols = vec![0f32; n * c * k * patches];
-    cols.par_chunks_mut(k * patches).zip(values.par_chunks_exact(h * w)).for_each(|(dst, plane)| {
-        for py in 0..ph {
-            for ky in 0..PATCH_SIZE {
-                let row = &plane[(PATCH_SIZE * py + ky) * w..][..pw_cols * PATCH_SIZE];
-                for (px, quad) in row.chunks_exact(PATCH_SIZE).enumerate() {
-                    for (kx, &v) in quad.iter().enumerate() {
-                        dst[(ky * PATCH_SIZE + kx) * patches + py * pw_cols + px] = v;
-                    }
-                }
-            }
-        }
-    });
-    let out = pw.forward(&cols, n, patches).map_err(kernel)?;
-    Ok(Tensor::from_data(TensorData::new(out, [n, EMBEDDING_DIM, ph, pw_cols]), device))
+fn patch_embed_cpu(conv: &PatchEmbed, values: &[f32], dims: [usize; 4], device: &Device) -> Result<Tensor<4>> {
+    let [n, _, h, w] = dims;
+    let out = conv.forward(values, n, h, w).map_err(kernel)?;
+    Ok(Tensor::from_data(TensorData::new(out, [n, EMBEDDING_DIM, h / PATCH_SIZE, w / PATCH_SIZE]), device))
 }
