@@ -113,7 +113,8 @@ impl BinHead {
                     }
                     gemm(&self.weight, block, ncols, ncols, logits, ncols);
                 }
-                self.mixture(&mut logits[..n_bins * ncols], ncols, centers, out, sigma_out);
+                let logits = &mut logits[..n_bins * ncols];
+                pulp::Arch::new().dispatch(Mixture { head: self, logits, ncols, centers, out, sigma_out });
             },
         );
         Ok((depth, sigma))
@@ -123,6 +124,7 @@ impl BinHead {
     /// `out` (the block's first `out.len()` columns); the distribution's spread into `sigma_out` unless it is
     /// empty: the exponentials are kept in `logits` for a second pass over the probabilities (so σ does not lose
     /// digits to `E[c²] − d²`).
+    #[inline(always)]
     fn mixture(&self, logits: &mut [f32], ncols: usize, centers: &[f32], out: &mut [f32], sigma_out: &mut [f32]) {
         let mut max = vec![f32::NEG_INFINITY; ncols];
         for (row, &b) in logits.chunks_exact(ncols).zip(&self.bias) {
@@ -157,6 +159,27 @@ impl BinHead {
         for ((o, &v), &s) in sigma_out.iter_mut().zip(&spread).zip(&sum) {
             *o = (v / s).sqrt();
         }
+    }
+}
+
+/// [`BinHead::mixture`]'s arguments, run with the widest SIMD the CPU has (AVX-512 where present; the build's
+/// baseline is AVX2).
+struct Mixture<'a> {
+    head: &'a BinHead,
+    logits: &'a mut [f32],
+    ncols: usize,
+    centers: &'a [f32],
+    out: &'a mut [f32],
+    sigma_out: &'a mut [f32],
+}
+
+impl pulp::WithSimd for Mixture<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        let Self { head, logits, ncols, centers, out, sigma_out } = self;
+        head.mixture(logits, ncols, centers, out, sigma_out);
     }
 }
 
