@@ -98,11 +98,7 @@ pub fn gemm(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], l
 /// # Panics
 /// As [`gemm`].
 pub fn gemm_accumulate(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
-    let panels = 0..a.rows.div_ceil(MR);
-    for k0 in (0..a.depth.max(1)).step_by(DEPTH_BLOCK) {
-        let depth = k0..(k0 + DEPTH_BLOCK).min(a.depth);
-        gemm_block(a, panels.clone(), depth, true, &b[(k0 * ldb).min(b.len())..], ldb, ncols, c, ldc);
-    }
+    gemm_depth(a, 0..a.depth, true, b, ldb, ncols, c, ldc);
 }
 
 /// `C (+)= A[:, depth] · B` for the shared-dimension range `depth` of A only, `b` holding its `depth.len()` rows;
