@@ -216,10 +216,6 @@ pub struct MvitInput<'a> {
     pub device: Device,
 }
 
-/// The patch embedding (16x16 conv, stride 16) as im2col + the 1x1 kernel.
-///
-/// # Shapes
-/// `values` `[N, 48, H, W]` (`dims`) → `[N, 48, H/16, W/16]`
 /// The transformer layers on the CPU kernels: `features` `[N, E, S]` (feature-major per image, as the kernels
 /// keep it) → tokens `[N, S, E]`; with `layer_out`, each layer's output too.
 fn transformer_cpu(
@@ -261,6 +257,10 @@ fn transformer_cpu(
     Ok(as_tokens(&images))
 }
 
+/// The patch embedding (16x16 conv, stride 16) on the CPU kernel.
+///
+/// # Shapes
+/// `values` `[N, 48, H, W]` (`dims`) → `[N, 48, H/16, W/16]`
 fn patch_embed_cpu(conv: &PatchEmbed, values: &[f32], dims: [usize; 4], device: &Device) -> Result<Tensor<4>> {
     let [n, _, h, w] = dims;
     let out = conv.forward(values, n, h, w).map_err(kernel)?;

@@ -103,9 +103,14 @@ fn the_output_bag_is_what_python_read_from_it() {
             assert_eq!(u64::from(cloud.width * cloud.height), p["points"].as_u64().unwrap(), "{name}");
             let (xyz, invalid) = read_xyz(&cloud, &name).unwrap();
             assert_eq!(invalid, 0);
+            // Each coordinate is depth-proportional, so within 1e-5 relative when the depth is; x and y cancel
+            // in their sums (0.75 m of y from thousands of points on both sides), so the bound is relative to the
+            // sum of |coordinate|, not to the sum.
             for (axis, key) in ["sum_x", "sum_y", "sum_z"].iter().enumerate() {
                 let sum: f64 = xyz.iter().map(|p| p[axis]).sum();
-                assert!(close(sum, p[key].as_f64().unwrap(), 1e-5), "{name} {key}: {sum} against {}", p[key]);
+                let magnitude: f64 = xyz.iter().map(|p| p[axis].abs()).sum();
+                let want = p[key].as_f64().unwrap();
+                assert!((sum - want).abs() <= 1e-5 * magnitude.max(1.0), "{name} {key}: {sum} against {want}");
             }
         }
     }
