@@ -117,12 +117,7 @@ pub fn gemm_depth(
     c: &mut [f32],
     ldc: usize,
 ) {
-    let panels = 0..a.rows.div_ceil(MR);
-    for (i, k0) in depth.clone().step_by(DEPTH_BLOCK).enumerate() {
-        let block = k0..(k0 + DEPTH_BLOCK).min(depth.end);
-        let rows = &b[((k0 - depth.start) * ldb).min(b.len())..];
-        gemm_block(a, panels.clone(), block, accumulate || i > 0, rows, ldb, ncols, c, ldc);
-    }
+    gemm_blocks(a, 0..a.rows.div_ceil(MR), depth, accumulate, b, ldb, ncols, c, ldc);
 }
 
 /// [`gemm`] for the row panels `panels` of A only (rows `panels.start·MR ..`): `c` receives
@@ -136,19 +131,39 @@ pub fn gemm_panels(
     c: &mut [f32],
     ldc: usize,
 ) {
-    // Blocks of the shared dimension, so that a block of B stays in cache across all panels of A.
-    if a.depth > DEPTH_BLOCK {
-        for (i, k0) in (0..a.depth).step_by(DEPTH_BLOCK).enumerate() {
-            let depth = k0..(k0 + DEPTH_BLOCK).min(a.depth);
-            gemm_block(a, panels.clone(), depth, i > 0, &b[k0 * ldb..], ldb, ncols, c, ldc);
-        }
-    } else {
-        gemm_block(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc);
-    }
+    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc);
 }
 
 /// Rows of B per block of the shared dimension.
 const DEPTH_BLOCK: usize = 256;
+
+/// `C (+)= A[panels, depth] · B` in blocks of [`DEPTH_BLOCK`] of the shared dimension, so that a block of B stays
+/// in cache across all panels of A; `b` starts at row `depth.start`. An empty `depth` without `accumulate` still
+/// writes C (zeros).
+#[allow(clippy::too_many_arguments)]
+fn gemm_blocks(
+    a: &PackedLhs,
+    panels: std::ops::Range<usize>,
+    depth: std::ops::Range<usize>,
+    accumulate: bool,
+    b: &[f32],
+    ldb: usize,
+    ncols: usize,
+    c: &mut [f32],
+    ldc: usize,
+) {
+    if depth.is_empty() {
+        if !accumulate {
+            gemm_block(a, panels, depth, false, b, ldb, ncols, c, ldc);
+        }
+        return;
+    }
+    for (i, k0) in depth.clone().step_by(DEPTH_BLOCK).enumerate() {
+        let block = k0..(k0 + DEPTH_BLOCK).min(depth.end);
+        let rows = &b[((k0 - depth.start) * ldb).min(b.len())..];
+        gemm_block(a, panels.clone(), block, accumulate || i > 0, rows, ldb, ncols, c, ldc);
+    }
+}
 
 /// `C (+)= A[panels, depth] · B`, `b` starting at row `depth.start`; with `accumulate`, added to C.
 #[allow(clippy::too_many_arguments)]

@@ -97,22 +97,13 @@ impl BinHead {
             (0..pixels.div_ceil(PIXELS)).map(|_| &mut [][..]).collect()
         };
         depth.par_chunks_mut(PIXELS).zip(sigma_blocks).enumerate().for_each_init(
-            || (vec![0f32; self.weight.padded_rows() * PIXELS], Vec::new()),
-            |(logits, block), (i, (out, sigma_out))| {
+            || vec![0f32; self.weight.padded_rows() * PIXELS],
+            |logits, (i, (out, sigma_out))| {
                 let p0 = i * PIXELS;
                 let width = out.len();
                 let ncols = width.div_ceil(COL_ALIGN) * COL_ALIGN;
-                if width == PIXELS {
-                    gemm(&self.weight, &features[p0..], pixels, ncols, logits, ncols);
-                } else {
-                    // The last, partial block: copied into a zero-padded one.
-                    block.clear();
-                    block.resize(channels * ncols, 0.0);
-                    for (c, row) in block.chunks_exact_mut(ncols).enumerate() {
-                        row[..width].copy_from_slice(&features[c * pixels + p0..][..width]);
-                    }
-                    gemm(&self.weight, block, ncols, ncols, logits, ncols);
-                }
+                // The last, partial block's padding columns get zero logits from the GEMM.
+                gemm(&self.weight, &features[p0..], pixels, width, logits, ncols);
                 let logits = &mut logits[..n_bins * ncols];
                 pulp::Arch::new().dispatch(Mixture { head: self, logits, ncols, centers, out, sigma_out });
             },

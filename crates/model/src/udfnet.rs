@@ -255,7 +255,6 @@ impl UdfNet {
     pub fn forward_traced(&self, rgb: Tensor<4>, prior: Tensor<4>) -> Result<UdfNetTrace> {
         Self::check_inputs(rgb.dims(), prior.dims())?;
         let mut parts = TraceParts { tensors: true, ..TraceParts::default() };
-        parts.decoder.keep_tensors = true;
         let output = self.run(rgb, prior, Some(&mut parts), None, 0.0, false)?;
         let missing = || ModelError::Input("tracing recorded no intermediates".into());
         let (bins, bin_centers_m) = parts.bins.ok_or_else(missing)?;
@@ -289,6 +288,7 @@ impl UdfNet {
             if tensors {
                 t.encoder = Some(encoder.clone());
             }
+            t.decoder.keep_tensors = tensors;
             &mut t.decoder
         });
         let decoder_out = self.decoder.forward(encoder, prior.clone(), dec_trace)?; // [N, 46, h, w]
