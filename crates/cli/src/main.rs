@@ -10,6 +10,7 @@ mod progress;
 mod recording;
 
 use clap::{Parser, Subcommand};
+use uwdepth_core::malloc::{Restart, TUNABLES_VAR, restart_with_tuned_malloc};
 
 /// Dense metric depth for underwater robots from one camera image plus sparse depth priors (UDFNet).
 #[derive(Parser, Debug)]
@@ -71,6 +72,11 @@ fn exit_quietly_on_broken_pipe() {
 
 fn main() -> std::process::ExitCode {
     cpu::exit_if_unsupported();
+    // glibc's malloc thresholds for the per-frame buffers (uwdepth_core::malloc); returns only if it did not
+    // restart the process with them.
+    if let Restart::Failed(e) = restart_with_tuned_malloc() {
+        eprintln!("warning: could not restart with {TUNABLES_VAR} set ({e}); going on with glibc's default malloc");
+    }
     exit_quietly_on_broken_pipe();
     let cli = Cli::parse();
     let result = match cli.command {

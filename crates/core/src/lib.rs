@@ -10,6 +10,7 @@
 //! * [`camera`]: the camera model ([`CameraIntrinsics`], [`Pose`]) on the 3-D types of [`geometry`].
 //! * [`validity`]: the validity rule (`depth > 0`, finite) and the reference's `ReplaceInvalid("max")`.
 //! * [`rng`]: a seeded, version-stable RNG for reproducible prior subsets.
+//! * [`malloc`]: glibc's malloc thresholds for per-frame buffers (the program restarts itself with them).
 //!
 //! Dense prior maps live in `uwdepth-dense-priors`, datasets in `uwdepth-data`, metrics in `uwdepth-metrics`,
 //! colour maps in `uwdepth-viz`; none of them depends on a deep-learning framework.
@@ -20,6 +21,7 @@ pub mod geometry;
 pub mod image;
 pub mod io;
 pub mod kill_points;
+pub mod malloc;
 pub mod resize;
 pub mod rng;
 pub mod validity;
