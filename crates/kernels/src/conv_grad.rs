@@ -2,7 +2,7 @@
 //!
 //! * Input gradient: the convolution of the output gradient with the filters transposed (`c_in` ↔ `c_out`) and
 //!   rotated by 180°, again a 3x3 stride-1 convolution with padding 1, so [`crate::WinogradConv3x3`] or
-//!   [`crate::GemmConv3x3`] computes it from [`input_grad_weights`].
+//!   [`crate::Winograd2x2Conv3x3`] computes it from [`input_grad_weights`].
 //! * Weight gradient ([`conv3x3_weight_grad`]): `dW[o][c][ky][kx] = Σ_n Σ_(y,x) dY[n][o][y][x] ·
 //!   X[n][c][y + ky - 1][x + kx - 1]`. Per block of image rows, the input is transposed once to channels-last
 //!   with a zero border, and the output gradient is packed with two zero columns per row; the border makes

@@ -213,7 +213,7 @@ impl WithSimd for GemmOp<'_> {
         // Column strips outside, row panels inside: a strip of B (`depth x 2·lanes`, 32 KB for a 256-deep block
         // with AVX-512) stays in L1 while every panel of A passes over it. A strided strip is copied into a
         // contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction of L1's sets, so the
-        // strip would not stay there (320 columns, im2col's 15x20 maps: 75 instead of 150 GFLOP/s).
+        // strip would not stay there (320 columns, an im2col of the 15x20 maps: 75 instead of 150 GFLOP/s).
         // The last strip of a width that is not a multiple of the strip's is copied too, zero-padded.
         let pack = ldb != nr && panels.len() > 1;
         let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;

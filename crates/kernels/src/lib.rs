@@ -4,7 +4,7 @@
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
 //!   tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
 //! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase split and interleave.
-//! * [`im2col`]: the same convolution by im2col and the GEMM, for deep layers on small maps.
+//! * [`winograd2x2`]: the same convolution by Winograd F(2x2, 3x3), for deep layers on small maps.
 //! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
 //! * [`batch_norm`]: train-mode BatchNorm (+ ReLU6) and its backward pass.
@@ -26,18 +26,18 @@ pub mod depthwise_train;
 pub mod gemm;
 pub mod head;
 pub mod head_train;
-pub mod im2col;
 pub mod mobilenet;
 pub mod patch;
 pub mod resize;
 pub mod transformer;
 pub mod winograd;
+pub mod winograd2x2;
 
 pub use conv_input::Input;
 pub use head::BinHead;
-pub use im2col::GemmConv3x3;
 pub use resize::resize_bilinear_aligned;
 pub use winograd::{Activation, Planes, WinogradConv3x3};
+pub use winograd2x2::Winograd2x2Conv3x3;
 
 /// Errors of the kernels: shapes that do not fit together.
 #[derive(Debug, thiserror::Error)]

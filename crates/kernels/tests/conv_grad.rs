@@ -2,7 +2,7 @@
 //! tensors, images taller than one block of the weight gradient).
 
 use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
-use uwdepth_kernels::{Activation, GemmConv3x3, Planes, WinogradConv3x3};
+use uwdepth_kernels::{Activation, Planes, Winograd2x2Conv3x3, WinogradConv3x3};
 
 mod common;
 
@@ -120,8 +120,8 @@ fn input_gradient_is_the_flipped_convolution() {
         let wino = WinogradConv3x3::new(c_out, c_in, &flipped, &zero_bias).unwrap();
         let case = format!("input grad {batch}x{c_in}x{h}x{w} <- {c_out}");
         assert_close(&wino.forward(&src, batch, h, w, Activation::Identity).unwrap(), &want, &case);
-        let gemm = GemmConv3x3::new(c_out, c_in, &flipped, &zero_bias).unwrap();
-        assert_close(&gemm.forward(&src, batch, h, w, Activation::Identity).unwrap(), &want, &case);
+        let wino2x2 = Winograd2x2Conv3x3::new(c_out, c_in, &flipped, &zero_bias).unwrap();
+        assert_close(&wino2x2.forward(&src, batch, h, w, Activation::Identity).unwrap(), &want, &case);
     }
 }
 

@@ -1,7 +1,9 @@
-//! Winograd F(4x4, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
+//! Winograd F(4x4, 3x3) and F(2x2, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
 //! input tensors, both activations).
 
-use uwdepth_kernels::{Activation, GemmConv3x3, Input, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned};
+use uwdepth_kernels::{
+    Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, resize_bilinear_aligned,
+};
 
 mod common;
 
@@ -55,6 +57,8 @@ fn matches_direct_convolution_on_random_shapes() {
         (3, 15, 20, vec![4, 5, 2], 17),
         (1, 33, 47, vec![6], 8),
         (2, 8, 164, vec![2, 3], 5),
+        // F(2x2)'s chunks of whole tile rows: several, the last one shorter.
+        (2, 37, 61, vec![3, 1], 4),
     ];
     for _ in 0..4 {
         let inputs = (0..1 + rng.below(3)).map(|_| 1 + rng.below(7)).collect();
@@ -66,15 +70,15 @@ fn matches_direct_convolution_on_random_shapes() {
         let weight = rng.vec(c_out * c_in * 9);
         let bias = rng.vec(c_out);
         let conv = WinogradConv3x3::new(c_in, c_out, &weight, &bias).unwrap();
-        let gemm_conv = GemmConv3x3::new(c_in, c_out, &weight, &bias).unwrap();
+        let conv2x2 = Winograd2x2Conv3x3::new(c_in, c_out, &weight, &bias).unwrap();
         let planes: Vec<Planes> = data.iter().zip(&channels).map(|(d, &c)| Planes { data: d, channels: c }).collect();
         let refs: Vec<(&[f32], usize)> = data.iter().zip(&channels).map(|(d, &c)| (d.as_slice(), c)).collect();
         let want = direct(&refs, &weight, &bias, batch, h, w);
         for act in [Activation::Identity, Activation::LeakyRelu(0.2)] {
             let got = conv.forward(&planes, batch, h, w, act).unwrap();
-            let got_gemm = gemm_conv.forward(&planes, batch, h, w, act).unwrap();
+            let got2x2 = conv2x2.forward(&planes, batch, h, w, act).unwrap();
             assert_eq!(got.len(), want.len());
-            assert_eq!(got_gemm.len(), want.len());
+            assert_eq!(got2x2.len(), want.len());
             let slope = if let Activation::LeakyRelu(s) = act { f64::from(s) } else { 1.0 };
             let scale = (c_in * 9) as f64;
             for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
@@ -82,9 +86,9 @@ fn matches_direct_convolution_on_random_shapes() {
                 // f32 Winograd F(4,3): a few ulps times the magnitude of the sum's terms.
                 let ok = (f64::from(g) - r).abs() <= 2e-6 * scale;
                 assert!(ok, "batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
-                let g = got_gemm[i];
+                let g = got2x2[i];
                 let ok = (f64::from(g) - r).abs() <= 1e-6 * scale;
-                assert!(ok, "im2col: batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
+                assert!(ok, "F(2x2): batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
             }
         }
     }
@@ -160,8 +164,11 @@ fn wrong_shapes_are_errors() {
     let empty = [Input::Resized { planes: Planes { data: &[], channels: 3 }, height: 0, width: 4 }];
     let err = conv.forward_inputs(&empty, 1, 4, 4, Activation::Identity);
     assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("cannot resize 0x4 to 4x4")));
-    let gemm_conv = GemmConv3x3::new(3, 2, &[0.0; 54], &[0.0; 2]).unwrap();
-    let err = gemm_conv.forward(&[Planes { data: &data, channels: 2 }], 1, 4, 4, Activation::Identity);
+    let conv2x2 = Winograd2x2Conv3x3::new(3, 2, &[0.0; 54], &[0.0; 2]).unwrap();
+    let err = conv2x2.forward(&[Planes { data: &data, channels: 2 }], 1, 4, 4, Activation::Identity);
     assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("3 input channels")));
-    assert!(GemmConv3x3::new(3, 2, &[0.0; 53], &[0.0; 2]).is_err());
+    let err = conv2x2.forward(&[Planes { data: &data, channels: 3 }], 1, 4, 4, Activation::Identity);
+    assert!(matches!(err, Err(KernelError::Shape(m)) if m.contains("expected 1x3x4x4")));
+    assert!(Winograd2x2Conv3x3::new(3, 2, &[0.0; 53], &[0.0; 2]).is_err());
+    assert!(Winograd2x2Conv3x3::new(3, 0, &[], &[]).is_err());
 }

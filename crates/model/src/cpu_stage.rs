@@ -10,29 +10,29 @@
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::{
-    Activation, BinHead, GemmConv3x3, Input, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned,
+    Activation, BinHead, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, resize_bilinear_aligned,
 };
 
 use crate::error::{ModelError, Result};
 
-/// Layers with at least this many `c_in x c_out` filter pairs run by im2col + GEMM instead of Winograd: their
-/// transformed filters (4x the weights: 60 MB for up0's convA) would cost more memory than the deep 15x20 maps
-/// gain from them (20 tiles), and streaming them made the layer memory-bound anyway.
+/// Layers with at least this many `c_in x c_out` filter pairs run by Winograd F(2x2, 3x3) instead of F(4x4, 3x3):
+/// F(4x4)'s transformed filters (4x the weights: 60 MB for up0's convA) would cost more memory than the deep
+/// 15x20 maps gain from them (20 tiles), and streaming them made the layer memory-bound; F(2x2)'s are 16/9.
 const WINOGRAD_MAX_FILTERS: usize = 100_000;
 
 /// One 3x3 convolution on the CPU (also used by training, [`crate::train_ops`]).
 #[derive(Clone, Debug)]
 pub(crate) enum Conv3x3 {
     Winograd(WinogradConv3x3),
-    Gemm(GemmConv3x3),
+    Winograd2x2(Winograd2x2Conv3x3),
 }
 
 impl Conv3x3 {
-    /// From PyTorch's layout (`weight` `[c_out, c_in, 3, 3]`, `bias` `[c_out]`): Winograd, or im2col + GEMM for
-    /// layers with at least [`WINOGRAD_MAX_FILTERS`] filter pairs.
+    /// From PyTorch's layout (`weight` `[c_out, c_in, 3, 3]`, `bias` `[c_out]`): Winograd F(4x4, 3x3), or
+    /// F(2x2, 3x3) for layers with at least [`WINOGRAD_MAX_FILTERS`] filter pairs.
     pub(crate) fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self> {
         if c_in * c_out >= WINOGRAD_MAX_FILTERS {
-            GemmConv3x3::new(c_in, c_out, weight, bias).map(Self::Gemm).map_err(kernel)
+            Winograd2x2Conv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd2x2).map_err(kernel)
         } else {
             WinogradConv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd).map_err(kernel)
         }
@@ -41,7 +41,7 @@ impl Conv3x3 {
     fn c_out(&self) -> usize {
         match self {
             Self::Winograd(c) => c.c_out(),
-            Self::Gemm(c) => c.c_out(),
+            Self::Winograd2x2(c) => c.c_out(),
         }
     }
 
@@ -55,14 +55,14 @@ impl Conv3x3 {
     ) -> Result<Vec<f32>> {
         match self {
             Self::Winograd(c) => c.forward(inputs, n, h, w, act),
-            Self::Gemm(c) => c.forward(inputs, n, h, w, act),
+            Self::Winograd2x2(c) => c.forward(inputs, n, h, w, act),
         }
         .map_err(kernel)
     }
 }
 
 /// `CombinedUpsample`'s convA and convB for the CPU kernels (Winograd F(4x4, 3x3) or, for the deepest layers,
-/// im2col + GEMM).
+/// F(2x2, 3x3)).
 #[derive(Clone, Debug)]
 pub struct CpuStage {
     conv_a: Conv3x3,
@@ -195,7 +195,7 @@ impl CpuStage {
                 }
                 conv.forward_inputs(&inputs, n, h, w, act).map_err(kernel)?
             }
-            Conv3x3::Gemm(_) => {
+            Conv3x3::Winograd2x2(_) => {
                 let channels = [x.dims()[1], skip.dims()[1], prior.dims()[1]];
                 let (x, prior) = (resized(x, h, w)?, resized(prior, h, w)?);
                 let skip = skip.into_data();

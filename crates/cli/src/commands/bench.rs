@@ -97,7 +97,8 @@ enum What {
         /// Timed runs per layer (after 2 warm-up runs).
         #[arg(long, default_value_t = 10, value_parser = crate::counts::parse_count)]
         iters: usize,
-        /// Only this layer (up5.convA, up5.convB, up4.convA, up4.convB, up3.convA, up2.convA).
+        /// Only this layer (up5.convA, up5.convB, up4.convA, up4.convB, up3.convA, up2.convA, up1.convA, up1.convB,
+        /// up0.convA, up0.convB).
         #[arg(long)]
         layer: Option<String>,
         /// CPU threads (default: all cores; at most 4 per core).

@@ -1,22 +1,33 @@
-//! `uwdepth bench conv3x3`: the decoder's Winograd 3x3 convolutions at their 480x640 shapes on random values,
-//! each convA also with its `x` input at half size, resized first (the tensor built) or as the convolution
-//! reads it.
+//! `uwdepth bench conv3x3`: the decoder's Winograd 3x3 convolutions at their 480x640 shapes on random values
+//! (F(4x4, 3x3) for up2-up5, F(2x2, 3x3) for the deep up0 and up1), each F(4x4) convA also with its `x` input
+//! at half size, resized first (the tensor built) or as the convolution reads it.
 
 use anyhow::Result;
 use uwdepth_core::rng::SplitMix64;
-use uwdepth_kernels::{Activation, Input, KernelError, Planes, WinogradConv3x3, resize_bilinear_aligned};
+use uwdepth_kernels::{
+    Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, resize_bilinear_aligned,
+};
 
 use super::time_ms;
 
 /// `(layer, channels of x / skip / prior, c_out, height, width)` (spec §1.3 at a 480x640 input).
-const LAYERS: [(&str, &[usize], usize, usize, usize); 6] = [
+const LAYERS: [(&str, &[usize], usize, usize, usize); 10] = [
     ("up5.convA", &[96, 16, 2], 46, 240, 320),
     ("up5.convB", &[46], 46, 240, 320),
     ("up4.convA", &[96, 24, 2], 96, 120, 160),
     ("up4.convB", &[96], 96, 120, 160),
     ("up3.convA", &[192, 32, 2], 96, 60, 80),
     ("up2.convA", &[384, 64, 2], 192, 30, 40),
+    ("up1.convA", &[384, 160, 2], 384, 15, 20),
+    ("up1.convB", &[384], 384, 15, 20),
+    ("up0.convA", &[768, 320, 2], 384, 15, 20),
+    ("up0.convB", &[384], 384, 15, 20),
 ];
+
+/// up0 and up1 run on F(2x2, 3x3) in the model (`uwdepth-model`'s `cpu_stage`).
+fn is_deep(name: &str) -> bool {
+    name.starts_with("up0") || name.starts_with("up1")
+}
 
 /// The decoder's LeakyReLU slope.
 const SLOPE: f32 = 0.2;
@@ -35,7 +46,7 @@ pub fn run(iters: usize, only: Option<&str>) -> Result<()> {
             continue;
         }
         let c_in: usize = split.iter().sum();
-        let conv = WinogradConv3x3::new(c_in, c_out, &random(c_out * c_in * 9), &random(c_out))?;
+        let (weight, bias) = (random(c_out * c_in * 9), random(c_out));
         let data: Vec<Vec<f32>> = split.iter().map(|&c| random(c * h * w)).collect();
         let planes: Vec<Planes> = data.iter().zip(split).map(|(d, &c)| Planes { data: d, channels: c }).collect();
         let act = Activation::LeakyRelu(SLOPE);
@@ -50,6 +61,15 @@ pub fn run(iters: usize, only: Option<&str>) -> Result<()> {
                 failed.get_or_insert(e);
             }
         };
+        if is_deep(name) {
+            let conv = Winograd2x2Conv3x3::new(c_in, c_out, &weight, &bias)?;
+            report("full size, F(2x2)", time_ms(2, iters, || keep(conv.forward(&planes, 1, h, w, act))));
+            if let Some(e) = failed {
+                return Err(e.into());
+            }
+            continue;
+        }
+        let conv = WinogradConv3x3::new(c_in, c_out, &weight, &bias)?;
         report("full size", time_ms(2, iters, || keep(conv.forward(&planes, 1, h, w, act))));
         if split.len() > 1 {
             let (hx, wx) = (h / 2, w / 2);
