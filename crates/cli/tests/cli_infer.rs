@@ -4,7 +4,7 @@
 
 mod common;
 
-use common::{s, scratch, uwdepth, write_reference_frame0_priors};
+use common::{s, scratch, uwdepth, uwdepth_with_env, write_reference_frame0_priors};
 
 use uwdepth_core::io::depth::read_depth;
 use uwdepth_core::io::rgb::read_rgb;
@@ -260,4 +260,57 @@ fn a_distorted_camera_is_undistorted_first_as_the_library_does() {
         "undistortion changes the input"
     );
     assert!(out.join("0005.ply").is_file());
+}
+
+/// Without `--weights`: `$UWDEPTH_MODEL` is used (and must exist), else the default model's places are searched,
+/// and when none has it the error lists them.
+#[test]
+fn without_weights_the_default_model_is_looked_up_and_a_missing_one_is_a_clear_error() {
+    let dir = scratch("default-model");
+    let image = examples_dir().join("rgb/0000.tiff");
+    let args = |out: &std::path::Path| -> Vec<String> {
+        ["infer", "--image", s(&image), "--no-priors", "--out", s(out)].iter().map(|a| a.to_string()).collect()
+    };
+    let run_with = |out: &std::path::Path, env: &[(&str, &str)]| {
+        let owned = args(out);
+        let argv: Vec<&str> = owned.iter().map(String::as_str).collect();
+        uwdepth_with_env(&argv, env)
+    };
+    let missing = dir.join("gone.safetensors");
+    let run = run_with(&dir.join("a"), &[("UWDEPTH_MODEL", s(&missing))]);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    assert!(
+        !run.status.success() && stderr.contains("UWDEPTH_MODEL") && stderr.contains("gone.safetensors"),
+        "{stderr}"
+    );
+
+    // No variable and an empty data folder: the committed model if the source tree has one, else the list.
+    let home = dir.join("home");
+    let env = [("UWDEPTH_MODEL", ""), ("HOME", s(&home)), ("XDG_DATA_HOME", "")];
+    let run = run_with(&dir.join("b"), &env);
+    let stderr = String::from_utf8_lossy(&run.stderr);
+    let committed = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/uwdepth-default.safetensors");
+    if committed.is_file() {
+        assert!(run.status.success(), "{stderr}");
+        assert!(dir.join("b/0000_depth.tif").is_file());
+    } else {
+        assert!(!run.status.success(), "{stderr}");
+        let data_home = home.join(".local/share/uwdepth/uwdepth-default.safetensors");
+        for place in [data_home.display().to_string(), "models/uwdepth-default.safetensors".to_string()] {
+            assert!(stderr.contains("no default model found") && stderr.contains(&place), "{place}: {stderr}");
+        }
+    }
+
+    if !uwdepth_testkit::shared_available("without_weights_the_default_model_is_looked_up (UWDEPTH_MODEL part)") {
+        return;
+    }
+    let weights = reference_path("uw_1.pth");
+    let run = run_with(&dir.join("c"), &[("UWDEPTH_MODEL", s(&weights))]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let run =
+        uwdepth(&["infer", "--weights", s(&weights), "--image", s(&image), "--no-priors", "--out", s(&dir.join("d"))]);
+    assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    let (c, d) =
+        (read_depth(&dir.join("c/0000_depth.tif")).unwrap(), read_depth(&dir.join("d/0000_depth.tif")).unwrap());
+    assert_eq!(c.as_slice(), d.as_slice());
 }

@@ -111,8 +111,9 @@ impl Exporter {
         &self.floats
     }
 
-    /// Writes everything, plus the classifier zeros, as safetensors (atomically).
-    pub fn write(mut self, path: &Path, metadata: BTreeMap<String, String>) -> Result<()> {
+    /// Writes everything, plus the classifier zeros, as safetensors (atomically), the float tensors stored as
+    /// `storage` says.
+    pub fn write(mut self, path: &Path, metadata: BTreeMap<String, String>, storage: Storage) -> Result<()> {
         let err = |reason: String| ModelError::Write { path: path.to_path_buf(), reason };
         let classifier = "encoder.original_model.classifier.1";
         let last = crate::encoder::LAST_CHANNELS;
@@ -124,15 +125,18 @@ impl Exporter {
             format!("{classifier}.bias"),
             RawTensor { shape: vec![CLASSIFIER_CLASSES], data: vec![0.0; CLASSIFIER_CLASSES] },
         );
-        let float_bytes: Vec<(String, Vec<usize>, Vec<u8>)> = self
+        let float_bytes: Vec<(String, Vec<usize>, safetensors::Dtype, Vec<u8>)> = self
             .floats
             .into_iter()
-            .map(|(k, t)| (k, t.shape, t.data.iter().flat_map(|v| v.to_le_bytes()).collect()))
+            .map(|(k, t)| {
+                let (dtype, bytes) = storage.encode(&t);
+                (k, t.shape, dtype, bytes)
+            })
             .collect();
         let zero_i64 = 0i64.to_le_bytes();
         let mut views = Vec::new();
-        for (k, shape, bytes) in &float_bytes {
-            let view = safetensors::tensor::TensorView::new(safetensors::Dtype::F32, shape.clone(), bytes)
+        for (k, shape, dtype, bytes) in &float_bytes {
+            let view = safetensors::tensor::TensorView::new(*dtype, shape.clone(), bytes)
                 .map_err(|e| err(format!("{k}: {e}")))?;
             views.push((k.clone(), view));
         }
@@ -144,6 +148,30 @@ impl Exporter {
         let bytes =
             safetensors::tensor::serialize(views, Some(sorted_hash_map(&metadata))).map_err(|e| err(e.to_string()))?;
         uwdepth_core::io::atomic::write_bytes_atomic(path, &bytes).map_err(|e| err(e.to_string()))
+    }
+}
+
+/// How a checkpoint stores its float tensors.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum Storage {
+    /// Every float tensor as f32 (what PyTorch writes).
+    #[default]
+    F32,
+    /// Weight tensors (2-D and more) as IEEE half precision, half the file; vectors (biases, BatchNorm and
+    /// LayerNorm parameters) and any tensor with a value outside f16's finite range stay f32. uwdepth and
+    /// PyTorch's `load_state_dict` read it back as f32.
+    F16,
+}
+
+impl Storage {
+    /// The dtype and little-endian bytes of `t`.
+    fn encode(self, t: &RawTensor) -> (safetensors::Dtype, Vec<u8>) {
+        let fits_f16 = || t.data.iter().all(|&v| half::f16::from_f32(v).is_finite());
+        if self == Self::F16 && t.shape.len() >= 2 && fits_f16() {
+            (safetensors::Dtype::F16, t.data.iter().flat_map(|&v| half::f16::from_f32(v).to_le_bytes()).collect())
+        } else {
+            (safetensors::Dtype::F32, t.data.iter().flat_map(|v| v.to_le_bytes()).collect())
+        }
     }
 }
 

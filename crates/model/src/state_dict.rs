@@ -167,6 +167,12 @@ fn read_pth(path: &Path) -> Result<BTreeMap<String, RawTensor>> {
                 .chunks_exact(8)
                 .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32)
                 .collect(),
+            pytorch_reader::DType::F16 => {
+                bytes.chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()
+            }
+            pytorch_reader::DType::BF16 => {
+                bytes.chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect()
+            }
             // Integer buffers (num_batches_tracked) carry no weights.
             _ => continue,
         };
@@ -190,6 +196,12 @@ fn read_safetensors(path: &Path) -> Result<BTreeMap<String, RawTensor>> {
                 .chunks_exact(8)
                 .map(|b| f64::from_le_bytes([b[0], b[1], b[2], b[3], b[4], b[5], b[6], b[7]]) as f32)
                 .collect(),
+            safetensors::Dtype::F16 => {
+                view.data().chunks_exact(2).map(|b| half::f16::from_le_bytes([b[0], b[1]]).to_f32()).collect()
+            }
+            safetensors::Dtype::BF16 => {
+                view.data().chunks_exact(2).map(|b| half::bf16::from_le_bytes([b[0], b[1]]).to_f32()).collect()
+            }
             _ => continue,
         };
         out.insert(name, RawTensor { shape: view.shape().to_vec(), data });

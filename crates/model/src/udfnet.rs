@@ -11,7 +11,7 @@ use crate::cpu_stage::{CpuHead, f32s, is_plain_cpu};
 use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
-use crate::export::{Exporter, config_path};
+use crate::export::{Exporter, Storage, config_path};
 use crate::layers::{ConvSpec, bin_head, bin_spread, conv2d_from};
 use crate::mvit::{MiniVit, MvitInput, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
@@ -135,10 +135,15 @@ impl UdfNet {
     /// Saves a checkpoint: safetensors with the authors' keys (loadable by their PyTorch code with a strict
     /// `load_state_dict`) and the config as JSON beside it ([`config_path`]). Both are written atomically.
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
+        self.save_as(path, Storage::F32)
+    }
+
+    /// [`UdfNet::save`] with the float tensors stored as `storage` says (f16 halves the file).
+    pub fn save_as(&self, path: &std::path::Path, storage: Storage) -> Result<()> {
         let config = serde_json::to_string_pretty(&self.config())
             .map_err(|e| ModelError::Write { path: path.to_path_buf(), reason: e.to_string() })?;
         let meta = [("format".to_string(), "pt".to_string()), ("uwdepth_config".to_string(), config.clone())];
-        self.exporter().write(path, meta.into_iter().collect())?;
+        self.exporter().write(path, meta.into_iter().collect(), storage)?;
         let json = config_path(path);
         uwdepth_core::io::atomic::write_bytes_atomic(&json, config.as_bytes())
             .map_err(|e| ModelError::Write { path: json.clone(), reason: e.to_string() })

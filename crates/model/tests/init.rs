@@ -44,7 +44,7 @@ fn random_and_pretrained_encoder_initialisation() {
     for (k, v) in torchvision {
         ex.put(k, v);
     }
-    ex.write(&path, BTreeMap::new()).unwrap();
+    ex.write(&path, BTreeMap::new(), uwdepth_model::export::Storage::F32).unwrap();
     let (m, _) = UdfNet::init_for_training(Some(&path), 80, 7, &device).unwrap();
     let floats = m.exporter().floats().clone();
     let enc = format!("{ENCODER_PREFIX}features.17.conv.1.0.weight");

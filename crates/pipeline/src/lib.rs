@@ -50,12 +50,14 @@
 
 pub mod bag;
 pub mod cloud;
+pub mod default_model;
 pub mod error;
 pub mod estimator;
 pub mod evaluation;
 pub mod ros_frame;
 
 pub use cloud::{CloudOptions, PointCloud, unproject};
+pub use default_model::resolve_weights;
 pub use error::{PipelineError, Result};
 pub use estimator::{
     DepthEstimate, DepthEstimator, EstimatorOptions, ImagePoint, InputRef, NetworkInput, Priors, undistort_frame,

@@ -11,6 +11,7 @@ use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::bag::{
     BagOptions, FrameEvent, FrameOutcome, InputTopics, OutputTopics, process_bag, resolve_topics,
 };
+use uwdepth_pipeline::resolve_weights;
 use uwdepth_pipeline::ros_frame::{FrameDetails, FrameOptions};
 use uwdepth_pipeline::{CloudOptions, DepthEstimator, EstimatorOptions};
 use uwdepth_ros::list_topics;
@@ -32,8 +33,8 @@ pub struct Args {
     /// The output bag (MCAP, written atomically).
     #[arg(long, value_name = "BAG", required_unless_present = "list")]
     out: Option<PathBuf>,
-    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export.
-    #[arg(long, value_name = "FILE", required_unless_present = "list")]
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+    #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Image topic (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8, bayer_*8; or CompressedImage: jpeg,
     /// png) [default: the bag's only one].
@@ -132,9 +133,10 @@ pub fn run(args: &Args) -> Result<()> {
         }
         return Ok(());
     }
-    let (Some(out), Some(weights)) = (&args.out, &args.weights) else {
-        bail!("--out and --weights are needed unless --list");
+    let Some(out) = &args.out else {
+        bail!("--out is needed unless --list");
     };
+    let weights = &resolve_weights(args.weights.as_deref())?;
     if out == &args.input {
         bail!("--out {} is the input bag: give another file", out.display());
     }

@@ -17,6 +17,7 @@ use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_model::Device;
 use uwdepth_model::io::batch_inputs;
 use uwdepth_model::transformer::TRAIN_DROPOUT;
+use uwdepth_pipeline::resolve_weights;
 use uwdepth_train::batch::training_batch;
 use uwdepth_train::optim::{LEARNING_RATE, reference_adamw};
 use uwdepth_train::step::{StepOptions, StepTimes, train_step};
@@ -47,9 +48,9 @@ enum What {
     },
     /// UDFNet forward latency (eval, no grad) at 480x640 on an example frame.
     Model {
-        /// UDFNet weights (.pth or .safetensors).
+        /// UDFNet weights (.pth or .safetensors); default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
         #[arg(long, value_name = "FILE")]
-        weights: PathBuf,
+        weights: Option<PathBuf>,
         #[command(flatten)]
         compute: ComputeArgs,
         /// Timed forward passes (after 2 warm-up passes).
@@ -108,9 +109,9 @@ enum What {
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
     TrainStep {
-        /// UDFNet weights (.pth or .safetensors).
+        /// UDFNet weights (.pth or .safetensors); default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
         #[arg(long, value_name = "FILE")]
-        weights: PathBuf,
+        weights: Option<PathBuf>,
         #[command(flatten)]
         compute: ComputeArgs,
         /// Timed steps (after 1 warm-up step).
@@ -132,7 +133,7 @@ pub fn run(args: &Args) -> Result<()> {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps(*iters, *seed, !*no_baseline),
         What::Model { weights, compute, iters, batch_size, unfolded, profile } => {
             let device = compute.device()?;
-            bench_model(weights, &device, *iters, *batch_size, *unfolded, *profile)
+            bench_model(&resolve_weights(weights.as_deref())?, &device, *iters, *batch_size, *unfolded, *profile)
         }
         What::Synth { scene, frames, iters, threads } => {
             crate::compute::set_threads(*threads)?;
@@ -147,7 +148,7 @@ pub fn run(args: &Args) -> Result<()> {
             conv3x3::run(*iters, layer.as_deref())
         }
         What::TrainStep { weights, compute, iters, batch_size } => {
-            bench_train_step(weights, &compute.device()?.autodiff(), *iters, *batch_size)
+            bench_train_step(&resolve_weights(weights.as_deref())?, &compute.device()?.autodiff(), *iters, *batch_size)
         }
     }
 }

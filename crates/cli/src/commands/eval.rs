@@ -16,6 +16,7 @@ use uwdepth_eval::panel::{PanelFrame, render_panel};
 use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFrame, WeightsId};
 use uwdepth_eval::{GroundTruth, Pooling, plots};
 use uwdepth_pipeline::evaluation::{EvalFrame, EvalResults, Evaluation, Method, SweepCount, load_eval_frame};
+use uwdepth_pipeline::resolve_weights;
 use uwdepth_pipeline::{DepthEstimator, EstimatorOptions};
 use uwdepth_rerun::Frame;
 
@@ -48,9 +49,9 @@ impl From<MethodArg> for Method {
 /// Arguments of `uwdepth eval`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export.
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     #[command(flatten)]
     data: DatasetArgs,
     /// Weights of the null-prior row (the authors' RGB-only checkpoint); default: --weights.
@@ -143,11 +144,12 @@ pub fn run(args: &Args) -> Result<()> {
         let model = load_model(path, &device, false)?;
         Ok(DepthEstimator::new(model, device.clone(), EstimatorOptions { load: options, uncertainty: true }))
     };
-    let main = estimator(&args.weights)?;
+    let weights = resolve_weights(args.weights.as_deref())?;
+    let main = estimator(&weights)?;
     let null = args.null_weights.as_deref().map(estimator).transpose()?;
     let methods: Vec<Method> = args.methods.iter().map(|&m| Method::from(m)).collect();
     let config = RunConfig {
-        weights: weights_id(&args.weights)?,
+        weights: weights_id(&weights)?,
         null_weights: args.null_weights.as_deref().map(weights_id).transpose()?,
         dataset: args.data.describe(),
         max_priors: args.max_priors,

@@ -17,6 +17,7 @@ use uwdepth_core::{CameraIntrinsics, RgbImage};
 use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
+use uwdepth_pipeline::resolve_weights;
 use uwdepth_pipeline::{
     CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, PointCloud, undistort_grid_points,
 };
@@ -37,9 +38,9 @@ use crate::recording::{self, Recorder, network_inputs};
 /// Arguments of `uwdepth infer`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// UDFNet weights: the authors' `.pth` (`torch.save(state_dict)`) or a `.safetensors` export.
+    /// UDFNet weights: the authors' `.pth` (`torch.save(state_dict)`) or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     /// One RGB image (TIFF, PNG, JPEG); give its priors with --priors unless --no-priors.
     #[arg(long, value_name = "FILE", conflicts_with_all = ["dataset", "images"])]
     image: Option<PathBuf>,
@@ -255,7 +256,7 @@ pub fn run(args: &Args) -> Result<()> {
         }
     };
     let mut recorder = Recorder::open(args.rerun.as_deref(), "uwdepth infer")?;
-    let model = load_model(&args.weights, &device, false)?;
+    let model = load_model(&resolve_weights(args.weights.as_deref())?, &device, false)?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     // Recordings show σ too.
     let uncertainty = args.uncertainty || args.point_cloud || args.rerun.is_some();

@@ -19,9 +19,9 @@ use crate::compute::{ComputeArgs, load_model};
 /// Arguments of `uwdepth ros2`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export.
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
-    weights: PathBuf,
+    weights: Option<PathBuf>,
     /// Node name.
     #[arg(long, default_value = "uwdepth")]
     node_name: String,
@@ -102,7 +102,7 @@ pub fn run(args: &Args) -> Result<()> {
         wait_for_priors: Duration::from_secs_f64(args.wait),
         max_frames: args.max_frames,
     };
-    let model = load_model(&args.weights, &device, false)?;
+    let model = load_model(&uwdepth_pipeline::resolve_weights(args.weights.as_deref())?, &device, false)?;
     let load = LoadOptions { max_priors: args.max_priors, ..LoadOptions::default() };
     let estimator = DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty: true });
     let stop = Arc::new(AtomicBool::new(false));

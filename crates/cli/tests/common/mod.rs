@@ -9,6 +9,19 @@ pub fn uwdepth(args: &[&str]) -> Output {
     Command::new(env!("CARGO_BIN_EXE_uwdepth")).args(args).output().unwrap()
 }
 
+/// Runs the `uwdepth` binary with `args` and the environment variables `env` set (an empty value removes one).
+pub fn uwdepth_with_env(args: &[&str], env: &[(&str, &str)]) -> Output {
+    let mut command = Command::new(env!("CARGO_BIN_EXE_uwdepth"));
+    for &(key, value) in env {
+        if value.is_empty() {
+            command.env_remove(key);
+        } else {
+            command.env(key, value);
+        }
+    }
+    command.args(args).output().unwrap()
+}
+
 /// A fresh, empty scratch folder for one test.
 pub fn scratch(name: &str) -> uwdepth_testkit::ScratchDir {
     uwdepth_testkit::ScratchDir::new(&format!("cli-{name}"))
