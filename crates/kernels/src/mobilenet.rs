@@ -131,10 +131,16 @@ impl Depthwise {
                     (src, src, &src[1.min(w)..])
                 } else {
                     // Even and odd columns as contiguous vectors: s·x = even[x], s·x ± 1 = odd[x - 1], odd[x].
-                    scratch.clear();
-                    scratch.extend(src.iter().step_by(2));
-                    scratch.extend(src.iter().skip(1).step_by(2));
-                    let (even, odd) = scratch.split_at(wo);
+                    // Split a pair at a time, which vectorises (as shuffles), unlike `step_by`.
+                    grow(scratch, w + 1);
+                    let (even, odd) = scratch.split_at_mut(wo);
+                    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(src.chunks_exact(2)) {
+                        (*e, *o) = (pair[0], pair[1]);
+                    }
+                    if w % 2 == 1 {
+                        even[wo - 1] = src[w - 1];
+                    }
+                    let (even, odd) = (&*even, &odd[..w / 2]);
                     (odd, even, odd)
                 };
                 // x = 0: no left neighbour.
