@@ -1,0 +1,60 @@
+#!/usr/bin/env bash
+# The default model's recipe (docs/default-model.md): synthetic dives only, trained from scratch on the CPU.
+#
+#   tools/default_model.sh data     # 20 dives x 30 frames (every scene and water type) + a 16-frame validation dive
+#   tools/default_model.sh train    # starts the run, or resumes it from its last checkpoint (rerun after a stop)
+#   tools/default_model.sh eval [CHECKPOINT]   # both protocols on the 12 real FLSea example frames, beside S1
+#
+# ROOT: the run folder, outside the repository (default /var/tmp/uwdepth-runs); UWDEPTH: the binary (default
+# target/release/uwdepth, or $CARGO_TARGET_DIR's); EPOCHS: epochs in total (default 12); THREADS (default 2).
+set -euo pipefail
+repo="$(cd "$(dirname "$0")/.." && pwd)"
+root="${ROOT:-/var/tmp/uwdepth-runs}"
+bin="${UWDEPTH:-${CARGO_TARGET_DIR:-$repo/target}/release/uwdepth}"
+bin="$(realpath "$bin")"
+threads="${THREADS:-2}"
+run="$root/default-model-v2"
+mkdir -p "$root"
+cd "$root"
+
+case "${1:-}" in
+  data)
+    mkdir -p dm-data
+    i=0
+    for scene in seafloor structures pier canyon; do
+      for water in jerlov-i jerlov-iii coastal-1c coastal-5c coastal-9c; do
+        i=$((i + 1))
+        # Half the dives with the reference extractor's SIFT priors, half with random priors and 3 % noise;
+        # every third dive in lanes (downward-looking survey), the others forward.
+        src=sift; noise=0; [ $((i % 2)) -eq 0 ] && { src=random; noise=0.03; }
+        motion=forward; [ $((i % 3)) -eq 0 ] && motion=lanes
+        out=dm-data/${scene}-${water}-s$i
+        [ -f "$out/dataset.csv" ] || "$bin" synth --scene $scene --water $water --seed $i --frames 30 \
+          --size 640x480 --motion $motion --prior-source $src --priors 300 --prior-noise $noise \
+          --threads "$threads" --out "$out" > /dev/null
+        sed "s#^#${scene}-${water}-s$i/#; s#,#,${scene}-${water}-s$i/#g" "$out/dataset.csv"
+      done
+    done > dm-data/train.csv
+    [ -f synth/val-structures-s9/dataset.csv ] || "$bin" synth --scene structures --seed 9 --frames 16 \
+      --size 640x480 --threads "$threads" --out synth/val-structures-s9 > /dev/null
+    wc -l dm-data/train.csv synth/val-structures-s9/dataset.csv
+    ;;
+  train)
+    if [ -f "$run/state.json" ]; then
+      exec "$bin" train --resume "$run" --epochs "${EPOCHS:-12}" --threads "$threads"
+    fi
+    # Batch 4 at 1e-4: a first run at batch 2 and 2e-4 diverged at step 516 (docs/default-model.md).
+    exec "$bin" train --dataset dm-data/train.csv --val-dataset synth/val-structures-s9/dataset.csv \
+      --from-scratch --batch-size 4 --lr 1e-4 --epochs "${EPOCHS:-12}" --checkpoint-every 50 \
+      --keep-step-checkpoints 2 --seed 1 --threads "$threads" --out "$run"
+    ;;
+  eval)
+    checkpoint="${2:-$(ls "$run"/checkpoints/epoch_*.safetensors | tail -1)}"
+    exec "$bin" eval --weights "$checkpoint" --dataset "$repo/examples/flsea/dataset.csv" \
+      --out "$root/eval-$(basename "$checkpoint" .safetensors)" --threads "$threads"
+    ;;
+  *)
+    sed -n '2,10p' "$0"
+    exit 2
+    ;;
+esac
