@@ -97,37 +97,47 @@ pub struct WinogradConv3x3 {
     bias: Vec<f32>,
 }
 
+/// Checks PyTorch's `weight` `[c_out, c_in, 3, 3]` and `bias` `[c_out]`, and transforms the filters for a Winograd
+/// algorithm with filter transform `g_t` (`α x 3`): `U[o][c] = G g Gᵀ` (`α x α`, in f64), written straight into
+/// the `α²` packed `c_out x c_in` operands, element `ξ = i·α + j`.
+pub(crate) fn transformed_filters<const A: usize>(
+    c_in: usize,
+    c_out: usize,
+    weight: &[f32],
+    bias: &[f32],
+    g_t: &[[f64; 3]; A],
+) -> Result<Vec<PackedLhs>, KernelError> {
+    if c_in == 0 || c_out == 0 {
+        return Err(KernelError::Shape(format!("conv3x3 with {c_in} input and {c_out} output channels")));
+    }
+    if weight.len() != c_out * c_in * 9 || bias.len() != c_out {
+        return Err(KernelError::Shape(format!(
+            "conv3x3 {c_in} -> {c_out}: weight has {} values (expected {}), bias {} (expected {c_out})",
+            weight.len(),
+            c_out * c_in * 9,
+            bias.len()
+        )));
+    }
+    let mut filters = vec![PackedLhs::zeros(c_out, c_in); A * A];
+    for (index, g) in weight.chunks_exact(9).enumerate() {
+        let (o, c) = (index / c_in, index % c_in);
+        // G g
+        let gg: [[f64; 3]; A] =
+            std::array::from_fn(|i| std::array::from_fn(|b| (0..3).map(|a| g_t[i][a] * f64::from(g[a * 3 + b])).sum()));
+        for i in 0..A {
+            for j in 0..A {
+                let u: f64 = (0..3).map(|b| gg[i][b] * g_t[j][b]).sum();
+                filters[i * A + j].set(o, c, u as f32);
+            }
+        }
+    }
+    Ok(filters)
+}
+
 impl WinogradConv3x3 {
     /// From PyTorch's layout: `weight` `[c_out, c_in, 3, 3]` and `bias` `[c_out]`.
     pub fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self, KernelError> {
-        if c_in == 0 || c_out == 0 {
-            return Err(KernelError::Shape(format!("conv3x3 with {c_in} input and {c_out} output channels")));
-        }
-        if weight.len() != c_out * c_in * 9 || bias.len() != c_out {
-            return Err(KernelError::Shape(format!(
-                "conv3x3 {c_in} -> {c_out}: weight has {} values (expected {}), bias {} (expected {c_out})",
-                weight.len(),
-                c_out * c_in * 9,
-                bias.len()
-            )));
-        }
-        // U[o][c] = G g Gᵀ, 6x6, in f64, written straight into the 36 packed filters.
-        let mut filters = vec![PackedLhs::from_fn(c_out, c_in, |_, _| 0.0); XI];
-        for (index, g) in weight.chunks_exact(9).enumerate() {
-            let (o, c) = (index / c_in, index % c_in);
-            let mut gg = [[0f64; 3]; ALPHA]; // G g
-            for (i, row) in gg.iter_mut().enumerate() {
-                for (b, v) in row.iter_mut().enumerate() {
-                    *v = (0..3).map(|a| G[i][a] * f64::from(g[a * 3 + b])).sum();
-                }
-            }
-            for i in 0..ALPHA {
-                for j in 0..ALPHA {
-                    let u: f64 = (0..3).map(|b| gg[i][b] * G[j][b]).sum();
-                    filters[i * ALPHA + j].set(o, c, u as f32);
-                }
-            }
-        }
+        let filters = transformed_filters(c_in, c_out, weight, bias, &G)?;
         Ok(Self { c_in, c_out, filters, bias: bias.to_vec() })
     }
 

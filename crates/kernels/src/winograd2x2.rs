@@ -16,7 +16,7 @@ use rayon::prelude::*;
 
 use crate::KernelError;
 use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
-use crate::winograd::{Activation, Planes, check_inputs};
+use crate::winograd::{Activation, Planes, check_inputs, transformed_filters};
 
 /// Output tile side (F(2x2, 3x3)).
 const TILE: usize = 2;
@@ -59,28 +59,7 @@ struct Grid {
 impl Winograd2x2Conv3x3 {
     /// From PyTorch's layout: `weight` `[c_out, c_in, 3, 3]` and `bias` `[c_out]`.
     pub fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self, KernelError> {
-        if c_in == 0 || c_out == 0 || weight.len() != c_out * c_in * 9 || bias.len() != c_out {
-            return Err(KernelError::Shape(format!(
-                "conv3x3 {c_in} -> {c_out}: weight has {} values (expected {}), bias {}",
-                weight.len(),
-                c_out * c_in * 9,
-                bias.len()
-            )));
-        }
-        // U[o][c] = G g Gᵀ, 4x4, in f64, written straight into the 16 packed filters.
-        let mut filters = vec![PackedLhs::zeros(c_out, c_in); XI];
-        for (index, g) in weight.chunks_exact(9).enumerate() {
-            let (o, c) = (index / c_in, index % c_in);
-            let gg: [[f64; 3]; ALPHA] = std::array::from_fn(|i| {
-                std::array::from_fn(|b| (0..3).map(|a| G[i][a] * f64::from(g[a * 3 + b])).sum())
-            });
-            for i in 0..ALPHA {
-                for j in 0..ALPHA {
-                    let u: f64 = (0..3).map(|b| gg[i][b] * G[j][b]).sum();
-                    filters[i * ALPHA + j].set(o, c, u as f32);
-                }
-            }
-        }
+        let filters = transformed_filters(c_in, c_out, weight, bias, &G)?;
         Ok(Self { c_in, c_out, filters, bias: bias.to_vec() })
     }
 
