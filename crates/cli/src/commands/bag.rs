@@ -33,7 +33,8 @@ pub struct Args {
     /// The output bag (MCAP, written atomically).
     #[arg(long, value_name = "BAG", required_unless_present = "list")]
     out: Option<PathBuf>,
-    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export;
+    /// default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Image topic (sensor_msgs/Image: rgb8, bgr8, rgba8, bgra8, mono8, bayer_*8; or CompressedImage: jpeg,

@@ -48,7 +48,8 @@ enum What {
     },
     /// UDFNet forward latency (eval, no grad) at 480x640 on an example frame.
     Model {
-        /// UDFNet weights (.pth or .safetensors); default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+        /// UDFNet weights (.pth or .safetensors);
+        /// default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
         #[arg(long, value_name = "FILE")]
         weights: Option<PathBuf>,
         #[command(flatten)]
@@ -109,7 +110,8 @@ enum What {
     /// One training step (train-mode forward, objective with infguidance, backward, AdamW) at 480x640 on the
     /// first example frames, as spec §11.2 measures PyTorch.
     TrainStep {
-        /// UDFNet weights (.pth or .safetensors); default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+        /// UDFNet weights (.pth or .safetensors);
+        /// default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
         #[arg(long, value_name = "FILE")]
         weights: Option<PathBuf>,
         #[command(flatten)]

@@ -49,7 +49,8 @@ impl From<MethodArg> for Method {
 /// Arguments of `uwdepth eval`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export;
+    /// default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     #[command(flatten)]

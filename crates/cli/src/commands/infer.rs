@@ -38,7 +38,8 @@ use crate::recording::{self, Recorder, network_inputs};
 /// Arguments of `uwdepth infer`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// UDFNet weights: the authors' `.pth` (`torch.save(state_dict)`) or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+    /// UDFNet weights: the authors' `.pth` (`torch.save(state_dict)`) or a `.safetensors` export;
+    /// default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// One RGB image (TIFF, PNG, JPEG); give its priors with --priors unless --no-priors.

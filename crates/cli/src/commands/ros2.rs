@@ -19,7 +19,8 @@ use crate::compute::{ComputeArgs, load_model};
 /// Arguments of `uwdepth ros2`.
 #[derive(clap::Args, Debug)]
 pub struct Args {
-    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export; default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
+    /// UDFNet weights: the authors' `.pth` or a `.safetensors` export;
+    /// default: the default model (`$UWDEPTH_MODEL`, then the places `docs/cli.md` lists).
     #[arg(long, value_name = "FILE")]
     weights: Option<PathBuf>,
     /// Node name.
