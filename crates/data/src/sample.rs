@@ -9,7 +9,9 @@ use uwdepth_core::resize::pillow;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_core::validity::{Target, replace_invalid_with_max};
 use uwdepth_core::{DepthMap, RgbImage, SparsePoint};
-use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, prior_maps, select_priors};
+use uwdepth_dense_priors::{
+    DEFAULT_MAX_PRIORS, PriorMapConfig, PriorMaps, REFERENCE_HEIGHT, REFERENCE_WIDTH, prior_maps, select_priors,
+};
 
 use crate::DataError;
 use crate::index::SampleFiles;
@@ -82,10 +84,11 @@ pub struct SelectedPriors {
     pub dropped: usize,
 }
 
-/// Reads the prior CSV of sample `index` (none: no priors) and takes its seeded subset of at most
-/// `options.max_priors` points. Every command that builds prior maps goes through this, so they agree on the subset.
+/// Reads the prior CSV of sample `index` (none: no priors), maps it into `options.prior`'s grid ([`to_grid`]) and
+/// takes its seeded subset of at most `options.max_priors` points. Every command that builds prior maps goes through this, so they agree on the subset.
 pub fn load_priors(files: &SampleFiles, index: usize, options: &LoadOptions) -> Result<SelectedPriors, DataError> {
     let (all, dropped) = read_all_priors(files)?;
+    let all = to_grid(all, &options.prior);
     Ok(SelectedPriors { points: subset(&all, index, options), available: all.len(), dropped })
 }
 
@@ -103,6 +106,23 @@ fn read_all_priors(files: &SampleFiles) -> Result<(Vec<SparsePoint>, usize), Dat
 /// The seeded subset of sample `index`.
 fn subset(all: &[SparsePoint], index: usize, options: &LoadOptions) -> Vec<SparsePoint> {
     select_priors(all, options.max_priors, sample_seed(options.seed, index))
+}
+
+/// Prior files give positions in the reference's 240x320 grid (the prior CSV format, whatever the network's input
+/// size); a network input of another size has its own grid, half its size, into which [`load_sample_full`] maps
+/// them pixel centre to pixel centre: `(row + 0.5) · height / 240 − 0.5`, likewise for columns. The reference grid leaves them as
+/// they are, bit for bit.
+pub fn to_grid(mut priors: Vec<SparsePoint>, grid: &PriorMapConfig) -> Vec<SparsePoint> {
+    if (grid.height, grid.width) == (REFERENCE_HEIGHT, REFERENCE_WIDTH) {
+        return priors;
+    }
+    let row_scale = grid.height as f64 / REFERENCE_HEIGHT as f64;
+    let col_scale = grid.width as f64 / REFERENCE_WIDTH as f64;
+    for p in &mut priors {
+        p.row = (p.row + 0.5) * row_scale - 0.5;
+        p.col = (p.col + 0.5) * col_scale - 0.5;
+    }
+    priors
 }
 
 /// Loads sample `index` of a dataset. Fails (for this sample only) when a file is missing or corrupt, or when the
@@ -183,6 +203,7 @@ pub fn load_sample_full(files: &SampleFiles, index: usize, options: &LoadOptions
         None => (None, None),
     };
     let (all_priors, dropped_priors) = read_all_priors(files)?;
+    let all_priors = to_grid(all_priors, &options.prior);
     let (rgb, priors, prior_maps) = network_input(&original, &all_priors, index, options)?;
     let sample = Sample {
         stem: files.stem(),
@@ -224,6 +245,21 @@ pub fn load_all(index: &crate::DatasetIndex, options: &LoadOptions) -> (Vec<Samp
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn priors_are_mapped_to_a_smaller_grid_pixel_centre_to_pixel_centre() {
+        let p = |row, col| SparsePoint { row, col, depth_m: 2.0 };
+        let file = vec![p(0.0, 0.0), p(239.0, 319.0), p(119.5, 159.5), p(10.25, -3.0)];
+        assert_eq!(to_grid(file.clone(), &PriorMapConfig::default()), file);
+        let half = to_grid(file, &PriorMapConfig::scaled(160, 120));
+        let want = [(-0.25, -0.25), (119.25, 159.25), (59.5, 79.5), (4.875, -1.75)];
+        for (got, (row, col)) in half.iter().zip(want) {
+            assert!((got.row - row).abs() < 1e-12 && (got.col - col).abs() < 1e-12, "{got:?} vs {row}, {col}");
+            assert_eq!(got.depth_m, 2.0);
+        }
+        assert_eq!(PriorMapConfig::scaled(320, 240), PriorMapConfig::default());
+        assert_eq!(PriorMapConfig::scaled(160, 120).sigma_px, 5.0);
+    }
 
     #[test]
     fn depth_of_another_shape_is_refused_a_scaled_one_accepted() {

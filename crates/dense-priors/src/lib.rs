@@ -12,5 +12,5 @@ mod maps;
 pub mod nearest;
 mod subset;
 
-pub use maps::{PriorMapConfig, PriorMaps, prior_maps};
+pub use maps::{PriorMapConfig, PriorMaps, REFERENCE_HEIGHT, REFERENCE_WIDTH, prior_maps};
 pub use subset::{DEFAULT_MAX_PRIORS, select_priors};

@@ -29,6 +29,16 @@ impl Default for PriorMapConfig {
     }
 }
 
+impl PriorMapConfig {
+    /// A `width` x `height` grid whose S2 σ is the reference's scaled by `height / 240`, so that S2 covers the same
+    /// share of the image as in the reference grid (training at another input size). The reference size gives
+    /// [`PriorMapConfig::default`] exactly.
+    pub fn scaled(width: usize, height: usize) -> Self {
+        let sigma_px = REFERENCE_SIGMA_PX * (height as f32 / REFERENCE_HEIGHT as f32);
+        Self { height, width, sigma_px }
+    }
+}
+
 /// The two prior channels.
 #[derive(Clone, Debug, PartialEq)]
 pub struct PriorMaps {

@@ -591,11 +591,7 @@ fn training_input(s: &TrainSample, config: &TrainConfig, epoch: usize) -> Result
 
 /// Draws the sample's prior subset for `epoch` (or the null prior) and rebuilds its maps.
 fn refresh_priors(s: &mut TrainSample, config: &TrainConfig, epoch: usize) -> Result<(), TrainError> {
-    let grid = PriorMapConfig {
-        height: s.sample.prior_maps.s1_depth_m.height(),
-        width: s.sample.prior_maps.s1_depth_m.width(),
-        ..PriorMapConfig::default()
-    };
+    let grid = PriorMapConfig::scaled(s.sample.prior_maps.s1_depth_m.width(), s.sample.prior_maps.s1_depth_m.height());
     let points = if config.null_priors {
         Vec::new()
     } else {

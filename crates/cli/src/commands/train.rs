@@ -136,8 +136,7 @@ pub fn run(args: &Args) -> Result<()> {
     let (w, h) = config.input_size;
     let mut options = LoadOptions { max_priors: config.max_priors, seed: config.seed, ..LoadOptions::default() };
     options.input_size = (w, h);
-    options.prior.width = w / 2;
-    options.prior.height = h / 2;
+    options.prior = uwdepth_dense_priors::PriorMapConfig::scaled(w / 2, h / 2);
     let source = config.data.as_ref().context("the recipe names no training data")?;
     if matches!(source, DataSource::Flsea { split, .. } if split == "all") {
         eprintln!(
