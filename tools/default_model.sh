@@ -1,19 +1,23 @@
 #!/usr/bin/env bash
 # The default model's recipe (docs/default-model.md): synthetic dives only, trained from scratch on the CPU.
 #
-#   tools/default_model.sh data     # 20 dives x 30 frames (every scene and water type) + a 16-frame validation dive
-#   tools/default_model.sh train    # starts the run, or resumes it from its last checkpoint (rerun after a stop)
+#   tools/default_model.sh data      # 20 dives x 30 frames (every scene and water type) + a 16-frame validation dive
+#   tools/default_model.sh train     # stage 1 at 384x288; starts the run, or resumes it (rerun after a stop)
+#   tools/default_model.sh finetune  # stage 2 at 640x480 from stage 1's last epoch; starts or resumes
 #   tools/default_model.sh eval [CHECKPOINT]   # both protocols on the 12 real FLSea example frames, beside S1
+#   tools/default_model.sh ship [CHECKPOINT]   # f16 copy to models/uwdepth-default.safetensors
 #
 # ROOT: the run folder, outside the repository (default /var/tmp/uwdepth-runs); UWDEPTH: the binary (default
-# target/release/uwdepth, or $CARGO_TARGET_DIR's); EPOCHS: epochs in total (default 12); THREADS (default 2).
+# target/release/uwdepth, or $CARGO_TARGET_DIR's); EPOCHS: stage 1's epochs in total (default 20); FINETUNE_EPOCHS
+# (default 1); THREADS (default 2).
 set -euo pipefail
 repo="$(cd "$(dirname "$0")/.." && pwd)"
 root="${ROOT:-/var/tmp/uwdepth-runs}"
 bin="${UWDEPTH:-${CARGO_TARGET_DIR:-$repo/target}/release/uwdepth}"
 bin="$(realpath "$bin")"
 threads="${THREADS:-2}"
-run="$root/default-model-v2"
+run="$root/default-model-v3-384"
+fine="$root/default-model-v3-640"
 mkdir -p "$root"
 cd "$root"
 
@@ -41,17 +45,36 @@ case "${1:-}" in
     ;;
   train)
     if [ -f "$run/state.json" ]; then
-      exec "$bin" train --resume "$run" --epochs "${EPOCHS:-12}" --threads "$threads"
+      exec "$bin" train --resume "$run" --epochs "${EPOCHS:-20}" --threads "$threads"
     fi
-    # Batch 4 at 1e-4: a first run at batch 2 and 2e-4 diverged at step 516 (docs/default-model.md).
+    # Stage 1 at 36 % of the pixels (384x288: a 192x144 target and prior grid, S2's sigma scaled with it), 2.8
+    # times the steps per hour. Batch 4 at 1e-4: a first run at batch 2 and 2e-4 diverged (docs/default-model.md).
     exec "$bin" train --dataset dm-data/train.csv --val-dataset synth/val-structures-s9/dataset.csv \
-      --from-scratch --batch-size 4 --lr 1e-4 --epochs "${EPOCHS:-12}" --checkpoint-every 50 \
+      --from-scratch --input-size 384x288 --batch-size 4 --lr 1e-4 --epochs "${EPOCHS:-20}" \
+      --checkpoint-every 50 \
       --keep-step-checkpoints 2 --seed 1 --threads "$threads" --out "$run"
     ;;
+  finetune)
+    if [ -f "$fine/state.json" ]; then
+      exec "$bin" train --resume "$fine" --epochs "${FINETUNE_EPOCHS:-1}" --threads "$threads"
+    fi
+    # Stage 2 at the reference's 640x480, so that the network sees the scale it runs at.
+    exec "$bin" train --dataset dm-data/train.csv --val-dataset synth/val-structures-s9/dataset.csv \
+      --weights "$(ls "$run"/checkpoints/epoch_*.safetensors | sort -V | tail -1)" --batch-size 4 --lr 3e-5 \
+      --epochs "${FINETUNE_EPOCHS:-1}" --checkpoint-every 50 --keep-step-checkpoints 2 --seed 2 \
+      --threads "$threads" --out "$fine"
+    ;;
   eval)
-    checkpoint="${2:-$(ls "$run"/checkpoints/epoch_*.safetensors | tail -1)}"
+    latest="$(ls "$fine"/checkpoints/epoch_*.safetensors 2>/dev/null | sort -V | tail -1)"
+    [ -n "$latest" ] || latest="$(ls "$run"/checkpoints/epoch_*.safetensors | sort -V | tail -1)"
+    checkpoint="${2:-$latest}"
     exec "$bin" eval --weights "$checkpoint" --dataset "$repo/examples/flsea/dataset.csv" \
-      --out "$root/eval-$(basename "$checkpoint" .safetensors)" --threads "$threads"
+      --out "$root/eval-$(basename "$(dirname "$(dirname "$checkpoint")")")-$(basename "$checkpoint" .safetensors)" \
+      --threads "$threads"
+    ;;
+  ship)
+    checkpoint="${2:-$(ls "$fine"/checkpoints/epoch_*.safetensors | sort -V | tail -1)}"
+    exec "$bin" convert --f16 --weights "$checkpoint" --out "$repo/models/uwdepth-default.safetensors"
     ;;
   *)
     sed -n '2,10p' "$0"
