@@ -224,8 +224,12 @@ impl WithSimd for GemmOp<'_> {
         for j0 in (0..c_cols).step_by(nr) {
             let width = ncols.saturating_sub(j0).min(nr);
             let (b, ldb, jb) = if pack || width < nr {
+                // With strips narrower than COL_ALIGN (AVX2's 16 columns, NEON's 8), the last strips may lie
+                // wholly in C's padding: width 0, and B has no column there to slice.
                 for (k, dst) in strip.chunks_exact_mut(nr).take(depth).enumerate() {
-                    dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
+                    if width > 0 {
+                        dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
+                    }
                     dst[width..].fill(0.0);
                 }
                 (&strip[..depth * nr], nr, 0)
