@@ -351,6 +351,64 @@ mod tests {
         }
     }
 
+    /// `A · B` (one depth block) on the given SIMD level, in C padded to COL_ALIGN.
+    fn product_on<S: pulp::Simd>(
+        simd: S,
+        rows: usize,
+        depth: usize,
+        ncols: usize,
+        seed: &mut u64,
+    ) -> (Vec<f32>, Vec<f64>) {
+        let a: Vec<f32> = (0..rows * depth).map(|_| lcg(seed)).collect();
+        let b: Vec<f32> = (0..depth * ncols).map(|_| lcg(seed)).collect();
+        let packed = PackedLhs::from_fn(rows, depth, |r, k| a[r * depth + k]);
+        let ldc = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
+        let mut c = vec![f32::NAN; packed.padded_rows() * ldc];
+        let panels = 0..rows.div_ceil(MR);
+        let op =
+            GemmOp { a: &packed, panels, depth: 0..depth, accumulate: false, b: &b, ldb: ncols, ncols, c: &mut c, ldc };
+        simd.vectorize(op);
+        let want = (0..packed.padded_rows() * ldc)
+            .map(|i| {
+                let (r, j) = (i / ldc, i % ldc);
+                if r < rows && j < ncols {
+                    (0..depth).map(|k| f64::from(a[r * depth + k]) * f64::from(b[k * ncols + j])).sum()
+                } else {
+                    0.0
+                }
+            })
+            .collect();
+        (c, want)
+    }
+
+    /// Every SIMD level the machine has, not only the widest, which `Arch` picks: AVX2's 16-column strips are
+    /// narrower than COL_ALIGN, so that the last strip of a narrow product lies wholly in C's padding, which an
+    /// AVX-512 machine never runs otherwise.
+    #[test]
+    fn every_simd_level_matches_the_plain_product() {
+        let mut seed = 11;
+        let check = |level: &str, (c, want): (Vec<f32>, Vec<f64>)| {
+            for (i, (&got, &want)) in c.iter().zip(&want).enumerate() {
+                assert!((f64::from(got) - want).abs() <= 1e-5 * (1.0 + want.abs()), "{level}: element {i}");
+            }
+        };
+        for (rows, depth, ncols) in [(7, 5, 1), (13, 114, 20), (17, 9, 45), (3, 40, 300)] {
+            let mut s = seed;
+            check("scalar", product_on(pulp::Scalar::new(), rows, depth, ncols, &mut s));
+            #[cfg(target_arch = "x86_64")]
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                let mut s = seed;
+                check("AVX2", product_on(v3, rows, depth, ncols, &mut s));
+            }
+            #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+            if let Some(v4) = pulp::x86::V4::try_new() {
+                let mut s = seed;
+                check("AVX-512", product_on(v4, rows, depth, ncols, &mut s));
+            }
+            seed = s;
+        }
+    }
+
     #[test]
     #[should_panic(expected = "output too short")]
     fn an_output_without_room_for_the_padded_width_is_refused() {
