@@ -26,13 +26,17 @@ const BAR_W: usize = 16;
 const BAR_MARGIN: usize = 12;
 /// Labelled ticks per colour bar.
 const BAR_TICKS: usize = 5;
-/// Height of the footer with the legend note, px.
-const FOOTER_H: usize = 28;
+/// Height of the footer with the legend note (two lines, so that a two-frame panel shows all of it), px.
+const FOOTER_H: usize = 48;
 /// Colour of pixels without a value (no ground truth), distinct from both ends of the colour maps.
 pub const NO_DATA: [u8; 3] = [150, 150, 150];
-/// The footer note.
-const FOOTER: &str = "grey: no ground truth. Depth rows share one scale (1st-99th percentile of the ground truth); \
-                      |error| is scaled to its 99th percentile.";
+/// The footer note, line by line.
+const FOOTER: [&str; 2] = [
+    "grey: no ground truth. Depth rows share one scale (1st-99th percentile of the ground truth);",
+    "|error| is scaled to its 99th percentile.",
+];
+/// Distance between the footer's lines, px.
+const FOOTER_LINE_PX: usize = 18;
 /// Font size of labels, px.
 const FONT_PX: u32 = 16;
 /// Percentiles of the valid ground truth that set the shared depth scale (robust to a few far pixels).
@@ -196,9 +200,12 @@ pub fn render_panel(frames: &[PanelFrame]) -> Result<RgbImage, EvalError> {
             let style = text.clone().pos(Pos::new(HPos::Center, VPos::Center));
             root.draw_text(f.stem, &style, (x as i32, (HEADER_H / 2) as i32)).map_err(plot_err)?;
         }
-        let footer_y = (HEADER_H + ROWS.len() * (tile_h + GAP) + FOOTER_H / 2) as i32;
-        let footer_style = (FONT_FAMILY, FONT_PX - 2).into_font().color(&BLACK).pos(Pos::new(HPos::Left, VPos::Center));
-        root.draw_text(FOOTER, &footer_style, (LABEL_W as i32, footer_y)).map_err(plot_err)?;
+        let footer_top = HEADER_H + ROWS.len() * (tile_h + GAP) + (FOOTER_H - FOOTER_LINE_PX * FOOTER.len()) / 2;
+        let footer_style = (FONT_FAMILY, FONT_PX - 2).into_font().color(&BLACK).pos(Pos::new(HPos::Left, VPos::Top));
+        for (i, line) in FOOTER.iter().enumerate() {
+            let y = (footer_top + i * FOOTER_LINE_PX) as i32;
+            root.draw_text(line, &footer_style, (LABEL_W as i32, y)).map_err(plot_err)?;
+        }
         for (r, &row) in ROWS.iter().enumerate() {
             let y = HEADER_H + r * (tile_h + GAP) + tile_h / 2;
             let style = text.clone().pos(Pos::new(HPos::Right, VPos::Center));
