@@ -5,7 +5,10 @@
 #   tools/default_model.sh train     # stage 1 at 384x288; starts the run, or resumes it (rerun after a stop)
 #   tools/default_model.sh finetune  # stage 2 at 640x480 from stage 1's last epoch; starts or resumes
 #   tools/default_model.sh eval [CHECKPOINT]   # both protocols on the 12 real FLSea example frames, beside S1
-#   tools/default_model.sh ship [CHECKPOINT]   # f16 copy to models/uwdepth-default.safetensors
+#   tools/default_model.sh ship [CHECKPOINT]   # copy (f32) to models/uwdepth-default.safetensors
+#
+# CHECKPOINT defaults to the newest epoch (stage 2's, else stage 1's). The shipped model is stage 1's epoch 0:
+#   EPOCHS=1 tools/default_model.sh train && tools/default_model.sh ship      (docs/default-model.md says why)
 #
 # ROOT: the run folder, outside the repository (default /var/tmp/uwdepth-runs); UWDEPTH: the binary (default
 # target/release/uwdepth, or $CARGO_TARGET_DIR's); EPOCHS: stage 1's epochs in total (default 20); FINETUNE_EPOCHS
@@ -20,6 +23,14 @@ run="$root/default-model-v3-384"
 fine="$root/default-model-v3-640"
 mkdir -p "$root"
 cd "$root"
+
+# The newest epoch checkpoint: stage 2's if it has one, else stage 1's.
+latest() {
+  local found
+  found="$(ls "$fine"/checkpoints/epoch_*.safetensors 2>/dev/null | sort -V | tail -1)"
+  [ -n "$found" ] || found="$(ls "$run"/checkpoints/epoch_*.safetensors | sort -V | tail -1)"
+  echo "$found"
+}
 
 case "${1:-}" in
   data)
@@ -65,16 +76,15 @@ case "${1:-}" in
       --threads "$threads" --out "$fine"
     ;;
   eval)
-    latest="$(ls "$fine"/checkpoints/epoch_*.safetensors 2>/dev/null | sort -V | tail -1)"
-    [ -n "$latest" ] || latest="$(ls "$run"/checkpoints/epoch_*.safetensors | sort -V | tail -1)"
-    checkpoint="${2:-$latest}"
+    checkpoint="${2:-$(latest)}"
     exec "$bin" eval --weights "$checkpoint" --dataset "$repo/examples/flsea/dataset.csv" \
       --out "$root/eval-$(basename "$(dirname "$(dirname "$checkpoint")")")-$(basename "$checkpoint" .safetensors)" \
       --threads "$threads"
     ;;
   ship)
-    checkpoint="${2:-$(ls "$fine"/checkpoints/epoch_*.safetensors | sort -V | tail -1)}"
-    exec "$bin" convert --f16 --weights "$checkpoint" --out "$repo/models/uwdepth-default.safetensors"
+    checkpoint="${2:-$(latest)}"
+    # f32: the f16 copy of the shipped model moved depth by up to 4.2 mm on the example frames (limit 1 mm).
+    exec "$bin" convert --weights "$checkpoint" --out "$repo/models/uwdepth-default.safetensors"
     ;;
   *)
     sed -n '2,10p' "$0"

@@ -8,6 +8,7 @@ mod cpu;
 mod input;
 mod progress;
 mod recording;
+mod weights;
 
 use clap::{Parser, Subcommand};
 use uwdepth_core::malloc::{Restart, TUNABLES_VAR, restart_with_tuned_malloc};

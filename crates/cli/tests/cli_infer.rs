@@ -265,7 +265,7 @@ fn a_distorted_camera_is_undistorted_first_as_the_library_does() {
 /// Without `--weights`: `$UWDEPTH_MODEL` is used (and must exist), else the default model's places are searched,
 /// and when none has it the error lists them.
 #[test]
-fn without_weights_the_default_model_is_looked_up_and_a_missing_one_is_a_clear_error() {
+fn without_weights_the_default_model_is_looked_up_and_a_missing_variable_is_a_clear_error() {
     let dir = scratch("default-model");
     let image = examples_dir().join("rgb/0000.tiff");
     let args = |out: &std::path::Path| -> Vec<String> {
@@ -284,22 +284,17 @@ fn without_weights_the_default_model_is_looked_up_and_a_missing_one_is_a_clear_e
         "{stderr}"
     );
 
-    // No variable and an empty data folder: the committed model if the source tree has one, else the list.
+    // No variable and an empty data folder: the source tree's committed model, named on stderr (a search that
+    // finds nothing lists the places: uwdepth_pipeline's unit tests).
     let home = dir.join("home");
     let env = [("UWDEPTH_MODEL", ""), ("HOME", s(&home)), ("XDG_DATA_HOME", "")];
     let run = run_with(&dir.join("b"), &env);
     let stderr = String::from_utf8_lossy(&run.stderr);
     let committed = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/uwdepth-default.safetensors");
-    if committed.is_file() {
-        assert!(run.status.success(), "{stderr}");
-        assert!(dir.join("b/0000_depth.tif").is_file());
-    } else {
-        assert!(!run.status.success(), "{stderr}");
-        let data_home = home.join(".local/share/uwdepth/uwdepth-default.safetensors");
-        for place in [data_home.display().to_string(), "models/uwdepth-default.safetensors".to_string()] {
-            assert!(stderr.contains("no default model found") && stderr.contains(&place), "{place}: {stderr}");
-        }
-    }
+    assert!(committed.is_file(), "{} is missing", committed.display());
+    assert!(run.status.success(), "{stderr}");
+    assert!(stderr.contains("models/uwdepth-default.safetensors (the default model"), "{stderr}");
+    assert!(dir.join("b/0000_depth.tif").is_file());
 
     if !uwdepth_testkit::shared_available("without_weights_the_default_model_is_looked_up (UWDEPTH_MODEL part)") {
         return;

@@ -11,7 +11,6 @@ use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
 use uwdepth_pipeline::bag::{
     BagOptions, FrameEvent, FrameOutcome, InputTopics, OutputTopics, process_bag, resolve_topics,
 };
-use uwdepth_pipeline::resolve_weights;
 use uwdepth_pipeline::ros_frame::{FrameDetails, FrameOptions};
 use uwdepth_pipeline::{CloudOptions, DepthEstimator, EstimatorOptions};
 use uwdepth_ros::list_topics;
@@ -137,7 +136,7 @@ pub fn run(args: &Args) -> Result<()> {
     let Some(out) = &args.out else {
         bail!("--out is needed unless --list");
     };
-    let weights = &resolve_weights(args.weights.as_deref())?;
+    let weights = &crate::weights::resolve(args.weights.as_deref())?;
     if out == &args.input {
         bail!("--out {} is the input bag: give another file", out.display());
     }

@@ -17,7 +17,6 @@ use uwdepth_dense_priors::{PriorMapConfig, prior_maps};
 use uwdepth_model::Device;
 use uwdepth_model::io::batch_inputs;
 use uwdepth_model::transformer::TRAIN_DROPOUT;
-use uwdepth_pipeline::resolve_weights;
 use uwdepth_train::batch::training_batch;
 use uwdepth_train::optim::{LEARNING_RATE, reference_adamw};
 use uwdepth_train::step::{StepOptions, StepTimes, train_step};
@@ -135,7 +134,14 @@ pub fn run(args: &Args) -> Result<()> {
         What::PriorMaps { iters, seed, no_baseline } => bench_prior_maps(*iters, *seed, !*no_baseline),
         What::Model { weights, compute, iters, batch_size, unfolded, profile } => {
             let device = compute.device()?;
-            bench_model(&resolve_weights(weights.as_deref())?, &device, *iters, *batch_size, *unfolded, *profile)
+            bench_model(
+                &crate::weights::resolve(weights.as_deref())?,
+                &device,
+                *iters,
+                *batch_size,
+                *unfolded,
+                *profile,
+            )
         }
         What::Synth { scene, frames, iters, threads } => {
             crate::compute::set_threads(*threads)?;
@@ -149,9 +155,12 @@ pub fn run(args: &Args) -> Result<()> {
             crate::compute::set_threads(*threads)?;
             conv3x3::run(*iters, layer.as_deref())
         }
-        What::TrainStep { weights, compute, iters, batch_size } => {
-            bench_train_step(&resolve_weights(weights.as_deref())?, &compute.device()?.autodiff(), *iters, *batch_size)
-        }
+        What::TrainStep { weights, compute, iters, batch_size } => bench_train_step(
+            &crate::weights::resolve(weights.as_deref())?,
+            &compute.device()?.autodiff(),
+            *iters,
+            *batch_size,
+        ),
     }
 }
 

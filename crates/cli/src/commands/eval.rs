@@ -16,7 +16,6 @@ use uwdepth_eval::panel::{PanelFrame, render_panel};
 use uwdepth_eval::report::{EvalReport, FrameCounts, RunConfig, SCHEMA, SkippedFrame, WeightsId};
 use uwdepth_eval::{GroundTruth, Pooling, plots};
 use uwdepth_pipeline::evaluation::{EvalFrame, EvalResults, Evaluation, Method, SweepCount, load_eval_frame};
-use uwdepth_pipeline::resolve_weights;
 use uwdepth_pipeline::{DepthEstimator, EstimatorOptions};
 use uwdepth_rerun::Frame;
 
@@ -145,7 +144,7 @@ pub fn run(args: &Args) -> Result<()> {
         let model = load_model(path, &device, false)?;
         Ok(DepthEstimator::new(model, device.clone(), EstimatorOptions { load: options, uncertainty: true }))
     };
-    let weights = resolve_weights(args.weights.as_deref())?;
+    let weights = crate::weights::resolve(args.weights.as_deref())?;
     let main = estimator(&weights)?;
     let null = args.null_weights.as_deref().map(estimator).transpose()?;
     let methods: Vec<Method> = args.methods.iter().map(|&m| Method::from(m)).collect();

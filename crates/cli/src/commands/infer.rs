@@ -17,7 +17,6 @@ use uwdepth_core::{CameraIntrinsics, RgbImage};
 use uwdepth_data::index::read_index_csv;
 use uwdepth_data::{DatasetIndex, LoadOptions, Sample, SampleFiles, load_sample, network_input};
 use uwdepth_dense_priors::DEFAULT_MAX_PRIORS;
-use uwdepth_pipeline::resolve_weights;
 use uwdepth_pipeline::{
     CloudOptions, DepthEstimate, DepthEstimator, EstimatorOptions, InputRef, PointCloud, undistort_grid_points,
 };
@@ -257,7 +256,7 @@ pub fn run(args: &Args) -> Result<()> {
         }
     };
     let mut recorder = Recorder::open(args.rerun.as_deref(), "uwdepth infer")?;
-    let model = load_model(&resolve_weights(args.weights.as_deref())?, &device, false)?;
+    let model = load_model(&crate::weights::resolve(args.weights.as_deref())?, &device, false)?;
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     // Recordings show σ too.
     let uncertainty = args.uncertainty || args.point_cloud || args.rerun.is_some();

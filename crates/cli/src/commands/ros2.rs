@@ -103,7 +103,7 @@ pub fn run(args: &Args) -> Result<()> {
         wait_for_priors: Duration::from_secs_f64(args.wait),
         max_frames: args.max_frames,
     };
-    let model = load_model(&uwdepth_pipeline::resolve_weights(args.weights.as_deref())?, &device, false)?;
+    let model = load_model(&crate::weights::resolve(args.weights.as_deref())?, &device, false)?;
     let load = LoadOptions { max_priors: args.max_priors, ..LoadOptions::default() };
     let estimator = DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty: true });
     let stop = Arc::new(AtomicBool::new(false));
