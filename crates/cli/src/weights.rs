@@ -12,6 +12,9 @@ pub fn resolve(weights: Option<&Path>) -> Result<PathBuf> {
         // The source tree's candidate is `crates/pipeline/../../models/...`: shown without the detour.
         let shown = std::fs::canonicalize(&path).unwrap_or_else(|_| path.clone());
         eprintln!("weights: {} (the default model; --weights names another)", shown.display());
+        if uwdepth_pipeline::default_model::is_committed_model(&path) {
+            eprintln!("warning: {}", uwdepth_pipeline::default_model::COMMITTED_MODEL_CAVEAT);
+        }
     }
     Ok(path)
 }

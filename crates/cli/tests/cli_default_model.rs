@@ -49,6 +49,8 @@ fn the_readme_table_is_what_eval_gives_with_the_committed_model() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
     assert!(stderr.contains("the default model") && stderr.contains("uwdepth-default.safetensors"), "{stderr}");
+    // It says what the committed model reaches: that it does not beat S1 (the table below).
+    assert!(stderr.contains(uwdepth_pipeline::default_model::COMMITTED_MODEL_CAVEAT), "{stderr}");
     let report: Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
     assert_eq!(report["frames"]["evaluated"], 12);
 

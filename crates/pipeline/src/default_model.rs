@@ -16,6 +16,11 @@ use crate::error::{PipelineError, Result};
 pub const DEFAULT_MODEL_FILE: &str = "uwdepth-default.safetensors";
 /// The environment variable that names the weights to use when none are given.
 pub const MODEL_VAR: &str = "UWDEPTH_MODEL";
+/// What the committed model reaches, said whenever a command falls back to it: trained on synthetic dives only, it
+/// does not beat its own input S1 on the real example frames (README, "The bundled model").
+pub const COMMITTED_MODEL_CAVEAT: &str = "the bundled model is trained on synthetic dives only and does not beat the \
+     priors alone (S1) on the real example frames: a demonstration and a starting point for fine-tuning, not a depth \
+     sensor (README, \"The bundled model\"); pass --weights for a model trained on real water";
 /// The source tree's model folder, fixed at build time.
 const SOURCE_MODELS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
 
@@ -35,6 +40,16 @@ pub fn default_model_candidates() -> Vec<PathBuf> {
     }
     out.push(Path::new(SOURCE_MODELS_DIR).join(DEFAULT_MODEL_FILE));
     out
+}
+
+/// Whether `path` is the model committed in the source tree the crate was built from (the last of
+/// [`default_model_candidates`]), the one [`COMMITTED_MODEL_CAVEAT`] describes.
+pub fn is_committed_model(path: &Path) -> bool {
+    let committed = Path::new(SOURCE_MODELS_DIR).join(DEFAULT_MODEL_FILE);
+    match (std::fs::canonicalize(path), std::fs::canonicalize(committed)) {
+        (Ok(a), Ok(b)) => a == b,
+        _ => false,
+    }
 }
 
 /// `weights` when given, else `$UWDEPTH_MODEL`, else the first of [`default_model_candidates`] that exists.
@@ -70,6 +85,19 @@ fn find_in(candidates: &[PathBuf]) -> Result<PathBuf> {
 mod tests {
     #![allow(clippy::unwrap_used)]
     use super::*;
+
+    #[test]
+    fn only_the_source_trees_model_is_the_committed_one() {
+        let committed = Path::new(SOURCE_MODELS_DIR).join(DEFAULT_MODEL_FILE);
+        assert_eq!(is_committed_model(&committed), committed.is_file());
+        let dir = std::env::temp_dir().join(format!("uwdepth-committed-model-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let other = dir.join(DEFAULT_MODEL_FILE);
+        std::fs::write(&other, b"not the committed model").unwrap();
+        assert!(!is_committed_model(&other));
+        assert!(!is_committed_model(&dir.join("missing.safetensors")));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn given_weights_win_and_a_missing_default_names_every_place_searched() {
