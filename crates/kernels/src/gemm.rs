@@ -6,6 +6,7 @@
 //! `unsafe`: loads and stores go through `bytemuck`'s unaligned reads, which compile to plain vector moves.
 
 use pulp::{Simd, WithSimd};
+use rayon::prelude::*;
 
 use crate::grow;
 
@@ -91,6 +92,24 @@ impl PackedLhs {
 /// If a slice is too short for the strides (programming errors).
 pub fn gemm(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
     gemm_panels(a, 0..a.rows.div_ceil(MR), b, ldb, ncols, c, ldc);
+}
+
+/// [`gemm`] with A's row panels split across the threads of the current rayon pool (each task its own rows of
+/// C, the same sums as [`gemm`]'s, so the result is identical): for the small layers that run one at a time.
+///
+/// # Panics
+/// As [`gemm`].
+pub fn gemm_parallel(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
+    let panels = a.rows.div_ceil(MR);
+    let tasks = rayon::current_num_threads().clamp(1, panels.max(1));
+    if tasks == 1 {
+        return gemm(a, b, ldb, ncols, c, ldc);
+    }
+    let per_task = panels.div_ceil(tasks);
+    c[..panels * MR * ldc].par_chunks_mut(per_task * MR * ldc).enumerate().for_each(|(task, c_task)| {
+        let first = task * per_task;
+        gemm_panels(a, first..(first + per_task).min(panels), b, ldb, ncols, c_task, ldc);
+    });
 }
 
 /// `C += A · B`, with the operands as in [`gemm`] (the padding rows of C get nothing added).
@@ -406,6 +425,28 @@ mod tests {
                 check("AVX-512", product_on(v4, rows, depth, ncols, &mut s));
             }
             seed = s;
+        }
+    }
+
+    #[test]
+    fn the_parallel_product_equals_the_serial_one_on_any_pool() {
+        let mut seed = 5;
+        // Panel counts below, at and above the thread counts; rows off the panel height; one panel.
+        for (rows, depth, ncols) in [(1, 3, 20), (7, 5, 33), (17, 48, 300), (144, 48, 300), (41, 260, 64)] {
+            let a: Vec<f32> = (0..rows * depth).map(|_| lcg(&mut seed)).collect();
+            let b: Vec<f32> = (0..depth * ncols).map(|_| lcg(&mut seed)).collect();
+            let packed = PackedLhs::from_fn(rows, depth, |r, k| a[r * depth + k]);
+            let ldc = ncols.div_ceil(COL_ALIGN) * COL_ALIGN + 3;
+            let mut want = vec![f32::NAN; packed.padded_rows() * ldc];
+            gemm(&packed, &b, ncols, ncols, &mut want, ldc);
+            for threads in [1, 2, 3, 4] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let mut got = vec![f32::NAN; packed.padded_rows() * ldc];
+                pool.install(|| gemm_parallel(&packed, &b, ncols, ncols, &mut got, ldc));
+                // Row ends past the padded width are left as they were (NaN) by both.
+                let same = got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits());
+                assert!(same, "{rows}x{depth}x{ncols} on {threads} threads");
+            }
         }
     }
 

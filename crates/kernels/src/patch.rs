@@ -2,6 +2,8 @@
 //! patches, with its im2col built a few channels at a time so that the block stays in L2 and is reused (the whole
 //! im2col of a 48x240x320 input would be 14.7 MB written to fresh memory).
 
+use rayon::prelude::*;
+
 use crate::KernelError;
 use crate::gemm::{COL_ALIGN, PackedLhs, gemm_depth};
 
@@ -34,6 +36,9 @@ impl PatchEmbed {
 
     /// # Shapes
     /// `[batch, c_in, h, w]` → `[batch, c_out, h / P, w / P]` (rows and columns past the last whole patch unused)
+    ///
+    /// The rows of patches are split into one band per thread of the current rayon pool (the patches of a band
+    /// read only its rows of the input); each output value is the same sum in the same order whatever the split.
     pub fn forward(&self, x: &[f32], batch: usize, h: usize, w: usize) -> Result<Vec<f32>, KernelError> {
         let (c_in, p) = (self.c_in, self.patch);
         let (ph, pw) = (h / p, w / p);
@@ -45,36 +50,58 @@ impl PatchEmbed {
             )));
         }
         let c_out = self.bias.len();
+        let bands = rayon::current_num_threads().clamp(1, ph);
+        let band_rows = ph.div_ceil(bands);
+        let mut out = vec![0f32; batch * c_out * patches];
+        for (image, out_image) in x.chunks_exact(c_in * h * w).zip(out.chunks_exact_mut(c_out * patches)) {
+            let starts: Vec<usize> = (0..ph).step_by(band_rows).collect();
+            let results: Vec<Vec<f32>> =
+                starts.par_iter().map(|&py0| self.band(image, h, w, py0..(py0 + band_rows).min(ph))).collect();
+            // Band results are `[c_out][its patches]`; its patches are contiguous in each output plane.
+            for (&py0, band) in starts.iter().zip(&results) {
+                let band_patches = band.len() / c_out;
+                for (plane, values) in out_image.chunks_exact_mut(patches).zip(band.chunks_exact(band_patches)) {
+                    plane[py0 * pw..][..band_patches].copy_from_slice(values);
+                }
+            }
+        }
+        Ok(out)
+    }
+
+    /// The patches of the patch rows `rows` of one image `[c_in, h, w]`, as `[c_out][rows.len() · (w / P)]`.
+    fn band(&self, image: &[f32], h: usize, w: usize, rows: std::ops::Range<usize>) -> Vec<f32> {
+        let (c_in, p) = (self.c_in, self.patch);
+        let pw = w / p;
+        let patches = rows.len() * pw;
+        let c_out = self.bias.len();
         let ld = patches.div_ceil(COL_ALIGN) * COL_ALIGN;
         let rows_per_channel = p * p;
         let block_channels = (BLOCK_BYTES / (rows_per_channel * ld * 4)).clamp(1, c_in);
         let mut acc = vec![0f32; self.weight.padded_rows() * ld];
         let mut cols = vec![0f32; block_channels * rows_per_channel * ld];
-        let mut out = Vec::with_capacity(batch * c_out * patches);
-        for image in x.chunks_exact(c_in * h * w) {
-            for c0 in (0..c_in).step_by(block_channels) {
-                let channels = c0..(c0 + block_channels).min(c_in);
-                // cols[(c, ky, kx)][(py, px)] = x[c][P·py + ky][P·px + kx], written in order.
-                let rows = cols.chunks_exact_mut(ld);
-                let keys = channels.clone().flat_map(|c| (0..rows_per_channel).map(move |k| (c, k / p, k % p)));
-                for (dst, (c, ky, kx)) in rows.zip(keys) {
-                    let plane = &image[c * h * w..(c + 1) * h * w];
-                    let mut dst = dst.iter_mut();
-                    for py in 0..ph {
-                        let row = &plane[(p * py + ky) * w + kx..];
-                        // The finite side first, so that `dst` is not advanced past the row.
-                        for (&v, d) in row.iter().step_by(p).take(pw).zip(dst.by_ref()) {
-                            *d = v;
-                        }
+        for c0 in (0..c_in).step_by(block_channels) {
+            let channels = c0..(c0 + block_channels).min(c_in);
+            // cols[(c, ky, kx)][(py, px)] = image[c][P·py + ky][P·px + kx], written in order.
+            let dst_rows = cols.chunks_exact_mut(ld);
+            let keys = channels.clone().flat_map(|c| (0..rows_per_channel).map(move |k| (c, k / p, k % p)));
+            for (dst, (c, ky, kx)) in dst_rows.zip(keys) {
+                let plane = &image[c * h * w..(c + 1) * h * w];
+                let mut dst = dst.iter_mut();
+                for py in rows.clone() {
+                    let row = &plane[(p * py + ky) * w + kx..];
+                    // The finite side first, so that `dst` is not advanced past the row.
+                    for (&v, d) in row.iter().step_by(p).take(pw).zip(dst.by_ref()) {
+                        *d = v;
                     }
                 }
-                let depth = channels.start * rows_per_channel..channels.end * rows_per_channel;
-                gemm_depth(&self.weight, depth, c0 > 0, &cols, ld, patches, &mut acc, ld);
             }
-            for (row, &b) in acc.chunks_exact(ld).zip(&self.bias) {
-                out.extend(row[..patches].iter().map(|&v| v + b));
-            }
+            let depth = channels.start * rows_per_channel..channels.end * rows_per_channel;
+            gemm_depth(&self.weight, depth, c0 > 0, &cols, ld, patches, &mut acc, ld);
         }
-        Ok(out)
+        let mut out = Vec::with_capacity(c_out * patches);
+        for (row, &b) in acc.chunks_exact(ld).zip(&self.bias) {
+            out.extend(row[..patches].iter().map(|&v| v + b));
+        }
+        out
     }
 }

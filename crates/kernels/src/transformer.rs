@@ -7,7 +7,9 @@
 //! or vectorise across tokens.
 
 use crate::KernelError;
-use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+use rayon::prelude::*;
+
+use crate::gemm::{COL_ALIGN, PackedLhs, gemm, gemm_parallel};
 use crate::head::exp_f32;
 
 /// A linear layer `y = W x + b` (PyTorch's `weight` `[out, in]`).
@@ -34,7 +36,7 @@ impl Linear {
     /// `ld` (at least `s` rounded up to [`COL_ALIGN`]).
     fn apply(&self, x: &[f32], s: usize, ld: usize, out: &mut Vec<f32>) {
         crate::grow(out, self.weight.padded_rows() * ld);
-        gemm(&self.weight, x, ld, s, out, ld);
+        gemm_parallel(&self.weight, x, ld, s, out, ld);
         for (row, &b) in out.chunks_exact_mut(ld).zip(&self.bias) {
             row[..s].iter_mut().for_each(|v| *v += b);
         }
@@ -104,13 +106,19 @@ pub struct EncoderLayer {
 #[derive(Default)]
 pub struct Scratch {
     qkv: Vec<f32>,
-    scores: Vec<f32>,
-    transposed: Vec<f32>,
-    head_out: Vec<f32>,
+    heads: Vec<HeadScratch>,
     context: Vec<f32>,
     projected: Vec<f32>,
     hidden: Vec<f32>,
     stats: Vec<f32>,
+}
+
+/// One attention head's buffers (the heads run in parallel).
+#[derive(Default)]
+struct HeadScratch {
+    scores: Vec<f32>,
+    transposed: Vec<f32>,
+    head_out: Vec<f32>,
 }
 
 impl EncoderLayer {
@@ -145,37 +153,42 @@ impl EncoderLayer {
         if s == 0 || x.len() < e * ld {
             return Err(KernelError::Shape(format!("transformer input has {} values for {e}x{s}", x.len())));
         }
-        let Scratch { qkv, scores, transposed, head_out, context, projected, hidden, stats } = scratch;
+        let Scratch { qkv, heads, context, projected, hidden, stats } = scratch;
         let hd = e / self.heads;
         let scale = 1.0 / (hd as f32).sqrt();
         self.in_proj.apply(x, s, ld, qkv); // [3E][ld]
         crate::grow(context, e * ld);
-        for h in 0..self.heads {
-            let row = |part: usize, d: usize| &qkv[(part * e + h * hd + d) * ld..][..s];
-            // scores[i][j] = q_i · k_j / √d: Qᵀ (scaled) packed as the left operand, K as the right.
-            let q = PackedLhs::from_fn(s, hd, |i, d| row(0, d)[i] * scale);
-            crate::grow(scores, q.padded_rows() * ld);
-            gemm(&q, &qkv[(e + h * hd) * ld..], ld, s, scores, ld);
-            // Softmax over the keys j of each query i.
-            pulp::Arch::new().dispatch(Softmax { scores, s, ld });
-            // contextᵀ[i][d] = Σ_j P[i][j]·v_j[d]: P packed as the left operand (its rows read as 8 streams),
-            // Vᵀ (`s x hd`) as the right.
-            let p = PackedLhs::from_fn(s, s, |i, j| scores[i * ld + j]);
-            transposed.clear();
-            transposed.resize(s * hd, 0.0);
-            for d in 0..hd {
-                for (j, &v) in row(2, d).iter().enumerate() {
-                    transposed[j * hd + d] = v;
+        heads.resize_with(self.heads, HeadScratch::default);
+        // Each head writes its own hd rows of the context.
+        let qkv: &[f32] = qkv;
+        context[..e * ld].par_chunks_mut(hd * ld).zip(heads.par_iter_mut()).enumerate().for_each(
+            |(h, (context_rows, scratch))| {
+                let HeadScratch { scores, transposed, head_out } = scratch;
+                let row = |part: usize, d: usize| &qkv[(part * e + h * hd + d) * ld..][..s];
+                // scores[i][j] = q_i · k_j / √d: Qᵀ (scaled) packed as the left operand, K as the right.
+                let q = PackedLhs::from_fn(s, hd, |i, d| row(0, d)[i] * scale);
+                crate::grow(scores, q.padded_rows() * ld);
+                gemm(&q, &qkv[(e + h * hd) * ld..], ld, s, scores, ld);
+                // Softmax over the keys j of each query i.
+                pulp::Arch::new().dispatch(Softmax { scores, s, ld });
+                // contextᵀ[i][d] = Σ_j P[i][j]·v_j[d]: P packed as the left operand (its rows read as 8 streams),
+                // Vᵀ (`s x hd`) as the right.
+                let p = PackedLhs::from_fn(s, s, |i, j| scores[i * ld + j]);
+                transposed.clear();
+                transposed.resize(s * hd, 0.0);
+                for d in 0..hd {
+                    for (j, &v) in row(2, d).iter().enumerate() {
+                        transposed[j * hd + d] = v;
+                    }
                 }
-            }
-            let ctx_cols = EncoderLayer::stride(hd);
-            crate::grow(head_out, p.padded_rows() * ctx_cols);
-            gemm(&p, transposed, hd, hd, head_out, ctx_cols);
-            for d in 0..hd {
-                let dst = &mut context[(h * hd + d) * ld..][..s];
-                dst.iter_mut().zip(head_out.chunks_exact(ctx_cols)).for_each(|(c, r)| *c = r[d]);
-            }
-        }
+                let ctx_cols = EncoderLayer::stride(hd);
+                crate::grow(head_out, p.padded_rows() * ctx_cols);
+                gemm(&p, transposed, hd, hd, head_out, ctx_cols);
+                for (d, dst) in context_rows.chunks_exact_mut(ld).enumerate() {
+                    dst[..s].iter_mut().zip(head_out.chunks_exact(ctx_cols)).for_each(|(c, r)| *c = r[d]);
+                }
+            },
+        );
         self.out_proj.apply(context, s, ld, projected);
         add_rows(x, projected, e, s, ld);
         self.norm1.apply(x, s, ld, stats);

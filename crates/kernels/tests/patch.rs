@@ -1,5 +1,6 @@
 //! The patch embedding against a plain strided convolution in f64, on random shapes: sizes that are not whole
-//! patches, batch > 1, channel counts below, at and above one im2col block, the model's 48x240x320.
+//! patches, batch > 1, channel counts below, at and above one im2col block, the model's 48x240x320; and
+//! the same values on 1 and 3 threads as on the default pool.
 
 use uwdepth_kernels::patch::PatchEmbed;
 
@@ -19,6 +20,12 @@ fn patch_embedding_matches_the_strided_convolution() {
         let x = rng.scaled(batch * c_in * h * w, 2.0);
         let conv = PatchEmbed::new(c_in, c_out, p, &weight, &bias).unwrap();
         let got = conv.forward(&x, batch, h, w).unwrap();
+        // The patch rows are split into one band per thread: any split gives the same values.
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let again = pool.install(|| conv.forward(&x, batch, h, w)).unwrap();
+            assert!(again == got, "{batch}x{c_in}x{h}x{w}, {p}x{p}: {threads} threads differ from the pool's");
+        }
         let (ph, pw) = (h / p, w / p);
         assert_eq!(got.len(), batch * c_out * ph * pw);
         let mut worst = 0f64;

@@ -1,5 +1,6 @@
 //! The transformer encoder layer against a plain implementation in f64 (token-major, the textbook formulas), on
-//! random shapes: short and long sequences (one GEMM strip and several, lengths off the strip), several heads.
+//! random shapes: short and long sequences (one GEMM strip and several, lengths off the strip), several heads;
+//! and the same values on 1 and 3 threads as on the default pool.
 
 use uwdepth_kernels::transformer::{EncoderLayer, LayerNorm, Linear, Scratch};
 
@@ -112,7 +113,15 @@ fn encoder_layer_matches_the_plain_formulas() {
                 x[c * ld + t] = v;
             }
         }
+        let input = x.clone();
         layer.forward(&mut x, s, &mut Scratch::default()).unwrap();
+        // The heads and the linear layers' row panels are split across threads: any split gives the same values.
+        for threads in [1, 3] {
+            let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+            let mut y = input.clone();
+            pool.install(|| layer.forward(&mut y, s, &mut Scratch::default())).unwrap();
+            assert!(y == x, "E {e}, {heads} heads, F {f}, S {s}: {threads} threads differ from the pool's");
+        }
         let want = plain(&w, &tokens.iter().map(|t| t.iter().map(|&v| f64::from(v)).collect()).collect::<Vec<_>>());
         let mut worst = 0f64;
         for (t, token) in want.iter().enumerate() {
