@@ -52,9 +52,9 @@ impl PatchEmbed {
         let c_out = self.bias.len();
         let bands = rayon::current_num_threads().clamp(1, ph);
         let band_rows = ph.div_ceil(bands);
+        let starts: Vec<usize> = (0..ph).step_by(band_rows).collect();
         let mut out = vec![0f32; batch * c_out * patches];
         for (image, out_image) in x.chunks_exact(c_in * h * w).zip(out.chunks_exact_mut(c_out * patches)) {
-            let starts: Vec<usize> = (0..ph).step_by(band_rows).collect();
             let results: Vec<Vec<f32>> =
                 starts.par_iter().map(|&py0| self.band(image, h, w, py0..(py0 + band_rows).min(ph))).collect();
             // Band results are `[c_out][its patches]`; its patches are contiguous in each output plane.
