@@ -10,9 +10,20 @@ use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
 /// Pixels per block: a multiple of [`COL_ALIGN`]; the block's logits (`n_bins x PIXELS`) stay in L1/L2.
 pub(crate) const PIXELS: usize = 8 * COL_ALIGN;
 
+/// `1.5 · 2²³`: adding it to an integer-valued f32 `n` (`|n| < 2²²`) puts `n` in the low bits of the sum's
+/// representation, `bits(n + ROUND_MAGIC) = bits(ROUND_MAGIC) + n`.
+const ROUND_MAGIC: f32 = 12_582_912.0;
+/// The f32 exponent bias.
+const EXPONENT_BIAS: u32 = 127;
+
 /// `exp(x)` in f32 (Cephes' `expf`: range reduction by ln 2, degree-6 polynomial, about 1 ulp), written without
 /// calls or branches so that loops over it vectorise. Inputs below -87.3 give about 1e-38 (the softmax's
 /// shifted logits are ≤ 0).
+///
+/// The power of two `2ⁿ` is built from `n`'s bits through [`ROUND_MAGIC`] rather than `n as i32`: Rust's
+/// float-to-int cast saturates and maps NaN to 0, which LLVM did not vectorise (a scalar conversion per lane made
+/// the head's mixture 3x slower). For the clamped `x`, `n` is an integer in [-126, 128], so both give the same
+/// bits.
 #[inline(always)]
 pub fn exp_f32(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
@@ -27,7 +38,8 @@ pub fn exp_f32(x: f32) -> f32 {
         p = p * r + c;
     }
     let y = p * r * r + r + 1.0;
-    y * f32::from_bits(((n as i32 + 127) as u32) << 23)
+    let biased = (n + ROUND_MAGIC).to_bits().wrapping_sub(ROUND_MAGIC.to_bits()).wrapping_add(EXPONENT_BIAS);
+    y * f32::from_bits(biased << 23)
 }
 
 /// The head's weights: `conv_out` (`n_bins x channels`, packed) and its bias.
@@ -187,6 +199,25 @@ mod tests {
             x += 0.013;
         }
         assert!(exp_f32(-200.0) < 1e-37 && exp_f32(-200.0) >= 0.0);
+    }
+
+    /// The power of two from the magic-number bits equals the one from the integer cast for every `n` the
+    /// clamped input gives.
+    #[test]
+    fn the_power_of_two_from_bits_matches_the_cast() {
+        for n in -126i32..=128 {
+            let nf = n as f32;
+            let biased = (nf + ROUND_MAGIC).to_bits().wrapping_sub(ROUND_MAGIC.to_bits()).wrapping_add(EXPONENT_BIAS);
+            assert_eq!(biased, ((n + 127) as u32), "n = {n}");
+        }
+        for x in [-87.336_55f32, -87.0, -10.5, -1.0, -0.0, 0.0, 0.3, 1.0, 20.0, 88.0] {
+            let n = (x * std::f32::consts::LOG2_E + 0.5).floor();
+            let cast = f32::from_bits(((n as i32 + 127) as u32) << 23);
+            let bits = f32::from_bits(
+                (n + ROUND_MAGIC).to_bits().wrapping_sub(ROUND_MAGIC.to_bits()).wrapping_add(EXPONENT_BIAS) << 23,
+            );
+            assert_eq!(cast.to_bits(), bits.to_bits(), "x = {x}");
+        }
     }
 
     /// A head whose logits are set by the bias alone (zero weights): every pixel gets the same distribution, so
