@@ -14,12 +14,14 @@
 //! * [`patch`]: the mViT's 16x16 stride-16 patch embedding as a GEMM over channel blocks.
 //! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
+//! * [`buffers`]: large output buffers zeroed by every thread.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
 #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
 mod avx512;
 pub mod batch_norm;
+pub mod buffers;
 pub mod conv_grad;
 pub mod conv_input;
 pub mod depthwise_train;

@@ -180,7 +180,7 @@ impl WinogradConv3x3 {
     ) -> Result<Vec<f32>, KernelError> {
         let inputs = InputPlanes::new(inputs, self.c_in, batch, height, width)?;
         let plane = height * width;
-        let mut output = vec![0f32; batch * self.c_out * plane];
+        let mut output = crate::buffers::zeroed(batch * self.c_out * plane);
         if plane == 0 {
             return Ok(output);
         }

@@ -85,7 +85,7 @@ impl Winograd2x2Conv3x3 {
     ) -> Result<Vec<f32>, KernelError> {
         check_inputs(inputs, self.c_in, batch, height, width)?;
         let plane = height * width;
-        let mut output = vec![0f32; batch * self.c_out * plane];
+        let mut output = crate::buffers::zeroed(batch * self.c_out * plane);
         if plane == 0 {
             return Ok(output);
         }
@@ -111,13 +111,13 @@ impl Winograd2x2Conv3x3 {
         let tiles = (chunk.ty1 - chunk.ty0) * grid.tiles_x;
         let ncols = tiles.div_ceil(COL_ALIGN) * COL_ALIGN;
         // V: [c_in][ξ][ncols], one block per channel (transformed in parallel); the padding columns stay zero.
-        let mut v = vec![0f32; self.c_in * XI * ncols];
+        let mut v = crate::buffers::zeroed(self.c_in * XI * ncols);
         v.par_chunks_mut(XI * ncols).zip(sources.par_iter()).for_each(|(vc, src)| {
             input_transform(src, grid, chunk, vc, ncols);
         });
         // M: [ξ][c_out padded][ncols]
         let kp = self.filters[0].padded_rows();
-        let mut m = vec![0f32; XI * kp * ncols];
+        let mut m = crate::buffers::zeroed(XI * kp * ncols);
         m.par_chunks_mut(kp * ncols).zip(self.filters.par_iter()).enumerate().for_each(|(xi, (mx, u))| {
             gemm(u, &v[xi * ncols..], XI * ncols, ncols, mx, ncols);
         });

@@ -231,24 +231,29 @@ impl CpuEncoder {
     fn forward(&self, rgb: Tensor<4>, mut lap: impl FnMut(usize)) -> Result<EncoderFeatures> {
         let [n, _, h, w] = rgb.dims();
         let device = rgb.device();
-        let to_tensor = |v: &[f32], c: usize, h: usize, w: usize| {
-            Tensor::<4>::from_data(TensorData::new(v.to_vec(), [n, c, h, w]), &device)
-        };
         let rgb = rgb.into_data();
         let mut x = self.stem.forward(f32s(&rgb)?, n, h, w).map_err(kernel)?;
         let (mut h, mut w) = (h.div_ceil(2), w.div_ceil(2));
         lap(0);
         let mut skips = Vec::with_capacity(SKIP_INDICES.len());
+        // A block's input that is a skip is moved into its tensor once the block has read it, not copied.
+        let mut x_shape = [n, x.len() / (n * h * w).max(1), h, w];
         for (i, block) in self.blocks.iter().enumerate() {
-            x = block.forward(&x, n, h, w).map_err(kernel)?;
+            let y = block.forward(&x, n, h, w).map_err(kernel)?;
+            let input = std::mem::replace(&mut x, y);
+            if SKIP_INDICES.contains(&(i + 1)) {
+                skips.push(Tensor::<4>::from_data(TensorData::new(input, x_shape), &device));
+            }
             let s = block.stride();
             (h, w) = ((h - 1) / s + 1, (w - 1) / s + 1);
-            if SKIP_INDICES.contains(&(i + 2)) {
-                skips.push(to_tensor(&x, block.c_out(), h, w));
-            }
+            x_shape = [n, block.c_out(), h, w];
             lap(i + 1);
         }
         let head = self.head.forward(&x, n, h * w).map_err(kernel)?;
+        // The last block's output is the skip before the head.
+        if SKIP_INDICES.contains(&(self.blocks.len() + 1)) {
+            skips.push(Tensor::<4>::from_data(TensorData::new(x, x_shape), &device));
+        }
         skips.push(Tensor::from_data(TensorData::new(head, [n, LAST_CHANNELS, h, w]), &device));
         lap(self.blocks.len() + 1);
         <[Tensor<4>; 7]>::try_from(skips)

@@ -5,6 +5,7 @@ use std::sync::Arc;
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor};
+use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
 use crate::cpu_stage::{CpuHead, f32s, is_plain_cpu};
@@ -361,10 +362,11 @@ fn concatenated_values(a: Tensor<4>, b: Tensor<4>) -> Result<Vec<f32>> {
     let ([n, ca, h, w], cb) = (a.dims(), b.dims()[1]);
     let (a, b) = (a.into_data(), b.into_data());
     let (a, b) = (f32s(&a)?, f32s(&b)?);
-    let mut out = Vec::with_capacity(n * (ca + cb) * h * w);
-    for (a, b) in a.chunks_exact(ca * h * w).zip(b.chunks_exact(cb * h * w)) {
-        out.extend_from_slice(a);
-        out.extend_from_slice(b);
+    let (a_image, b_image) = (ca * h * w, cb * h * w);
+    let mut out = Vec::with_capacity(n * (a_image + b_image));
+    // Each image's values appended by every thread (an indexed parallel iterator writes in place).
+    for (a, b) in a.chunks_exact(a_image.max(1)).zip(b.chunks_exact(b_image.max(1))).take(n) {
+        out.par_extend(a.par_iter().copied().chain(b.par_iter().copied()));
     }
     Ok(out)
 }
