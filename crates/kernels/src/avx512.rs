@@ -7,6 +7,8 @@ use core::arch::x86_64::{__m512, __m512i};
 
 use pulp::x86::V4;
 
+use crate::conv_input::ColumnTaps;
+
 /// Quads (groups of four columns) per step: one vector per phase.
 pub(crate) const QUADS: usize = 16;
 
@@ -108,6 +110,64 @@ pub(crate) fn interleave_phases(simd: V4, phases: [&[f32; QUADS]; 4], out: &mut 
     store(&mut out[QUADS..], avx._mm512_permutex2var_ps(a_lo, qh, b_lo));
     store(&mut out[2 * QUADS..], avx._mm512_permutex2var_ps(a_hi, ql, b_hi));
     store(&mut out[3 * QUADS..], avx._mm512_permutex2var_ps(a_hi, qh, b_hi));
+}
+
+/// Resizes one source row along the row, 16 output columns at a time: `out[j] = (1 − lx)·a[c0] + lx·a[c1]`
+/// with the taps of column `first + j`. Each block's taps are gathered from a window of 32 source values by
+/// two-source permutes; a block whose taps do not fit one window (downsampling) ends the vectorised part.
+/// Returns the columns done (a multiple of 16); the caller does the rest. The products and the sum are the
+/// scalar loop's, unfused, so the values are identical.
+#[inline(always)]
+pub(crate) fn resize_row(simd: V4, a: &[f32], taps: &ColumnTaps, first: usize, out: &mut [f32]) -> usize {
+    let avx = simd.avx512f;
+    const WINDOW: usize = 2 * QUADS;
+    if a.len() < WINDOW {
+        return 0;
+    }
+    let mut done = 0;
+    for (block, dst) in out.chunks_exact_mut(QUADS).enumerate() {
+        let k = first + block * QUADS;
+        let (Some(c0), Some(c1), Some(w0), Some(lx)) = (
+            taps.c0.get(k..k + QUADS),
+            taps.c1.get(k..k + QUADS),
+            taps.w0.get(k..k + QUADS),
+            taps.lx.get(k..k + QUADS),
+        ) else {
+            break;
+        };
+        // The taps are ordered (`ColumnTaps`): the block's lie in `c0[0] ..= c1[15]`. The window starts at the
+        // first, or earlier near the row's end.
+        let (Ok(lowest), Ok(last)) = (usize::try_from(c0[0]), usize::try_from(c1[QUADS - 1])) else {
+            break;
+        };
+        let base = lowest.min(a.len() - WINDOW);
+        if last >= base + WINDOW {
+            break;
+        }
+        let (Ok(lo), Ok(hi)) = (
+            <&[f32; QUADS]>::try_from(&a[base..base + QUADS]),
+            <&[f32; QUADS]>::try_from(&a[base + QUADS..base + WINDOW]),
+        ) else {
+            break;
+        };
+        let (Ok(c0), Ok(c1), Ok(w0), Ok(lx)) = (
+            <[i32; QUADS]>::try_from(c0),
+            <[i32; QUADS]>::try_from(c1),
+            <&[f32; QUADS]>::try_from(w0),
+            <&[f32; QUADS]>::try_from(lx),
+        ) else {
+            break;
+        };
+        // `base` < `a.len()`, which the taps (i32) bound.
+        let offset = avx._mm512_set1_epi32(base as i32);
+        let (lo, hi) = (vector(lo), vector(hi));
+        let g0 = avx._mm512_permutex2var_ps(lo, avx._mm512_sub_epi32(indices(c0), offset), hi);
+        let g1 = avx._mm512_permutex2var_ps(lo, avx._mm512_sub_epi32(indices(c1), offset), hi);
+        let v = avx._mm512_add_ps(avx._mm512_mul_ps(vector(w0), g0), avx._mm512_mul_ps(vector(lx), g1));
+        store(dst, v);
+        done += QUADS;
+    }
+    done
 }
 
 #[cfg(test)]

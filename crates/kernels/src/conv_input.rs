@@ -56,6 +56,74 @@ pub(crate) struct Resize {
     rows: Vec<Tap>,
     /// Per output column likewise.
     cols: Vec<Tap>,
+    /// The column taps as separate arrays, for the vectorised row resize.
+    col_taps: ColumnTaps,
+}
+
+/// Column taps as separate arrays: per output column, the two source columns and the weights `1 − lx` and `lx`
+/// (the same f32 values the scalar resize computes). Both source columns never decrease along the row and
+/// `c0 ≤ c1` (so a block's taps lie between its first `c0` and its last `c1`).
+#[derive(Debug, Default)]
+pub(crate) struct ColumnTaps {
+    pub(crate) c0: Vec<i32>,
+    pub(crate) c1: Vec<i32>,
+    pub(crate) w0: Vec<f32>,
+    pub(crate) lx: Vec<f32>,
+}
+
+impl ColumnTaps {
+    /// Empty (the scalar path then does every column) when a source column does not fit an `i32` or the taps
+    /// are not ordered as described.
+    fn new(cols: &[Tap]) -> Self {
+        let index = |c: usize| i32::try_from(c).ok();
+        let ordered = cols.iter().all(|t| t.0 <= t.1) && cols.windows(2).all(|p| p[0].0 <= p[1].0 && p[0].1 <= p[1].1);
+        let c0: Option<Vec<i32>> = cols.iter().map(|t| index(t.0)).collect();
+        let c1: Option<Vec<i32>> = cols.iter().map(|t| index(t.1)).collect();
+        match (c0.filter(|_| ordered), c1) {
+            (Some(c0), Some(c1)) => {
+                Self { c0, c1, w0: cols.iter().map(|t| 1.0 - t.2).collect(), lx: cols.iter().map(|t| t.2).collect() }
+            }
+            _ => Self::default(),
+        }
+    }
+}
+
+/// `out[j] = (1 − lx)·a[c0] + lx·a[c1]` for the taps of columns `first + j` (one source row resized along the
+/// row): AVX-512 where the CPU has it for the leading columns it can do ([`crate::avx512::resize_row`]), the
+/// rest one value at a time; the same products and sum either way.
+fn resize_row(a: &[f32], cols: &[Tap], taps: &ColumnTaps, first: usize, out: &mut [f32]) {
+    #[allow(unused_mut)]
+    let mut done = 0;
+    #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+    if taps.c0.len() >= first + out.len()
+        && let Some(simd) = pulp::x86::V4::try_new()
+    {
+        done = pulp::Simd::vectorize(simd, RowResize { simd, a, taps, first, out: &mut *out });
+    }
+    for (o, &(c0, c1, lx)) in out[done..].iter_mut().zip(&cols[first + done..]) {
+        let w0 = 1.0 - lx;
+        *o = w0 * a[c0] + lx * a[c1];
+    }
+}
+
+/// [`crate::avx512::resize_row`]'s arguments, run with AVX-512 enabled.
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+struct RowResize<'a> {
+    simd: pulp::x86::V4,
+    a: &'a [f32],
+    taps: &'a ColumnTaps,
+    first: usize,
+    out: &'a mut [f32],
+}
+
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+impl pulp::WithSimd for RowResize<'_> {
+    type Output = usize;
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) -> usize {
+        crate::avx512::resize_row(self.simd, self.a, self.taps, self.first, self.out)
+    }
 }
 
 /// Every channel plane of every image of a convolution's inputs, with the taps of the resized ones.
@@ -107,7 +175,9 @@ impl<'a> InputPlanes<'a> {
                     if h * w == 0 && height * width > 0 {
                         return Err(KernelError::Shape(format!("conv3x3 cannot resize {h}x{w} to {height}x{width}")));
                     }
-                    Some(Resize { src_height: h, src_width: w, rows: taps(h, height), cols: taps(w, width) })
+                    let cols = taps(w, width);
+                    let col_taps = ColumnTaps::new(&cols);
+                    Some(Resize { src_height: h, src_width: w, rows: taps(h, height), cols, col_taps })
                 }
                 _ => None,
             };
@@ -157,7 +227,6 @@ impl PlaneRows<'_> {
             }
             Self::Resized { data, resize } => {
                 let w = resize.src_width;
-                let cols = &resize.cols[first..first + len];
                 grow(scratch, 2 * GROUP * len);
                 for (g0, rows_out) in ys.clone().step_by(GROUP).zip(out.chunks_mut(GROUP * stride)) {
                     // Source rows resized along the row so far, by slot in scratch.
@@ -166,10 +235,7 @@ impl PlaneRows<'_> {
                         let slot = cached.iter().position(|&c| c == s || c == usize::MAX).unwrap_or(0);
                         if cached[slot] != s {
                             let a = &data[s * w..][..w];
-                            for (o, &(c0, c1, lx)) in scratch[slot * len..][..len].iter_mut().zip(cols) {
-                                let w0 = 1.0 - lx;
-                                *o = w0 * a[c0] + lx * a[c1];
-                            }
+                            resize_row(a, &resize.cols, &resize.col_taps, first, &mut scratch[slot * len..][..len]);
                             cached[slot] = s;
                         }
                         slot

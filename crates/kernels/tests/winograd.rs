@@ -108,6 +108,11 @@ fn resized_inputs_match_resizing_first_exactly() {
         (3, 9, 70, vec![(2, Some((1, 1))), (3, Some((20, 100)))], 5),
         (1, 1, 1, vec![(1, Some((3, 2)))], 1),
         (2, 33, 47, vec![(4, Some((17, 24))), (2, None), (2, Some((16, 23)))], 9),
+        // Source rows of 32 values and more, so AVX-512 CPUs resize them 16 columns at a time: upsampling by
+        // about 2 (the decoder's case, odd sizes), near 1, and downsampling by 5 (blocks wider than a window).
+        (1, 37, 83, vec![(3, Some((19, 42))), (1, None)], 5),
+        (2, 12, 130, vec![(2, Some((6, 65))), (1, None), (1, Some((12, 129)))], 3),
+        (1, 9, 40, vec![(2, Some((5, 200))), (1, Some((9, 33)))], 2),
     ];
     for (batch, h, w, specs, c_out) in cases {
         let c_in: usize = specs.iter().map(|s| s.0).sum();
