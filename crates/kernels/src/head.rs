@@ -22,8 +22,8 @@ const EXPONENT_BIAS: u32 = 127;
 ///
 /// The power of two `2ⁿ` is built from `n`'s bits through [`ROUND_MAGIC`] rather than `n as i32`: Rust's
 /// float-to-int cast saturates and maps NaN to 0, which LLVM did not vectorise (a scalar conversion per lane made
-/// the head's mixture 3x slower). For the clamped `x`, `n` is an integer in [-126, 128], so both give the same
-/// bits.
+/// the head kernel twice as slow). For the clamped `x`, `n` is an integer in [-126, 128], so both give the same
+/// bits; a NaN input gives NaN either way.
 #[inline(always)]
 pub fn exp_f32(x: f32) -> f32 {
     const LOG2E: f32 = std::f32::consts::LOG2_E;
