@@ -145,7 +145,7 @@ pub fn batch_norm_forward(
 ) -> Result<Vec<f32>, KernelError> {
     shape.check("forward", x.len(), &[gamma.len(), beta.len(), mean.len(), var.len()])?;
     let affine = Affine::per_channel(gamma, beta, mean, var, eps);
-    let mut y = vec![0f32; x.len()];
+    let mut y = crate::buffers::zeroed(x.len());
     y.par_chunks_mut(shape.plane).zip(x.par_chunks(shape.plane)).enumerate().for_each(|(p, (out, src))| {
         let Affine { scale, shift } = affine[p % shape.channels];
         for (o, &v) in out.iter_mut().zip(src) {
@@ -209,7 +209,7 @@ pub fn batch_norm_backward(
         let a = f64::from(gamma[c]) * is;
         coefficients[c] = (a as f32, (a * sum / count) as f32, (a * is * sum_xhat / count) as f32);
     }
-    let mut dx = vec![0f32; x.len()];
+    let mut dx = crate::buffers::zeroed(x.len());
     dx.par_chunks_mut(shape.plane).enumerate().for_each(|(p, out)| {
         let c = p % shape.channels;
         let ((a, b, k), af, m) = (coefficients[c], affine[c], mean[c]);

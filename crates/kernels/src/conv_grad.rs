@@ -31,13 +31,14 @@ pub fn input_grad_weights(weight: &[f32], c_in: usize, c_out: usize) -> Result<V
         )));
     }
     let mut flipped = vec![0f32; weight.len()];
-    for (index, filter) in weight.chunks_exact(TAPS).enumerate() {
-        let (o, c) = (index / c_in, index % c_in);
-        let dst = &mut flipped[(c * c_out + o) * TAPS..][..TAPS];
-        for (t, v) in dst.iter_mut().enumerate() {
-            *v = filter[TAPS - 1 - t];
+    flipped.par_chunks_exact_mut((c_out * TAPS).max(1)).enumerate().for_each(|(c, for_c)| {
+        for (o, dst) in for_c.chunks_exact_mut(TAPS).enumerate() {
+            let filter = &weight[(o * c_in + c) * TAPS..][..TAPS];
+            for (t, v) in dst.iter_mut().enumerate() {
+                *v = filter[TAPS - 1 - t];
+            }
         }
-    }
+    });
     Ok(flipped)
 }
 
@@ -49,9 +50,16 @@ pub fn bias_grad(grad: &[f32], c_out: usize, batch: usize, plane: usize) -> Resu
             grad.len()
         )));
     }
+    // Each plane summed on its own (in parallel), then the planes of a channel in image order: the same sums
+    // in the same order as one serial pass.
+    let plane_sums: Vec<f64> = grad
+        .par_chunks_exact(plane.max(1))
+        .take(batch * c_out)
+        .map(|values| values.iter().map(|&v| f64::from(v)).sum::<f64>())
+        .collect();
     let mut out = vec![0f64; c_out];
-    for (index, values) in grad.chunks_exact(plane.max(1)).enumerate().take(batch * c_out) {
-        out[index % c_out] += values.iter().map(|&v| f64::from(v)).sum::<f64>();
+    for (index, sum) in plane_sums.into_iter().enumerate() {
+        out[index % c_out] += sum;
     }
     Ok(out.into_iter().map(|v| v as f32).collect())
 }
@@ -163,9 +171,12 @@ pub fn conv3x3_weight_grad(
         },
     );
     let mut out = vec![0f32; c_out * c_in * TAPS];
-    for (index, v) in out.iter_mut().enumerate() {
-        let (o, c, tap) = (index / (c_in * TAPS), (index / TAPS) % c_in, index % TAPS);
-        *v = sums[tap * tap_size + o * ncols + c];
-    }
+    out.par_chunks_exact_mut(c_in * TAPS).enumerate().for_each(|(o, filters)| {
+        for (c, filter) in filters.chunks_exact_mut(TAPS).enumerate() {
+            for (tap, v) in filter.iter_mut().enumerate() {
+                *v = sums[tap * tap_size + o * ncols + c];
+            }
+        }
+    });
     Ok(out)
 }

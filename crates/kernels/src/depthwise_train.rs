@@ -148,7 +148,7 @@ pub fn depthwise_forward(x: &[f32], weight: &[f32], shape: DepthwiseShape) -> Re
     let planes = shape.batch * shape.channels;
     shape.check(x.len(), Some(weight.len()), planes * ho * wo)?;
     let (h, w) = (shape.height, shape.width);
-    let mut y = vec![0f32; planes * ho * wo];
+    let mut y = crate::buffers::zeroed(planes * ho * wo);
     if ho * wo == 0 {
         return Ok(y);
     }
@@ -173,7 +173,7 @@ pub fn depthwise_input_grad(grad: &[f32], weight: &[f32], shape: DepthwiseShape)
     let (ho, wo) = shape.output();
     let (h, w) = (shape.height, shape.width);
     shape.check(shape.batch * shape.channels * h * w, Some(weight.len()), grad.len())?;
-    let mut dx = vec![0f32; shape.batch * shape.channels * h * w];
+    let mut dx = crate::buffers::zeroed(shape.batch * shape.channels * h * w);
     if ho * wo == 0 {
         return Ok(dx);
     }

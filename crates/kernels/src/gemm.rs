@@ -68,6 +68,12 @@ impl PackedLhs {
         self.data[((row / MR) * self.depth + k) * MR + row % MR] = value;
     }
 
+    /// The row panels, each [`MR`] rows (the last zero-padded) by `depth`: for depth index `k`, row `i` of the
+    /// panel is at `k·MR + i`.
+    pub fn panels_mut(&mut self) -> std::slice::ChunksExactMut<'_, f32> {
+        self.data.chunks_exact_mut((self.depth * MR).max(1))
+    }
+
     /// Rows of A (before padding).
     pub fn rows(&self) -> usize {
         self.rows

@@ -15,6 +15,7 @@
 //! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
 //! * [`buffers`]: large output buffers zeroed by every thread.
+//! * [`dropout`]: inverted dropout masks drawn by every thread, for training.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
@@ -25,6 +26,7 @@ pub mod buffers;
 pub mod conv_grad;
 pub mod conv_input;
 pub mod depthwise_train;
+pub mod dropout;
 pub mod gemm;
 pub mod head;
 pub mod head_train;

@@ -80,7 +80,7 @@ pub fn resize_bilinear_aligned_backward(
     if (in_h, in_w) == (out_h, out_w) {
         return Ok(grad.to_vec());
     }
-    let mut dx = vec![0f32; planes * in_h * in_w];
+    let mut dx = crate::buffers::zeroed(planes * in_h * in_w);
     if dx.is_empty() || grad.is_empty() {
         return Ok(dx);
     }

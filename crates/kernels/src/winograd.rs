@@ -20,7 +20,7 @@
 use rayon::prelude::*;
 
 use crate::conv_input::{Input, InputPlanes, PlaneRows};
-use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+use crate::gemm::{COL_ALIGN, MR, PackedLhs, gemm};
 use crate::{KernelError, grow};
 
 /// Output tile side (F(4x4, 3x3)).
@@ -119,18 +119,27 @@ pub(crate) fn transformed_filters<const A: usize>(
         )));
     }
     let mut filters = vec![PackedLhs::zeros(c_out, c_in); A * A];
-    for (index, g) in weight.chunks_exact(9).enumerate() {
-        let (o, c) = (index / c_in, index % c_in);
-        // G g
-        let gg: [[f64; 3]; A] =
-            std::array::from_fn(|i| std::array::from_fn(|b| (0..3).map(|a| g_t[i][a] * f64::from(g[a * 3 + b])).sum()));
-        for i in 0..A {
-            for j in 0..A {
-                let u: f64 = (0..3).map(|b| gg[i][b] * g_t[j][b]).sum();
-                filters[i * A + j].set(o, c, u as f32);
+    // One task per panel of MR output channels, writing that panel of every ξ's matrix (a training step
+    // transforms every layer's filters again; serial, this was 4 % of a two-thread step).
+    let mut per_xi: Vec<_> = filters.iter_mut().map(PackedLhs::panels_mut).collect();
+    let panels: Vec<Vec<&mut [f32]>> =
+        (0..c_out.div_ceil(MR)).map(|_| per_xi.iter_mut().filter_map(|xi| xi.next()).collect()).collect();
+    panels.into_par_iter().enumerate().for_each(|(p, mut panel)| {
+        let rows = (p * MR)..((p + 1) * MR).min(c_out);
+        for (i, o) in rows.enumerate() {
+            for (c, g) in weight[o * c_in * 9..][..c_in * 9].chunks_exact(9).enumerate() {
+                // G g
+                let gg: [[f64; 3]; A] = std::array::from_fn(|i| {
+                    std::array::from_fn(|b| (0..3).map(|a| g_t[i][a] * f64::from(g[a * 3 + b])).sum())
+                });
+                for (xi, values) in panel.iter_mut().enumerate() {
+                    let (i_row, j) = (xi / A, xi % A);
+                    let u: f64 = (0..3).map(|b| gg[i_row][b] * g_t[j][b]).sum();
+                    values[c * MR + i] = u as f32;
+                }
             }
         }
-    }
+    });
     Ok(filters)
 }
 

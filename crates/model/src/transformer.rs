@@ -4,7 +4,7 @@
 use burn::module::Module;
 use burn::nn::{LayerNorm, Linear};
 use burn::tensor::activation::{relu, softmax};
-use burn::tensor::{Device, Distribution, Tensor};
+use burn::tensor::{Device, Distribution, Tensor, TensorData};
 
 use uwdepth_kernels::transformer as cpu;
 
@@ -24,13 +24,34 @@ pub const FEEDFORWARD_DIM: usize = 1024;
 pub const TRAIN_DROPOUT: f64 = 0.1;
 
 /// Inverted dropout: zero each value with probability `p` and scale the rest by `1 / (1 - p)`; identity at `p = 0`.
+///
+/// On the CPU (burn-flex, with or without autodiff) the mask is drawn by every thread
+/// ([`uwdepth_kernels::dropout`]) from a seed drawn from burn's generator, so `Device::seed` still makes it
+/// reproducible; elsewhere by burn's `random_like`.
 pub fn dropout<const D: usize>(x: Tensor<D>, p: f64) -> Tensor<D> {
     if p <= 0.0 {
         return x;
     }
     let keep = 1.0 - p;
+    let device = x.device();
+    if device == Device::flex() || device == Device::flex().autodiff() {
+        let shape = x.shape();
+        let mask = uwdepth_kernels::dropout::dropout_mask(shape.num_elements(), keep, mask_seed(&device));
+        return x * Tensor::from_data(TensorData::new(mask, shape), &device);
+    }
     let mask = x.random_like(Distribution::Bernoulli(keep));
     (x * mask).mul_scalar(1.0 / keep)
+}
+
+/// Bits of a uniform f32 in [0, 1) that [`mask_seed`] uses (its mantissa).
+const UNIFORM_BITS: u32 = 24;
+
+/// A 48-bit seed from two of burn's uniform draws on `device`.
+fn mask_seed(device: &Device) -> u64 {
+    let draws = Tensor::<1>::random([2], Distribution::Uniform(0.0, 1.0), device).into_data().convert::<f32>();
+    let bits = |u: f32| (f64::from(u) * f64::from(1u32 << UNIFORM_BITS)) as u64;
+    let draws: Vec<f32> = draws.iter::<f32>().collect();
+    draws.iter().fold(0, |seed, &u| (seed << UNIFORM_BITS) | bits(u))
 }
 
 /// One post-norm encoder layer. Field names follow the PyTorch keys (`self_attn.in_proj_*` is one Linear
