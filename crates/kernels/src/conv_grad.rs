@@ -8,6 +8,7 @@
 //!   with a zero border, and the output gradient is packed with two zero columns per row; the border makes
 //!   every tap `(ky, kx)` one uniform shift of the pixel index, so each tap is one GEMM
 //!   (`c_out x pixels` times `pixels x c_in`) over the same packed operand, without an im2col buffer 9x the input.
+//! * The 1x1 convolution's weight gradient ([`conv1x1_weight_grad`]): the same product with the one tap.
 
 use rayon::prelude::*;
 
@@ -179,4 +180,58 @@ pub fn conv3x3_weight_grad(
         }
     });
     Ok(out)
+}
+
+/// The weight gradient `[c_out, c_in]` of a 1x1 convolution (no padding): `dW[o][c] = Σ_n Σ_p dY[n][o][p] ·
+/// X[n][c][p]`, in blocks of [`BLOCK_PIXELS`] pixels (each the output gradient packed and the input transposed
+/// to channels-last, then one GEMM), the blocks in parallel.
+///
+/// # Shapes
+/// `x` `[batch, c_in, plane]`, `grad` `[batch, c_out, plane]` → `[c_out, c_in]`
+pub fn conv1x1_weight_grad(
+    x: &[f32],
+    grad: &[f32],
+    (c_in, c_out): (usize, usize),
+    batch: usize,
+    plane: usize,
+) -> Result<Vec<f32>, KernelError> {
+    if x.len() != batch * c_in * plane || grad.len() != batch * c_out * plane || c_in == 0 || c_out == 0 {
+        return Err(KernelError::Shape(format!(
+            "1x1 weight gradient: input {} and output gradient {} values, expected {batch}x{c_in}x{plane} and \
+             {batch}x{c_out}x{plane}",
+            x.len(),
+            grad.len()
+        )));
+    }
+    if plane == 0 || batch == 0 {
+        return Ok(vec![0.0; c_out * c_in]);
+    }
+    let blocks_per_image = plane.div_ceil(BLOCK_PIXELS);
+    let ncols = c_in.div_ceil(COL_ALIGN) * COL_ALIGN;
+    let size = c_out.div_ceil(MR) * MR * ncols;
+    let block = |(mut acc, mut xt): (Vec<f32>, Vec<f32>), index: usize| {
+        let (image, p0) = (index / blocks_per_image, (index % blocks_per_image) * BLOCK_PIXELS);
+        let pixels = BLOCK_PIXELS.min(plane - p0);
+        let mut a = PackedLhs::zeros(c_out, pixels);
+        for o in 0..c_out {
+            a.fill_row(o, 0, &grad[(image * c_out + o) * plane + p0..][..pixels]);
+        }
+        xt.clear();
+        xt.resize(pixels * ncols, 0.0);
+        transpose_row(&x[image * c_in * plane..][..c_in * plane], c_in, plane, p0, pixels, &mut xt, ncols, 0);
+        gemm_accumulate(&a, &xt, ncols, ncols, &mut acc, ncols);
+        (acc, xt)
+    };
+    let sums: Vec<f32> = (0..batch * blocks_per_image)
+        .into_par_iter()
+        .fold(|| (vec![0f32; size], Vec::new()), block)
+        .map(|(acc, _)| acc)
+        .reduce(
+            || vec![0f32; size],
+            |mut a, b| {
+                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+                a
+            },
+        );
+    Ok(sums.chunks_exact(ncols).take(c_out).flat_map(|row| &row[..c_in]).copied().collect())
 }

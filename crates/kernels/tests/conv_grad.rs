@@ -1,7 +1,7 @@
-//! The 3x3 convolution's gradients against plain f64 sums, on random shapes (odd sizes, batch > 1, several input
-//! tensors, images taller than one block of the weight gradient).
+//! The 3x3 and 1x1 convolutions' gradients against plain f64 sums, on random shapes (odd sizes, batch > 1,
+//! several input tensors, images taller than one block of the weight gradient).
 
-use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
+use uwdepth_kernels::conv_grad::{bias_grad, conv1x1_weight_grad, conv3x3_weight_grad, input_grad_weights};
 use uwdepth_kernels::{Activation, Planes, Winograd2x2Conv3x3, WinogradConv3x3};
 
 mod common;
@@ -123,6 +123,36 @@ fn input_gradient_is_the_flipped_convolution() {
         let wino2x2 = Winograd2x2Conv3x3::new(c_out, c_in, &flipped, &zero_bias).unwrap();
         assert_close(&wino2x2.forward(&src, batch, h, w, Activation::Identity).unwrap(), &want, &case);
     }
+}
+
+#[test]
+fn the_1x1_weight_gradient_matches_plain_sums() {
+    let mut rng = Lcg(11);
+    // (batch, plane, c_in, c_out): one pixel, planes of several blocks with a short last one, more input
+    // channels than one column block, and random ones.
+    let mut cases = vec![(1, 1, 1, 1), (2, 2500, 3, 5), (3, 1030, 40, 9), (1, 77, 70, 33)];
+    for _ in 0..3 {
+        cases.push((1 + rng.below(3), 1 + rng.below(2100), 1 + rng.below(37), 1 + rng.below(19)));
+    }
+    for (batch, plane, c_in, c_out) in cases {
+        let x = rng.vec(batch * c_in * plane);
+        let grad = rng.vec(batch * c_out * plane);
+        let mut want = vec![0f64; c_out * c_in];
+        for b in 0..batch {
+            for o in 0..c_out {
+                let g = &grad[(b * c_out + o) * plane..][..plane];
+                for c in 0..c_in {
+                    let xc = &x[(b * c_in + c) * plane..][..plane];
+                    want[o * c_in + c] += g.iter().zip(xc).map(|(&a, &v)| f64::from(a) * f64::from(v)).sum::<f64>();
+                }
+            }
+        }
+        let got = conv1x1_weight_grad(&x, &grad, (c_in, c_out), batch, plane).unwrap();
+        assert_close(&got, &want, &format!("1x1 weight grad {batch}x{c_in}x{plane} -> {c_out}"));
+    }
+    assert!(conv1x1_weight_grad(&[0.0; 6], &[0.0; 4], (3, 2), 1, 2).is_ok());
+    assert!(conv1x1_weight_grad(&[0.0; 6], &[0.0; 5], (3, 2), 1, 2).is_err());
+    assert!(conv1x1_weight_grad(&[], &[], (0, 2), 1, 2).is_err());
 }
 
 #[test]

@@ -6,6 +6,8 @@
 //!   input gradient: the same kernels with the filters transposed and rotated by 180°; weight gradient: one GEMM
 //!   per tap over a channels-last copy of the input ([`uwdepth_kernels::conv_grad`]); bias gradient: the sum of
 //!   the output gradient.
+//! * The 1x1 convolutions ([`TrainOps::conv1x1`]) on the GEMM: forward and input gradient by
+//!   [`Pointwise`], weight gradient by [`uwdepth_kernels::conv_grad::conv1x1_weight_grad`].
 //! * MobileNetV2's depthwise 3x3 convolutions ([`uwdepth_kernels::depthwise_train`]), whose weight gradient burn
 //!   computes as one convolution per channel.
 //! * MobileNetV2's train-mode BatchNorm with its ReLU6 ([`uwdepth_kernels::batch_norm`]): two passes each way
@@ -32,11 +34,12 @@ use burn::tensor::activation::leaky_relu;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions, PadMode};
 use burn::tensor::{BoolDType, Device, FloatDType, Shape, Tensor, TensorData};
 use uwdepth_kernels::batch_norm::{ChannelShape, batch_norm_backward, batch_norm_forward, channel_stats};
-use uwdepth_kernels::conv_grad::{bias_grad, conv3x3_weight_grad, input_grad_weights};
+use uwdepth_kernels::conv_grad::{bias_grad, conv1x1_weight_grad, conv3x3_weight_grad, input_grad_weights};
 use uwdepth_kernels::depthwise_train::{
     DepthwiseShape, depthwise_forward, depthwise_input_grad, depthwise_weight_grad,
 };
 use uwdepth_kernels::head_train::BinHeadTrain;
+use uwdepth_kernels::mobilenet::Pointwise;
 use uwdepth_kernels::resize::resize_bilinear_aligned_backward;
 use uwdepth_kernels::{Activation, Planes, resize_bilinear_aligned};
 
@@ -69,6 +72,12 @@ pub trait TrainOps: Backend {
         bias: FloatTensor<Self>,
         centers: FloatTensor<Self>,
     ) -> FloatTensor<Self>;
+
+    /// A 1x1 convolution (stride 1, no padding) without bias.
+    ///
+    /// # Shapes
+    /// x `[N, c_in, H, W]`, weight `[c_out, c_in, 1, 1]` → `[N, c_out, H, W]`
+    fn conv1x1(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self>;
 
     /// Bilinear resize with `align_corners=True` (PyTorch's `F.interpolate`).
     ///
@@ -228,22 +237,58 @@ fn resize_options(height: usize, width: usize) -> InterpolateOptions {
     InterpolateOptions::new(InterpolateMode::Bilinear).with_align_corners(true).with_output_size([height, width])
 }
 
-/// A 1x1 convolution as a batched matrix product, `W · x_n (+ b)`: burn-flex's convolution backward computes its
-/// weight gradient as a convolution with an `H x W` kernel over transposed copies, the product's backward is
-/// two matrix products.
+/// A 1x1 convolution `W · x_n (+ b)` by [`TrainOps::conv1x1`] on the kernels' GEMM. burn-flex's convolution
+/// backward computes its weight gradient as a convolution with an `H x W` kernel over transposed copies; as a
+/// burn matrix product (before) each output was allocated, zeroed and copied on the calling thread, a sixth of a
+/// two-thread step's serial time.
 ///
 /// # Shapes
 /// `[N, c_in, H, W]` → `[N, c_out, H, W]`
 fn pointwise(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
-    let [n, c_in, h, w] = x.dims();
     let c_out = conv.weight.dims()[0];
-    let weight = conv.weight.val().reshape([1, c_out, c_in]);
-    let y = weight.matmul(x.reshape([n, c_in, h * w])); // [N, c_out, H·W]
-    let y = match conv.bias.as_ref() {
-        Some(bias) => y + bias.val().reshape([1, c_out, 1]),
+    let y: Tensor<4> =
+        Tensor::from_dispatch(<Dispatch as TrainOps>::conv1x1(x.into_dispatch(), conv.weight.val().into_dispatch()));
+    match conv.bias.as_ref() {
+        Some(bias) => y + bias.val().reshape([1, c_out, 1, 1]),
         None => y,
+    }
+}
+
+/// burn's options of a plain 1x1 convolution (the fallback of [`TrainOps::conv1x1`]).
+fn pointwise_options() -> ConvOptions<2> {
+    ConvOptions::new([1, 1], [0, 0], [1, 1], 1)
+}
+
+/// `W · x_n` (the forward of [`TrainOps::conv1x1`]) or, with `transposed`, `Wᵀ · x_n` (its input gradient, `x`
+/// the output gradient) for `weight` `[c_out, c_in, 1, 1]`, on [`Pointwise`].
+fn conv1x1_kernel(x: &FlexTensor, weight: &FlexTensor, transposed: bool) -> Option<FlexTensor> {
+    let (x, xd) = contiguous(x)?;
+    let (w, wd) = contiguous(weight)?;
+    let ([n, rows_in, h, wi], [c_out, c_in, ..]) = (<[usize; 4]>::try_from(xd).ok()?, wd.as_slice()) else {
+        return None;
     };
-    y.reshape([n, c_out, h, w])
+    let w = slice(&w);
+    let (from, to, values) = if transposed {
+        (*c_out, *c_in, (0..c_in * c_out).map(|i| w[(i % c_out) * c_in + i / c_out]).collect())
+    } else {
+        (*c_in, *c_out, w.to_vec())
+    };
+    if rows_in != from {
+        return None;
+    }
+    let y = Pointwise::new(from, to, &values, &vec![0.0; to], false).ok()?.forward(slice(&x), n, h * wi).ok()?;
+    Some(tensor(y, &[n, to, h, wi]))
+}
+
+/// The weight gradient `[c_out, c_in, 1, 1]` of [`TrainOps::conv1x1`].
+fn conv1x1_weight_gradient(x: &FlexTensor, grad: &FlexTensor) -> Option<FlexTensor> {
+    let (x, xd) = contiguous(x)?;
+    let (g, gd) = contiguous(grad)?;
+    let ([n, c_in, h, w], [_, c_out, ..]) = (<[usize; 4]>::try_from(xd).ok()?, gd.as_slice()) else {
+        return None;
+    };
+    let dw = conv1x1_weight_grad(slice(&x), slice(&g), (c_in, *c_out), n, h * w).ok()?;
+    Some(tensor(dw, &[*c_out, c_in, 1, 1]))
 }
 
 /// A `k x k` convolution with stride `k` and no padding (the mViT's patch embedding) as one matrix product over
@@ -382,6 +427,10 @@ impl TrainOps for Flex {
             Some(tensor(depth, &[h.batch, 1, height, width]))
         });
         kernel.unwrap_or_else(|| head_composed::<Flex>(x, weight, bias, centers))
+    }
+
+    fn conv1x1(x: FlexTensor, weight: FlexTensor) -> FlexTensor {
+        conv1x1_kernel(&x, &weight, false).unwrap_or_else(|| Flex::conv2d(x, weight, None, pointwise_options()))
     }
 
     fn resize_bilinear(x: FlexTensor, height: usize, width: usize) -> FlexTensor {
@@ -715,6 +764,32 @@ fn head_grad_fallback(inputs: [&FlexTensor; 4], grad: &FlexTensor) -> [FlexTenso
     })
 }
 
+/// The backward of [`TrainOps::conv1x1`]: state (the checkpointed input and weights).
+#[derive(Debug)]
+struct Conv1x1Grad;
+
+impl Backward<Flex, 2> for Conv1x1Grad {
+    type State = (NodeId, NodeId);
+
+    fn backward(self, ops: Ops<Self::State, 2>, grads: &mut Gradients, checkpointer: &mut Checkpointer) {
+        let [node_x, node_weight] = ops.parents;
+        let grad = grads.consume::<Flex>(&ops.node);
+        let x: FlexTensor = checkpointer.retrieve_node_output(ops.state.0);
+        let weight: FlexTensor = checkpointer.retrieve_node_output(ops.state.1);
+        if let Some(node) = node_x {
+            let dx = conv1x1_kernel(&grad, &weight, true).unwrap_or_else(|| {
+                Flex::conv2d_x_backward(x.clone(), weight.clone(), grad.clone(), pointwise_options())
+            });
+            grads.register::<Flex>(node.id, dx);
+        }
+        if let Some(node) = node_weight {
+            let dw = conv1x1_weight_gradient(&x, &grad)
+                .unwrap_or_else(|| Flex::conv2d_weight_backward(x, weight, grad, pointwise_options()));
+            grads.register::<Flex>(node.id, dw);
+        }
+    }
+}
+
 /// The backward of [`TrainOps::resize_bilinear`]: state (the checkpointed input, the output size).
 #[derive(Debug)]
 struct ResizeGrad;
@@ -828,6 +903,16 @@ impl<C: CheckpointStrategy> TrainOps for Autodiff<Flex, C> {
                 bias.into_primitive(),
                 centers.into_primitive(),
             )),
+        }
+    }
+
+    fn conv1x1(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self> {
+        match Conv1x1Grad.prepare::<C>([x.node(), weight.node()]).compute_bound().stateful() {
+            OpsKind::Tracked(mut prep) => {
+                let state = (prep.checkpoint(&x), prep.checkpoint(&weight));
+                prep.finish(state, Flex::conv1x1(x.into_primitive(), weight.into_primitive()))
+            }
+            OpsKind::UnTracked(prep) => prep.finish(Flex::conv1x1(x.into_primitive(), weight.into_primitive())),
         }
     }
 
