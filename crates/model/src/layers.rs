@@ -102,6 +102,32 @@ pub fn bin_head(conv_out: &Conv2d, x: Tensor<4>, centers: Tensor<2>) -> Tensor<4
     }
 }
 
+/// Whether [`bin_head_folded`] runs on `device`: training on the CPU (with the `train` feature).
+pub fn folds_head(device: &Device) -> bool {
+    #[cfg(feature = "train")]
+    return crate::train_ops::folds_head(device);
+    #[cfg(not(feature = "train"))]
+    {
+        let _ = device;
+        false
+    }
+}
+
+/// The head with the range attention maps folded into `conv_out` (`crate::train_ops::bin_head_folded`); `None`
+/// where it does not run ([`folds_head`]) or `conv_out` has no bias.
+///
+/// # Shapes
+/// kernels `[N, 48, C]`, x `[N, C, H, W]`, centers `[N, n_bins]` → `[N, 1, H, W]`
+pub fn bin_head_folded(conv_out: &Conv2d, kernels: Tensor<3>, x: Tensor<4>, centers: Tensor<2>) -> Option<Tensor<4>> {
+    #[cfg(feature = "train")]
+    return crate::train_ops::bin_head_folded(conv_out, kernels, x, centers);
+    #[cfg(not(feature = "train"))]
+    {
+        let _ = (conv_out, kernels, x, centers);
+        None
+    }
+}
+
 /// The spread of each pixel's bin distribution, `σ = sqrt(Σ_b p_b (c_b − d)²)` with `p = softmax(conv_out(x))`
 /// and `d` the depth [`bin_head`] returned: a per-pixel uncertainty in metres (inference only, no gradient).
 ///

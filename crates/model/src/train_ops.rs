@@ -62,10 +62,13 @@ pub trait TrainOps: Backend {
     ) -> FloatTensor<Self>;
 
     /// UDFNet's head: per pixel, `Σ_b softmax_b(W·x + bias) · centers_b` (the 1x1 `conv_out` over the range
-    /// attention maps, the softmax over bins and the bin mixture), without the probability tensor.
+    /// attention maps, the softmax over bins and the bin mixture), without the probability tensor. `weight` is
+    /// `conv_out`'s, shared by the images, or one per image (`[N, n_bins, C]`: `conv_out` with the range
+    /// attention maps folded in, [`bin_head_folded`]).
     ///
     /// # Shapes
-    /// x `[N, C, H, W]`, weight `[n_bins, C, 1, 1]`, bias `[n_bins]`, centers `[N, n_bins]` → `[N, 1, H, W]`
+    /// x `[N, C, H, W]`, weight `[n_bins, C, 1, 1]` or `[N, n_bins, C]`, bias `[n_bins]`, centers `[N, n_bins]`
+    /// → `[N, 1, H, W]`
     fn bin_head(
         x: FloatTensor<Self>,
         weight: FloatTensor<Self>,
@@ -342,6 +345,30 @@ fn tensor(values: Vec<f32>, dims: &[usize]) -> FlexTensor {
     FlexTensor::from_data(TensorData::new(values, dims.to_vec()))
 }
 
+/// UDFNet's head with the range attention maps folded into `conv_out`, as inference's `CpuHead` does:
+/// `conv_out(K·x) = (W·K)·x + b`, so per image the `n_bins x 48` weights `W·K` are formed (a small, differentiated
+/// product) and [`TrainOps::bin_head`] runs on the mViT input `x`, without the `48 x H x W` maps or their
+/// gradient. `None` off the autodiff CPU device or without a bias (the caller then builds the maps).
+///
+/// # Shapes
+/// kernels `[N, 48, C]`, x `[N, C, H, W]`, centers `[N, n_bins]` → `[N, 1, H, W]`
+pub fn bin_head_folded(conv_out: &Conv2d, kernels: Tensor<3>, x: Tensor<4>, centers: Tensor<2>) -> Option<Tensor<4>> {
+    let bias = conv_out.bias.as_ref().filter(|_| on_cpu_autodiff(&x.device()))?;
+    let [n_bins, k, _, _] = conv_out.weight.dims();
+    let folded = conv_out.weight.val().reshape([1, n_bins, k]).matmul(kernels); // [N, n_bins, C]
+    Some(Tensor::from_dispatch(<Dispatch as TrainOps>::bin_head(
+        x.into_dispatch(),
+        folded.into_dispatch(),
+        bias.val().into_dispatch(),
+        centers.into_dispatch(),
+    )))
+}
+
+/// Whether [`bin_head_folded`] runs on `device` (the autodiff CPU device).
+pub fn folds_head(device: &Device) -> bool {
+    on_cpu_autodiff(device)
+}
+
 /// `y = act(conv(x, weight) + bias)` on the kernels.
 fn forward_kernels(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor, act: Activation) -> Option<FlexTensor> {
     let (x, xd) = contiguous(x)?;
@@ -420,8 +447,8 @@ impl TrainOps for Flex {
         let kernel = head_inputs(&x, &weight, &bias, &centers).and_then(|h| {
             let mut depth = Vec::with_capacity(h.batch * h.plane);
             for (n, feat) in slice(&h.x).chunks_exact(h.channels * h.plane).enumerate() {
-                depth
-                    .extend(h.head.head().forward(feat, h.plane, &slice(&h.centers)[n * h.n_bins..][..h.n_bins]).ok()?);
+                let centers = &slice(&h.centers)[n * h.n_bins..][..h.n_bins];
+                depth.extend(h.head(n).head().forward(feat, h.plane, centers).ok()?);
             }
             let [_, _, height, width] = <[usize; 4]>::try_from(h.x.layout().shape().to_vec()).ok()?;
             Some(tensor(depth, &[h.batch, 1, height, width]))
@@ -665,23 +692,38 @@ fn leaky_relu_grad(grad: FlexTensor, y: FlexTensor, slope: f64) -> FlexTensor {
 struct HeadInputs {
     x: FlexTensor,
     centers: FlexTensor,
-    head: BinHeadTrain,
+    /// One head for all images (`conv_out`'s weight), or one per image (folded weights `[N, n_bins, C]`).
+    heads: Vec<BinHeadTrain>,
     batch: usize,
     channels: usize,
     n_bins: usize,
     plane: usize,
 }
 
+impl HeadInputs {
+    /// Image `n`'s head.
+    fn head(&self, n: usize) -> &BinHeadTrain {
+        &self.heads[if self.heads.len() == 1 { 0 } else { n }]
+    }
+}
+
 fn head_inputs(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor, centers: &FlexTensor) -> Option<HeadInputs> {
     let (x, xd) = contiguous(x)?;
     let ((w, wd), (b, _), (centers, cd)) = (contiguous(weight)?, contiguous(bias)?, contiguous(centers)?);
     let [batch, channels, h, wi] = <[usize; 4]>::try_from(xd).ok()?;
-    let n_bins = *wd.first()?;
-    if cd != [batch, n_bins] || wd != [n_bins, channels, 1, 1] {
+    let (n_bins, per_image) = match *wd.as_slice() {
+        [nb, c, 1, 1] if c == channels => (nb, false),
+        [n, nb, c] if n == batch && c == channels => (nb, true),
+        _ => return None,
+    };
+    if cd != [batch, n_bins] {
         return None;
     }
-    let head = BinHeadTrain::new(n_bins, channels, slice(&w), slice(&b)).ok()?;
-    Some(HeadInputs { x, centers, head, batch, channels, n_bins, plane: h * wi })
+    let weights: Vec<&[f32]> =
+        if per_image { slice(&w).chunks_exact(n_bins * channels).collect() } else { vec![slice(&w)] };
+    let heads =
+        weights.into_iter().map(|w| BinHeadTrain::new(n_bins, channels, w, slice(&b)).ok()).collect::<Option<_>>()?;
+    Some(HeadInputs { x, centers, heads, batch, channels, n_bins, plane: h * wi })
 }
 
 /// [`TrainOps::bin_head`] by `B`'s tensor operations: for inputs the kernels refuse, and for their gradients
@@ -695,8 +737,10 @@ fn head_composed<B: Backend>(
     use burn::backend::TensorMetadata;
     let xd = x.shape().to_vec();
     let (n, c, h, w) = (xd[0], xd[1], xd[2], xd[3]);
-    let nb = weight.shape().to_vec()[0];
-    let w_mat = B::float_reshape(weight, Shape::new([1, nb, c]));
+    let wd = weight.shape().to_vec();
+    // conv_out's weight `[nb, C, 1, 1]` for every image, or folded weights `[N, nb, C]`.
+    let (images, nb) = if wd.len() == 3 { (n, wd[1]) } else { (1, wd[0]) };
+    let w_mat = B::float_reshape(weight, Shape::new([images, nb, c]));
     let logits = B::float_matmul(w_mat, B::float_reshape(x, Shape::new([n, c, h * w]))); // [N, nb, HW]
     let logits = B::float_add(logits, B::float_reshape(bias, Shape::new([1, nb, 1])));
     let max = B::float_detach(B::float_max_dim(logits.clone(), 1)); // [N, 1, HW]
@@ -724,13 +768,19 @@ impl Backward<Flex, 4> for HeadGrad {
                 return None;
             }
             let mut dx = Vec::with_capacity(h.batch * h.channels * h.plane);
-            let (mut dw, mut db) = (vec![0f32; h.n_bins * h.channels], vec![0f32; h.n_bins]);
+            let per_image = h.heads.len() > 1;
+            let mut dw = if per_image { Vec::new() } else { vec![0f32; h.n_bins * h.channels] };
+            let mut db = vec![0f32; h.n_bins];
             let mut dc = Vec::with_capacity(h.batch * h.n_bins);
             for (n, feat) in slice(&h.x).chunks_exact(h.channels * h.plane).enumerate() {
                 let centres = &cs[n * h.n_bins..][..h.n_bins];
-                let image = h.head.backward(feat, h.plane, centres, &g[n * h.plane..][..h.plane]).ok()?;
+                let image = h.head(n).backward(feat, h.plane, centres, &g[n * h.plane..][..h.plane]).ok()?;
                 dx.extend(image.features);
-                dw.iter_mut().zip(&image.weight).for_each(|(a, b)| *a += b);
+                if per_image {
+                    dw.extend(image.weight);
+                } else {
+                    dw.iter_mut().zip(&image.weight).for_each(|(a, b)| *a += b);
+                }
                 db.iter_mut().zip(&image.bias).for_each(|(a, b)| *a += b);
                 dc.extend(image.centers);
             }

@@ -13,7 +13,7 @@ use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, Storage, config_path};
-use crate::layers::{ConvSpec, bin_head, bin_spread, conv2d_from};
+use crate::layers::{ConvSpec, bin_head, bin_head_folded, bin_spread, conv2d_from, folds_head};
 use crate::mvit::{MiniVit, MvitInput, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
@@ -307,13 +307,16 @@ impl UdfNet {
         let mut clock = std::time::Instant::now();
         let device = prior.device();
         let cpu_head = self.cpu_head.as_ref().filter(|_| is_plain_cpu(&device));
+        // Training on the CPU folds the range attention maps into conv_out, as CpuHead does.
+        let fold = cpu_head.is_none() && !tensors && !spread && self.conv_out.bias.is_some() && folds_head(&device);
         // The range attention maps are only materialised for burn's head and for the trace.
-        let ram = cpu_head.is_none() || tensors;
+        let ram = (cpu_head.is_none() && !fold) || tensors;
         let [n, c_dec, h, w] = decoder_out.dims();
         let x_dims = [n, c_dec + prior.dims()[1], h, w]; // [N, 48, h, w]
         // The CPU kernels read x's values once, for the patch embedding and the head, concatenated straight
         // from the parts; only the range attention maps (and burn's patch embedding) need x as a tensor.
-        let x = ram.then(|| Tensor::cat(vec![decoder_out.clone(), prior.clone()], 1));
+        let x = (ram || fold).then(|| Tensor::cat(vec![decoder_out.clone(), prior.clone()], 1));
+        let x_folded = x.clone().filter(|_| fold);
         let x_data = cpu_head.map(|_| concatenated_values(decoder_out, prior)).transpose()?;
         let x_values = x_data.as_deref();
         let mvit_trace = trace.as_deref_mut().filter(|_| tensors).map(|t| &mut t.mvit);
@@ -338,14 +341,18 @@ impl UdfNet {
         if let Some(t) = trace.as_deref_mut().filter(|_| tensors) {
             t.bins = Some((bins.clone(), centers.clone()));
         }
-        let (depth, sigma_m) = match (cpu_head.zip(x_values), bins.range_attention_maps) {
-            (Some((head, x)), _) => head.forward(x, x_dims, bins.kernels, centers, spread)?,
-            (None, Some(ram)) => {
+        let (depth, sigma_m) = match (cpu_head.zip(x_values), bins.range_attention_maps, x_folded) {
+            (Some((head, x)), _, _) => head.forward(x, x_dims, bins.kernels, centers, spread)?,
+            (None, Some(ram), _) => {
                 let depth = bin_head(&self.conv_out, ram.clone(), centers.clone()); // [N, 1, h, w]
                 let sigma = spread.then(|| bin_spread(&self.conv_out, ram, centers, depth.clone()));
                 (depth, sigma)
             }
-            (None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),
+            (None, None, Some(x)) => match bin_head_folded(&self.conv_out, bins.kernels, x, centers) {
+                Some(depth) => (depth, None),
+                None => return Err(ModelError::Input("the folded head does not run on this device".into())),
+            },
+            (None, None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),
         };
         if let Some(t) = trace {
             t.times_s.push(("bins and head (conv_out, softmax, mixture)".into(), clock.elapsed().as_secs_f64()));

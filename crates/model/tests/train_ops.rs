@@ -11,7 +11,7 @@ use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
-use uwdepth_model::train_ops::{bin_head, conv2d, conv2d_leaky, resize_bilinear};
+use uwdepth_model::train_ops::{bin_head, bin_head_folded, conv2d, conv2d_leaky, resize_bilinear};
 
 /// Values in [-1, 1) from a linear congruential generator.
 fn values(seed: &mut u64, n: usize) -> Vec<f32> {
@@ -46,6 +46,12 @@ fn rel_diff(a: &[f32], b: &[f32]) -> f32 {
 
 /// `(c_in, c_out, kernel, stride, padding, groups, bias)`.
 type Spec = (usize, usize, usize, usize, usize, usize, bool);
+
+/// The head tests' check: `got` within 1e-5 (relative) of `want`.
+fn assert_close(case: &str, what: &str, got: Vec<f32>, want: Vec<f32>) {
+    let d = rel_diff(&got, &want);
+    assert!(d <= 1e-5, "{case}: {what} differs by {d:e}");
+}
 
 fn conv(spec: Spec, seed: &mut u64, device: &Device) -> Conv2d {
     let (c_in, c_out, k, stride, p, groups, bias) = spec;
@@ -133,36 +139,46 @@ fn kernel_resize_matches_burns_in_value_and_gradient() {
 }
 
 #[test]
-fn fused_head_matches_burns_in_value_and_gradients() {
+fn fused_and_folded_heads_match_burns_in_value_and_gradients() {
     use burn::tensor::activation::softmax;
 
     let device = Device::flex().autodiff();
     let mut seed = 43;
-    // (batch, channels, bins, height, width): partial pixel blocks, more than one block, one pixel.
+    // (batch, channels, bins, height, width): partial pixel blocks, more than one block, one pixel. Each case
+    // runs the fused head on x, and the folded head on x with query kernels K against burn on the maps K·x.
     for (n, c, bins, h, w) in [(2, 5, 7, 9, 13), (1, 48, 80, 20, 30), (3, 2, 3, 1, 1)] {
-        let conv_out = conv((c, bins, 1, 1, 0, 1, true), &mut seed, &device);
-        let x = tensor(&mut seed, [n, c, h, w], &device).mul_scalar(2.0).require_grad();
-        let centers = tensor(&mut seed, [n, bins], &device).add_scalar(2.0).require_grad();
-        let y = bin_head(&conv_out, x.clone(), centers.clone());
-        let probs = softmax(conv_out.forward(x.clone()), 1);
-        let y_ref = (probs * centers.clone().reshape([n, bins, 1, 1])).sum_dim(1);
-        assert_eq!(y.dims(), [n, 1, h, w]);
-        let weights = tensor(&mut seed, [n, 1, h, w], &device);
-        let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
-        let grads = (y.clone() * weights).sum().backward();
-        let case = format!("{n}x{c}x{h}x{w}, {bins} bins");
-        let d = rel_diff(&flat(y), &flat(y_ref));
-        assert!(d <= 1e-5, "{case}: output differs by {d:e}");
-        let (weight, bias) = (conv_out.weight.val(), conv_out.bias.as_ref().unwrap().val());
-        let pairs = [
-            ("input", flat(x.grad(&grads).unwrap()), flat(x.grad(&grads_ref).unwrap())),
-            ("centres", flat(centers.grad(&grads).unwrap()), flat(centers.grad(&grads_ref).unwrap())),
-            ("weight", flat(weight.grad(&grads).unwrap()), flat(weight.grad(&grads_ref).unwrap())),
-            ("bias", flat(bias.grad(&grads).unwrap()), flat(bias.grad(&grads_ref).unwrap())),
-        ];
-        for (what, got, want) in pairs {
-            let d = rel_diff(&got, &want);
-            assert!(d <= 1e-5, "{case}: {what} gradient differs by {d:e}");
+        for folded in [false, true] {
+            let conv_out = conv((c, bins, 1, 1, 0, 1, true), &mut seed, &device);
+            let x = tensor(&mut seed, [n, c, h, w], &device).mul_scalar(2.0).require_grad();
+            let kernels = tensor(&mut seed, [n, c, c], &device).require_grad();
+            let centers = tensor(&mut seed, [n, bins], &device).add_scalar(2.0).require_grad();
+            let (y, maps) = if folded {
+                let y = bin_head_folded(&conv_out, kernels.clone(), x.clone(), centers.clone()).unwrap();
+                (y, kernels.clone().matmul(x.clone().reshape([n, c, h * w])).reshape([n, c, h, w]))
+            } else {
+                (bin_head(&conv_out, x.clone(), centers.clone()), x.clone())
+            };
+            let probs = softmax(conv_out.forward(maps), 1);
+            let y_ref = (probs * centers.clone().reshape([n, bins, 1, 1])).sum_dim(1);
+            assert_eq!(y.dims(), [n, 1, h, w]);
+            let weights = tensor(&mut seed, [n, 1, h, w], &device);
+            let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
+            let grads = (y.clone() * weights).sum().backward();
+            let case = format!("{n}x{c}x{h}x{w}, {bins} bins, folded {folded}");
+            assert_close(&case, "output", flat(y), flat(y_ref));
+            let (weight, bias) = (conv_out.weight.val(), conv_out.bias.as_ref().unwrap().val());
+            let mut pairs = vec![
+                ("input", flat(x.grad(&grads).unwrap()), flat(x.grad(&grads_ref).unwrap())),
+                ("centres", flat(centers.grad(&grads).unwrap()), flat(centers.grad(&grads_ref).unwrap())),
+                ("weight", flat(weight.grad(&grads).unwrap()), flat(weight.grad(&grads_ref).unwrap())),
+                ("bias", flat(bias.grad(&grads).unwrap()), flat(bias.grad(&grads_ref).unwrap())),
+            ];
+            if folded {
+                pairs.push(("kernels", flat(kernels.grad(&grads).unwrap()), flat(kernels.grad(&grads_ref).unwrap())));
+            }
+            for (what, got, want) in pairs {
+                assert_close(&case, what, got, want);
+            }
         }
     }
 }
