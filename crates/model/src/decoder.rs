@@ -11,7 +11,7 @@ use crate::cpu_stage::{CpuStage, conv_values, f32s, is_plain_cpu, kernel};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
-use crate::layers::{ConvSpec, conv_forward, conv_leaky_forward, conv2d_from};
+use crate::layers::{ConvSpec, cat_channels, conv_forward, conv_leaky_forward, conv2d_from};
 use crate::state_dict::StateDict;
 
 /// `decoder_width = 0.6`: the bottleneck has `int(1280 · 0.6)` channels.
@@ -77,7 +77,7 @@ impl CombinedUpsample {
         let [_, _, h, w] = skip.dims();
         let x = resize_bilinear_aligned(x, h, w); // [N, Cx, H, W]
         let prior = resize_bilinear_aligned(prior, h, w); // [N, 2, H, W]
-        let cat = Tensor::cat(vec![x, skip, prior], 1); // [N, Cx + Cs + 2, H, W]
+        let cat = cat_channels(vec![x, skip, prior]); // [N, Cx + Cs + 2, H, W]
         let y = conv_leaky_forward(&self.conv_a, cat, LEAKY_SLOPE);
         Ok(conv_leaky_forward(&self.conv_b, y, LEAKY_SLOPE))
     }

@@ -102,6 +102,18 @@ pub fn bin_head(conv_out: &Conv2d, x: Tensor<4>, centers: Tensor<2>) -> Tensor<4
     }
 }
 
+/// `Tensor::cat(tensors, 1)`: with the `train` feature, on the autodiff CPU device, copied by every thread
+/// (`crate::train_ops::cat_channels`).
+///
+/// # Shapes
+/// `[N, C_i, H, W]` → `[N, Σ C_i, H, W]`
+pub fn cat_channels(tensors: Vec<Tensor<4>>) -> Tensor<4> {
+    #[cfg(feature = "train")]
+    return crate::train_ops::cat_channels(tensors);
+    #[cfg(not(feature = "train"))]
+    Tensor::cat(tensors, 1)
+}
+
 /// Whether [`bin_head_folded`] runs on `device`: training on the CPU (with the `train` feature).
 pub fn folds_head(device: &Device) -> bool {
     #[cfg(feature = "train")]

@@ -34,6 +34,7 @@ use burn::tensor::activation::leaky_relu;
 use burn::tensor::ops::{InterpolateMode, InterpolateOptions, PadMode};
 use burn::tensor::{BoolDType, Device, FloatDType, Shape, Tensor, TensorData};
 use uwdepth_kernels::batch_norm::{ChannelShape, batch_norm_backward, batch_norm_forward, channel_stats};
+use uwdepth_kernels::concat::{concat_channels, split_channels};
 use uwdepth_kernels::conv_grad::{bias_grad, conv1x1_weight_grad, conv3x3_weight_grad, input_grad_weights};
 use uwdepth_kernels::depthwise_train::{
     DepthwiseShape, depthwise_forward, depthwise_input_grad, depthwise_weight_grad,
@@ -81,6 +82,18 @@ pub trait TrainOps: Backend {
     /// # Shapes
     /// x `[N, c_in, H, W]`, weight `[c_out, c_in, 1, 1]` → `[N, c_out, H, W]`
     fn conv1x1(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// The concatenation of two tensors along the channels, copied by every thread.
+    ///
+    /// # Shapes
+    /// `[N, C_i, H, W]` → `[N, C_0 + C_1, H, W]`
+    fn cat2(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self>;
+
+    /// The concatenation of three tensors along the channels, copied by every thread.
+    ///
+    /// # Shapes
+    /// `[N, C_i, H, W]` → `[N, C_0 + C_1 + C_2, H, W]`
+    fn cat3(a: FloatTensor<Self>, b: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self>;
 
     /// Bilinear resize with `align_corners=True` (PyTorch's `F.interpolate`).
     ///
@@ -257,6 +270,76 @@ fn pointwise(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     }
 }
 
+/// `cat(tensors, 1)` of `[N, C_i, H, W]` tensors on [`concat_channels`]; `None` if their shapes do not agree.
+fn cat_kernel(tensors: &[&FlexTensor]) -> Option<FlexTensor> {
+    let parts: Vec<(FlexTensor, Vec<usize>)> = tensors.iter().map(|t| contiguous(t)).collect::<Option<_>>()?;
+    let [n, _, h, w] = <[usize; 4]>::try_from(parts.first()?.1.as_slice()).ok()?;
+    let mut views = Vec::with_capacity(parts.len());
+    for (t, dims) in &parts {
+        let [ni, c, hi, wi] = <[usize; 4]>::try_from(dims.as_slice()).ok()?;
+        if (ni, hi, wi) != (n, h, w) {
+            return None;
+        }
+        views.push((slice(t), c));
+    }
+    let channels: usize = views.iter().map(|&(_, c)| c).sum();
+    Some(tensor(concat_channels(&views, n, h * w).ok()?, &[n, channels, h, w]))
+}
+
+/// The backward of [`TrainOps::cat2`] and [`TrainOps::cat3`]: state (each input's channels).
+#[derive(Debug)]
+struct CatGrad;
+
+impl<const N: usize> Backward<Flex, N> for CatGrad {
+    type State = [usize; N];
+
+    fn backward(self, ops: Ops<Self::State, N>, grads: &mut Gradients, _checkpointer: &mut Checkpointer) {
+        let grad = grads.consume::<Flex>(&ops.node);
+        let channels = ops.state;
+        let dims = grad.layout().shape().to_vec();
+        let split = contiguous(&grad).and_then(|(g, _)| {
+            let [n, _, h, w] = <[usize; 4]>::try_from(dims.as_slice()).ok()?;
+            let parts = split_channels(slice(&g), &channels, n, h * w).ok()?;
+            Some(parts.into_iter().zip(channels).map(|(v, c)| tensor(v, &[n, c, h, w])).collect::<Vec<_>>())
+        });
+        let parts = split.unwrap_or_else(|| {
+            let mut start = 0;
+            channels
+                .iter()
+                .map(|&c| {
+                    let ranges: Vec<_> = dims
+                        .iter()
+                        .enumerate()
+                        .map(|(d, &size)| if d == 1 { start..start + c } else { 0..size })
+                        .collect();
+                    start += c;
+                    Flex::float_slice(grad.clone(), &ranges.into_iter().map(Into::into).collect::<Vec<_>>())
+                })
+                .collect()
+        });
+        for (node, part) in ops.parents.into_iter().zip(parts) {
+            if let Some(node) = node {
+                grads.register::<Flex>(node.id, part);
+            }
+        }
+    }
+}
+
+/// [`TrainOps::cat2`] / [`TrainOps::cat3`] with autodiff: the inputs' channel counts are the backward's state.
+fn cat_tracked<const N: usize, C: CheckpointStrategy>(
+    tensors: [FloatTensor<Autodiff<Flex, C>>; N],
+) -> FloatTensor<Autodiff<Flex, C>> {
+    let channels = tensors.each_ref().map(|t| t.primitive().layout().shape().get(1).copied().unwrap_or(0));
+    let nodes = tensors.each_ref().map(|t| t.node());
+    let inner: Vec<FlexTensor> = tensors.into_iter().map(|t| t.into_primitive()).collect();
+    let refs: Vec<&FlexTensor> = inner.iter().collect();
+    let y = cat_kernel(&refs).unwrap_or_else(|| Flex::float_cat(inner.clone(), 1));
+    match CatGrad.prepare::<C>(nodes).compute_bound().stateful() {
+        OpsKind::Tracked(prep) => prep.finish(channels, y),
+        OpsKind::UnTracked(prep) => prep.finish(y),
+    }
+}
+
 /// burn's options of a plain 1x1 convolution (the fallback of [`TrainOps::conv1x1`]).
 fn pointwise_options() -> ConvOptions<2> {
     ConvOptions::new([1, 1], [0, 0], [1, 1], 1)
@@ -364,6 +447,28 @@ pub fn bin_head_folded(conv_out: &Conv2d, kernels: Tensor<3>, x: Tensor<4>, cent
     )))
 }
 
+/// `Tensor::cat(tensors, 1)` of two or three `[N, C_i, H, W]` tensors: on the autodiff CPU device copied by
+/// every thread ([`TrainOps::cat2`], [`TrainOps::cat3`]), elsewhere by burn.
+///
+/// # Shapes
+/// `[N, C_i, H, W]` → `[N, Σ C_i, H, W]`
+pub fn cat_channels(tensors: Vec<Tensor<4>>) -> Tensor<4> {
+    let on_cpu = tensors.first().is_some_and(|t| on_cpu_autodiff(&t.device()));
+    match <[Tensor<4>; 3]>::try_from(tensors) {
+        Ok([a, b, c]) if on_cpu => {
+            Tensor::from_dispatch(<Dispatch as TrainOps>::cat3(a.into_dispatch(), b.into_dispatch(), c.into_dispatch()))
+        }
+        Ok(three) => Tensor::cat(three.to_vec(), 1),
+        Err(tensors) => match <[Tensor<4>; 2]>::try_from(tensors) {
+            Ok([a, b]) if on_cpu => {
+                Tensor::from_dispatch(<Dispatch as TrainOps>::cat2(a.into_dispatch(), b.into_dispatch()))
+            }
+            Ok(two) => Tensor::cat(two.to_vec(), 1),
+            Err(tensors) => Tensor::cat(tensors, 1),
+        },
+    }
+}
+
 /// Whether [`bin_head_folded`] runs on `device` (the autodiff CPU device).
 pub fn folds_head(device: &Device) -> bool {
     on_cpu_autodiff(device)
@@ -454,6 +559,14 @@ impl TrainOps for Flex {
             Some(tensor(depth, &[h.batch, 1, height, width]))
         });
         kernel.unwrap_or_else(|| head_composed::<Flex>(x, weight, bias, centers))
+    }
+
+    fn cat2(a: FlexTensor, b: FlexTensor) -> FlexTensor {
+        cat_kernel(&[&a, &b]).unwrap_or_else(|| Flex::float_cat(vec![a, b], 1))
+    }
+
+    fn cat3(a: FlexTensor, b: FlexTensor, c: FlexTensor) -> FlexTensor {
+        cat_kernel(&[&a, &b, &c]).unwrap_or_else(|| Flex::float_cat(vec![a, b, c], 1))
     }
 
     fn conv1x1(x: FlexTensor, weight: FlexTensor) -> FlexTensor {
@@ -954,6 +1067,14 @@ impl<C: CheckpointStrategy> TrainOps for Autodiff<Flex, C> {
                 centers.into_primitive(),
             )),
         }
+    }
+
+    fn cat2(a: FloatTensor<Self>, b: FloatTensor<Self>) -> FloatTensor<Self> {
+        cat_tracked::<2, C>([a, b])
+    }
+
+    fn cat3(a: FloatTensor<Self>, b: FloatTensor<Self>, c: FloatTensor<Self>) -> FloatTensor<Self> {
+        cat_tracked::<3, C>([a, b, c])
     }
 
     fn conv1x1(x: FloatTensor<Self>, weight: FloatTensor<Self>) -> FloatTensor<Self> {

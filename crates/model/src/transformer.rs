@@ -34,7 +34,11 @@ pub fn dropout<const D: usize>(x: Tensor<D>, p: f64) -> Tensor<D> {
     }
     let keep = 1.0 - p;
     let device = x.device();
-    if device == Device::flex() || device == Device::flex().autodiff() {
+    #[cfg(feature = "train")]
+    let on_cpu = device == Device::flex() || device == Device::flex().autodiff();
+    #[cfg(not(feature = "train"))]
+    let on_cpu = device == Device::flex();
+    if on_cpu {
         let shape = x.shape();
         let mask = uwdepth_kernels::dropout::dropout_mask(shape.num_elements(), keep, mask_seed(&device));
         return x * Tensor::from_data(TensorData::new(mask, shape), &device);

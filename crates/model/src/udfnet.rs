@@ -13,7 +13,7 @@ use crate::decoder::{Decoder, DecoderTrace, PRIOR_CHANNELS};
 use crate::encoder::{BatchStats, Encoder, EncoderFeatures};
 use crate::error::{ModelError, Result};
 use crate::export::{Exporter, Storage, config_path};
-use crate::layers::{ConvSpec, bin_head, bin_head_folded, bin_spread, conv2d_from, folds_head};
+use crate::layers::{ConvSpec, bin_head, bin_head_folded, bin_spread, cat_channels, conv2d_from, folds_head};
 use crate::mvit::{MiniVit, MvitInput, MvitOutput, MvitTrace};
 use crate::state_dict::{LoadReport, StateDict};
 use crate::transformer::EMBEDDING_DIM;
@@ -315,7 +315,7 @@ impl UdfNet {
         let x_dims = [n, c_dec + prior.dims()[1], h, w]; // [N, 48, h, w]
         // The CPU kernels read x's values once, for the patch embedding and the head, concatenated straight
         // from the parts; only the range attention maps (and burn's patch embedding) need x as a tensor.
-        let x = (ram || fold).then(|| Tensor::cat(vec![decoder_out.clone(), prior.clone()], 1));
+        let x = (ram || fold).then(|| cat_channels(vec![decoder_out.clone(), prior.clone()]));
         let x_folded = x.clone().filter(|_| fold);
         let x_data = cpu_head.map(|_| concatenated_values(decoder_out, prior)).transpose()?;
         let x_values = x_data.as_deref();

@@ -11,7 +11,7 @@ use burn::module::Param;
 use burn::nn::PaddingConfig2d;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
-use uwdepth_model::train_ops::{bin_head, bin_head_folded, conv2d, conv2d_leaky, resize_bilinear};
+use uwdepth_model::train_ops::{bin_head, bin_head_folded, cat_channels, conv2d, conv2d_leaky, resize_bilinear};
 
 /// Values in [-1, 1) from a linear congruential generator.
 fn values(seed: &mut u64, n: usize) -> Vec<f32> {
@@ -179,6 +179,27 @@ fn fused_and_folded_heads_match_burns_in_value_and_gradients() {
             for (what, got, want) in pairs {
                 assert_close(&case, what, got, want);
             }
+        }
+    }
+}
+
+#[test]
+fn kernel_concatenation_matches_burns_in_value_and_gradients() {
+    let device = Device::flex().autodiff();
+    let mut seed = 53;
+    for channels in [vec![3, 1, 2], vec![5, 2]] {
+        let (n, h, w) = (2, 7, 9);
+        let parts: Vec<Tensor<4>> =
+            channels.iter().map(|&c| tensor(&mut seed, [n, c, h, w], &device).require_grad()).collect();
+        let y = cat_channels(parts.clone());
+        let y_ref = Tensor::cat(parts.clone(), 1);
+        let weights = tensor(&mut seed, y_ref.dims(), &device);
+        let grads_ref = (y_ref.clone() * weights.clone()).sum().backward();
+        let grads = (y.clone() * weights).sum().backward();
+        let case = format!("cat of {channels:?}");
+        assert_eq!(flat(y), flat(y_ref), "{case}: values");
+        for (i, part) in parts.iter().enumerate() {
+            assert_eq!(flat(part.grad(&grads).unwrap()), flat(part.grad(&grads_ref).unwrap()), "{case}: gradient {i}");
         }
     }
 }
