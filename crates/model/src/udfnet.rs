@@ -314,7 +314,8 @@ impl UdfNet {
         let [n, c_dec, h, w] = decoder_out.dims();
         let x_dims = [n, c_dec + prior.dims()[1], h, w]; // [N, 48, h, w]
         // The CPU kernels read x's values once, for the patch embedding and the head, concatenated straight
-        // from the parts; only the range attention maps (and burn's patch embedding) need x as a tensor.
+        // from the parts; only the range attention maps, the folded training head and burn's patch embedding
+        // need x as a tensor.
         let x = (ram || fold).then(|| cat_channels(vec![decoder_out.clone(), prior.clone()]));
         let x_folded = x.clone().filter(|_| fold);
         let x_data = cpu_head.map(|_| concatenated_values(decoder_out, prior)).transpose()?;
