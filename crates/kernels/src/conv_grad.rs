@@ -65,6 +65,22 @@ pub fn bias_grad(grad: &[f32], c_out: usize, batch: usize, plane: usize) -> Resu
     Ok(out.into_iter().map(|v| v as f32).collect())
 }
 
+/// `Σ` over the blocks `0..blocks` of what `block` accumulates into a `size`-value sum, the blocks in parallel:
+/// `block(state, index)` adds block `index` into `state.0` (its second part is the block's scratch) and returns it.
+fn summed_blocks(
+    blocks: usize,
+    size: usize,
+    block: impl Fn((Vec<f32>, Vec<f32>), usize) -> (Vec<f32>, Vec<f32>) + Send + Sync,
+) -> Vec<f32> {
+    (0..blocks).into_par_iter().fold(|| (vec![0f32; size], Vec::new()), block).map(|(acc, _)| acc).reduce(
+        || vec![0f32; size],
+        |mut a, b| {
+            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
+            a
+        },
+    )
+}
+
 /// Pixels and channels per tile of [`transpose_row`].
 const TILE: usize = 16;
 
@@ -163,14 +179,7 @@ pub fn conv3x3_weight_grad(
         }
         (acc, xt)
     };
-    let zero = || (vec![0f32; TAPS * tap_size], Vec::new());
-    let sums: Vec<f32> = (0..batch * blocks_per_image).into_par_iter().fold(zero, block).map(|(acc, _)| acc).reduce(
-        || vec![0f32; TAPS * tap_size],
-        |mut a, b| {
-            a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-            a
-        },
-    );
+    let sums = summed_blocks(batch * blocks_per_image, TAPS * tap_size, block);
     let mut out = vec![0f32; c_out * c_in * TAPS];
     out.par_chunks_exact_mut(c_in * TAPS).enumerate().for_each(|(o, filters)| {
         for (c, filter) in filters.chunks_exact_mut(TAPS).enumerate() {
@@ -222,16 +231,6 @@ pub fn conv1x1_weight_grad(
         gemm_accumulate(&a, &xt, ncols, ncols, &mut acc, ncols);
         (acc, xt)
     };
-    let sums: Vec<f32> = (0..batch * blocks_per_image)
-        .into_par_iter()
-        .fold(|| (vec![0f32; size], Vec::new()), block)
-        .map(|(acc, _)| acc)
-        .reduce(
-            || vec![0f32; size],
-            |mut a, b| {
-                a.iter_mut().zip(&b).for_each(|(x, y)| *x += y);
-                a
-            },
-        );
+    let sums = summed_blocks(batch * blocks_per_image, size, block);
     Ok(sums.chunks_exact(ncols).take(c_out).flat_map(|row| &row[..c_in]).copied().collect())
 }
