@@ -23,14 +23,18 @@ pub const FEEDFORWARD_DIM: usize = 1024;
 /// `nn.TransformerEncoderLayer`'s dropout probability in train mode.
 pub const TRAIN_DROPOUT: f64 = 0.1;
 
-/// Inverted dropout: zero each value with probability `p` and scale the rest by `1 / (1 - p)`; identity at `p = 0`.
+/// Inverted dropout: zero each value with probability `p` and scale the rest by `1 / (1 - p)`; identity at `p ≤ 0`
+/// (and for a NaN `p`), all zeros at `p ≥ 1` (as PyTorch's `dropout` at `p = 1`).
 ///
 /// On the CPU (burn-flex, with or without autodiff) the mask is drawn by every thread
 /// ([`uwdepth_kernels::dropout`]) from a seed drawn from burn's generator, so `Device::seed` still makes it
 /// reproducible; elsewhere by burn's `random_like`.
 pub fn dropout<const D: usize>(x: Tensor<D>, p: f64) -> Tensor<D> {
-    if p <= 0.0 {
+    if p.is_nan() || p <= 0.0 {
         return x;
+    }
+    if p >= 1.0 {
+        return x.zeros_like();
     }
     let keep = 1.0 - p;
     let device = x.device();
@@ -163,4 +167,25 @@ fn cpu_layer_norm(n: &LayerNorm) -> Result<cpu::LayerNorm> {
         None => return Err(ModelError::Input("a LayerNorm without its bias".into())),
     };
     cpu::LayerNorm::new(&gamma, &beta, LN_EPS as f32).map_err(kernel)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn dropout_is_the_identity_at_zero_zeros_at_one_and_keeps_the_scale_between() {
+        let device = Device::flex();
+        let x = Tensor::<2>::ones([100, 100], &device);
+        let values = |t: Tensor<2>| t.into_data().try_into_vec::<f32>().unwrap();
+        assert_eq!(values(dropout(x.clone(), 0.0)), values(x.clone()));
+        assert_eq!(values(dropout(x.clone(), f64::NAN)), values(x.clone()));
+        assert!(values(dropout(x.clone(), 1.0)).iter().all(|&v| v == 0.0));
+        assert!(values(dropout(x.clone(), 1.5)).iter().all(|&v| v == 0.0));
+        let kept = values(dropout(x, 0.25));
+        assert!(kept.iter().all(|&v| v == 0.0 || (v - 4.0 / 3.0).abs() < 1e-6));
+        let mean = kept.iter().map(|&v| f64::from(v)).sum::<f64>() / kept.len() as f64;
+        // 10 000 values: the mean's standard deviation is about 0.006.
+        assert!((mean - 1.0).abs() < 0.03, "mean {mean}");
+    }
 }
