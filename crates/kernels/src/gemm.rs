@@ -142,7 +142,7 @@ pub fn gemm_depth(
     c: &mut [f32],
     ldc: usize,
 ) {
-    gemm_blocks(a, 0..a.rows.div_ceil(MR), depth, accumulate, b, ldb, ncols, c, ldc);
+    gemm_blocks(a, 0..a.rows.div_ceil(MR), depth, accumulate, b, ldb, ncols, c, ldc, None);
 }
 
 /// [`gemm`] for the row panels `panels` of A only (rows `panels.start·MR ..`): `c` receives
@@ -156,7 +156,33 @@ pub fn gemm_panels(
     c: &mut [f32],
     ldc: usize,
 ) {
-    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc);
+    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc, None);
+}
+
+/// What [`gemm_panels_then`] does to each value of C once its sum is complete: `v + bias[row]` (rows past the
+/// bias's end unchanged), then clamped to `[lo, hi]` if set (NaN stays NaN, as with `f32::clamp`). Done while the
+/// block of C is still in L1, instead of in a pass of its own.
+#[derive(Clone, Copy, Debug)]
+pub struct Epilogue<'a> {
+    /// Per row of A (absolute row index).
+    pub bias: &'a [f32],
+    /// Bounds of the clamp (ReLU6: 0 and 6).
+    pub clamp: Option<(f32, f32)>,
+}
+
+/// [`gemm_panels`] followed by `epilogue` on every value written.
+#[allow(clippy::too_many_arguments)]
+pub fn gemm_panels_then(
+    a: &PackedLhs,
+    panels: std::ops::Range<usize>,
+    b: &[f32],
+    ldb: usize,
+    ncols: usize,
+    c: &mut [f32],
+    ldc: usize,
+    epilogue: Epilogue<'_>,
+) {
+    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc, Some(epilogue));
 }
 
 /// Rows of B per block of the shared dimension.
@@ -164,7 +190,7 @@ const DEPTH_BLOCK: usize = 256;
 
 /// `C (+)= A[panels, depth] · B` in blocks of [`DEPTH_BLOCK`] of the shared dimension, so that a block of B stays
 /// in cache across all panels of A; `b` starts at row `depth.start`. An empty `depth` without `accumulate` still
-/// writes C (zeros).
+/// writes C (zeros). The `epilogue` comes with the last block.
 #[allow(clippy::too_many_arguments)]
 fn gemm_blocks(
     a: &PackedLhs,
@@ -176,17 +202,20 @@ fn gemm_blocks(
     ncols: usize,
     c: &mut [f32],
     ldc: usize,
+    epilogue: Option<Epilogue<'_>>,
 ) {
     if depth.is_empty() {
         if !accumulate {
-            gemm_block(a, panels, depth, false, b, ldb, ncols, c, ldc);
+            gemm_block(a, panels, depth, false, b, ldb, ncols, c, ldc, epilogue);
         }
         return;
     }
     for (i, k0) in depth.clone().step_by(DEPTH_BLOCK).enumerate() {
         let block = k0..(k0 + DEPTH_BLOCK).min(depth.end);
         let rows = &b[((k0 - depth.start) * ldb).min(b.len())..];
-        gemm_block(a, panels.clone(), block, accumulate || i > 0, rows, ldb, ncols, c, ldc);
+        let last = block.end == depth.end;
+        let then = epilogue.filter(|_| last);
+        gemm_block(a, panels.clone(), block, accumulate || i > 0, rows, ldb, ncols, c, ldc, then);
     }
 }
 
@@ -202,6 +231,7 @@ fn gemm_block(
     ncols: usize,
     c: &mut [f32],
     ldc: usize,
+    epilogue: Option<Epilogue<'_>>,
 ) {
     let (kd, a_depth) = (depth.len(), a.depth);
     let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
@@ -211,7 +241,7 @@ fn gemm_block(
         assert!(b.len() >= (kd - 1) * ldb + ncols, "gemm: right operand too short");
     }
     assert!(c.len() >= (panels.len().max(1) * MR - 1) * ldc + c_cols, "gemm: output too short");
-    pulp::Arch::new().dispatch(GemmOp { a, panels, depth, accumulate, b, ldb, ncols, c, ldc });
+    pulp::Arch::new().dispatch(GemmOp { a, panels, depth, accumulate, b, ldb, ncols, c, ldc, epilogue });
 }
 
 struct GemmOp<'a> {
@@ -224,6 +254,7 @@ struct GemmOp<'a> {
     ncols: usize,
     c: &'a mut [f32],
     ldc: usize,
+    epilogue: Option<Epilogue<'a>>,
 }
 
 impl WithSimd for GemmOp<'_> {
@@ -231,7 +262,7 @@ impl WithSimd for GemmOp<'_> {
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
-        let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc } = self;
+        let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc, epilogue } = self;
         let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
         let nr = 2 * lanes;
         let depth = k_range.len();
@@ -251,17 +282,29 @@ impl WithSimd for GemmOp<'_> {
             let (b, ldb, jb) = if pack || width < nr {
                 // With strips narrower than COL_ALIGN (AVX2's 16 columns, NEON's 8), the last strips may lie
                 // wholly in C's padding: width 0, and B has no column there to slice.
-                for (k, dst) in strip.chunks_exact_mut(nr).take(depth).enumerate() {
-                    if width > 0 {
-                        dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
+                let rows = strip.chunks_exact_mut(nr).take(depth).enumerate();
+                if width == nr {
+                    // Two vector moves per row: `copy_from_slice` of a length not known here calls `memmove`,
+                    // whose call costs as much as these 128 bytes.
+                    for (k, dst) in rows {
+                        let src = &b[k * ldb + j0..k * ldb + j0 + nr];
+                        store::<S>(&mut dst[..lanes], load::<S>(&src[..lanes]));
+                        store::<S>(&mut dst[lanes..], load::<S>(&src[lanes..]));
                     }
-                    dst[width..].fill(0.0);
+                } else {
+                    for (k, dst) in rows {
+                        if width > 0 {
+                            dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
+                        }
+                        dst[width..].fill(0.0);
+                    }
                 }
                 (&strip[..depth * nr], nr, 0)
             } else {
                 (b, ldb, j0)
             };
-            strip_panels(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), (&mut *c, ldc, j0));
+            let c = (&mut *c, ldc, j0);
+            strip_panels(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, epilogue);
         }
         STRIP.set(strip);
     }
@@ -273,8 +316,9 @@ thread_local! {
 }
 
 /// `C[:, j0..j0 + 2·lanes] (+)= A[panels, k_range] · B_strip` for one strip of B (`b` with its row stride and the
-/// strip's first column) and of C.
+/// strip's first column) and of C, then the `epilogue`.
 #[inline(always)]
+#[allow(clippy::too_many_arguments)]
 fn strip_panels<S: Simd>(
     simd: S,
     a: &PackedLhs,
@@ -283,6 +327,7 @@ fn strip_panels<S: Simd>(
     accumulate: bool,
     (b, ldb, jb): (&[f32], usize, usize),
     (c, ldc, j0): (&mut [f32], usize, usize),
+    epilogue: Option<Epilogue<'_>>,
 ) {
     let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
     let nr = 2 * lanes;
@@ -313,19 +358,25 @@ fn strip_panels<S: Simd>(
             let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
             store::<S>(&mut out[..lanes], pair[0]);
             store::<S>(&mut out[lanes..], pair[1]);
+            let Some(Epilogue { bias, clamp }) = epilogue else { continue };
+            let Some(&b) = bias.get((panels.start + p) * MR + i) else { continue };
+            match clamp {
+                Some((lo, hi)) => out.iter_mut().for_each(|v| *v = (*v + b).clamp(lo, hi)),
+                None => out.iter_mut().for_each(|v| *v += b),
+            }
         }
     }
 }
 
 /// One vector from `lanes` unaligned values.
 #[inline(always)]
-fn load<S: Simd>(values: &[f32]) -> S::f32s {
+pub(crate) fn load<S: Simd>(values: &[f32]) -> S::f32s {
     bytemuck::pod_read_unaligned(bytemuck::cast_slice(values))
 }
 
 /// One vector into `lanes` values.
 #[inline(always)]
-fn store<S: Simd>(out: &mut [f32], v: S::f32s) {
+pub(crate) fn store<S: Simd>(out: &mut [f32], v: S::f32s) {
     bytemuck::cast_slice_mut::<f32, u8>(out).copy_from_slice(bytemuck::bytes_of(&v));
 }
 
@@ -390,8 +441,18 @@ mod tests {
         let ldc = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
         let mut c = vec![f32::NAN; packed.padded_rows() * ldc];
         let panels = 0..rows.div_ceil(MR);
-        let op =
-            GemmOp { a: &packed, panels, depth: 0..depth, accumulate: false, b: &b, ldb: ncols, ncols, c: &mut c, ldc };
+        let op = GemmOp {
+            a: &packed,
+            panels,
+            depth: 0..depth,
+            accumulate: false,
+            b: &b,
+            ldb: ncols,
+            ncols,
+            c: &mut c,
+            ldc,
+            epilogue: None,
+        };
         simd.vectorize(op);
         let want = (0..packed.padded_rows() * ldc)
             .map(|i| {
@@ -453,6 +514,41 @@ mod tests {
                 let same = got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits());
                 assert!(same, "{rows}x{depth}x{ncols} on {threads} threads");
             }
+        }
+    }
+
+    #[test]
+    fn the_epilogue_equals_a_bias_and_clamp_pass_after_the_product() {
+        let mut seed = 9;
+        // Depth over one block (the epilogue comes with the last), panels not starting at 0, a bias shorter
+        // than the padded rows, and a NaN that must stay NaN through the clamp.
+        for (rows, depth, ncols, panels, clamp) in
+            [(13, 300, 45, 1..2, Some((0.0, 6.0))), (20, 7, 64, 0..3, None), (9, 40, 20, 0..2, Some((-0.5, 0.5)))]
+        {
+            let mut a: Vec<f32> = (0..rows * depth).map(|_| 4.0 * lcg(&mut seed)).collect();
+            a[depth] = f32::NAN;
+            let b: Vec<f32> = (0..depth * ncols).map(|_| lcg(&mut seed)).collect();
+            let bias: Vec<f32> = (0..rows).map(|_| lcg(&mut seed)).collect();
+            let packed = PackedLhs::from_fn(rows, depth, |r, k| a[r * depth + k]);
+            let ldc = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
+            let n = panels.len() * MR * ldc;
+            let mut want = vec![0.0; n];
+            gemm_panels(&packed, panels.clone(), &b, ncols, ncols, &mut want, ldc);
+            for (i, row) in want.chunks_exact_mut(ldc).enumerate() {
+                let Some(&bias) = bias.get(panels.start * MR + i) else { continue };
+                for v in row {
+                    *v = match clamp {
+                        Some((lo, hi)) => (*v + bias).clamp(lo, hi),
+                        None => *v + bias,
+                    };
+                }
+            }
+            let mut got = vec![0.0; n];
+            let epilogue = Epilogue { bias: &bias, clamp };
+            gemm_panels_then(&packed, panels.clone(), &b, ncols, ncols, &mut got, ldc, epilogue);
+            let same = got.iter().zip(&want).all(|(g, w)| g.to_bits() == w.to_bits());
+            assert!(same, "{rows}x{depth}x{ncols}, panels {panels:?}");
+            assert_eq!(got.iter().filter(|v| v.is_nan()).count(), usize::from(panels.start == 0) * ldc);
         }
     }
 

@@ -9,7 +9,7 @@ use rayon::prelude::*;
 
 use crate::{KernelError, grow};
 
-use crate::gemm::{COL_ALIGN, MR, PackedLhs, gemm_panels};
+use crate::gemm::{COL_ALIGN, Epilogue, MR, PackedLhs, gemm_panels_then};
 
 /// ReLU6's upper bound.
 const RELU6_MAX: f32 = 6.0;
@@ -68,17 +68,9 @@ impl Pointwise {
         out: &mut Vec<f32>,
     ) -> usize {
         let np = n.div_ceil(COL_ALIGN) * COL_ALIGN;
-        let rows = panels.len() * MR;
-        grow(out, rows * np);
-        let first = panels.start * MR;
-        gemm_panels(&self.weight, panels, x, ld, n, out, np);
-        for (row, &b) in out.chunks_exact_mut(np).take(rows).zip(&self.bias[first.min(self.bias.len())..]) {
-            if self.relu6 {
-                row.iter_mut().for_each(|v| *v = (*v + b).clamp(0.0, RELU6_MAX));
-            } else {
-                row.iter_mut().for_each(|v| *v += b);
-            }
-        }
+        grow(out, panels.len() * MR * np);
+        let epilogue = Epilogue { bias: &self.bias, clamp: self.relu6.then_some((0.0, RELU6_MAX)) };
+        gemm_panels_then(&self.weight, panels, x, ld, n, out, np, epilogue);
         np
     }
 }
@@ -130,17 +122,8 @@ impl Depthwise {
                 let (left, centre, right): (&[f32], &[f32], &[f32]) = if s == 1 {
                     (src, src, &src[1.min(w)..])
                 } else {
-                    // Even and odd columns as contiguous vectors: s·x = even[x], s·x ± 1 = odd[x - 1], odd[x].
-                    // Split a pair at a time, which vectorises (as shuffles), unlike `step_by`.
-                    grow(scratch, w + 1);
-                    let (even, odd) = scratch.split_at_mut(wo);
-                    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(src.chunks_exact(2)) {
-                        (*e, *o) = (pair[0], pair[1]);
-                    }
-                    if w % 2 == 1 {
-                        even[wo - 1] = src[w - 1];
-                    }
-                    let (even, odd) = (&*even, &odd[..w / 2]);
+                    // s·x = even[x], s·x ± 1 = odd[x - 1], odd[x].
+                    let (even, odd) = split_parity(src, scratch);
                     (odd, even, odd)
                 };
                 // x = 0: no left neighbour.
@@ -163,6 +146,23 @@ impl Depthwise {
             out_row.iter_mut().for_each(|v| *v = v.clamp(0.0, RELU6_MAX));
         }
     }
+}
+
+/// The even and odd columns of `row` as contiguous vectors, in `scratch`: `even[x] = row[2x]` (`ceil(w/2)`
+/// values) and `odd[x] = row[2x + 1]` (`floor(w/2)`). Split a pair at a time, which vectorises (as shuffles),
+/// unlike `step_by`.
+fn split_parity<'s>(row: &[f32], scratch: &'s mut Vec<f32>) -> (&'s [f32], &'s [f32]) {
+    let w = row.len();
+    let n_even = w.div_ceil(2);
+    grow(scratch, w + 1);
+    let (even, odd) = scratch.split_at_mut(n_even);
+    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
+        (*e, *o) = (pair[0], pair[1]);
+    }
+    if w % 2 == 1 {
+        even[n_even - 1] = row[w - 1];
+    }
+    (&*even, &odd[..w / 2])
 }
 
 /// Output size of a 3x3, padding-1 convolution with `stride`.
@@ -337,25 +337,27 @@ impl Stem {
             }
         }
         bands.into_par_iter().enumerate().for_each_init(
-            || (Vec::new(), Vec::new()),
-            |(cols, out), (task, mut out_bands)| {
+            || (Vec::new(), Vec::new(), Vec::new()),
+            |(cols, out, split), (task, mut out_bands)| {
                 let image = task / bands_per_image;
                 let r0 = (task % bands_per_image) * band_rows;
                 let rows = r0..(r0 + band_rows).min(ho);
                 let n = rows.len() * wo;
-                // im2col: row (c, ky, kx), column (r, x) = input (c, 2r + ky - 1, 2x + kx - 1).
+                // im2col: row (c, ky, kx), column (r, x) = input (c, 2r + ky - 1, 2x + kx - 1), zero outside.
+                // Column 2x + kx - 1 is odd[x - 1], even[x] and odd[x] of the input row's parity split.
                 cols.clear();
                 cols.resize(c_in * 9 * n, 0.0);
-                for (k, col_row) in cols.chunks_exact_mut(n).enumerate() {
-                    let (c, ky, kx) = (k / 9, k / 3 % 3, k % 3);
+                for c in 0..c_in {
                     let plane = &x[(image * c_in + c) * h * w..][..h * w];
-                    for (r, dst) in rows.clone().zip(col_row.chunks_exact_mut(wo)) {
-                        let Some(y) = (2 * r + ky).checked_sub(1).filter(|&y| y < h) else { continue };
-                        let src = &plane[y * w..(y + 1) * w];
-                        for (xo, d) in dst.iter_mut().enumerate() {
-                            if let Some(&v) = (2 * xo + kx).checked_sub(1).and_then(|xi| src.get(xi)) {
-                                *d = v;
-                            }
+                    for (i, r) in rows.clone().enumerate() {
+                        for ky in 0..3 {
+                            let Some(y) = (2 * r + ky).checked_sub(1).filter(|&y| y < h) else { continue };
+                            let (even, odd) = split_parity(&plane[y * w..(y + 1) * w], split);
+                            let at = |kx: usize| (c * 9 + ky * 3 + kx) * n + i * wo;
+                            let left = (wo - 1).min(odd.len());
+                            cols[at(0) + 1..][..left].copy_from_slice(&odd[..left]);
+                            cols[at(1)..][..wo].copy_from_slice(even);
+                            cols[at(2)..][..odd.len()].copy_from_slice(odd);
                         }
                     }
                 }
