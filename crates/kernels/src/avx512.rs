@@ -170,6 +170,54 @@ pub(crate) fn resize_row(simd: V4, a: &[f32], taps: &ColumnTaps, first: usize, o
     done
 }
 
+/// Index vectors of round `b` (1, 2, 4, 8) of a 16x16 transpose by blocks: lane `j` of the first output of a
+/// pair `(r_i, r_{i+b})` is `r_i[j]` if `j & b == 0`, else `r_{i+b}[j - b]`; of the second, `r_i[j + b]` or
+/// `r_{i+b}[j]`.
+const fn transpose_round(b: usize) -> [[i32; QUADS]; 2] {
+    let mut idx = [[0; QUADS]; 2];
+    let mut j = 0;
+    while j < QUADS {
+        if j & b == 0 {
+            idx[0][j] = j as i32;
+            idx[1][j] = (j + b) as i32;
+        } else {
+            idx[0][j] = (QUADS + j - b) as i32;
+            idx[1][j] = (QUADS + j) as i32;
+        }
+        j += 1;
+    }
+    idx
+}
+
+const TRANSPOSE_ROUNDS: [[[i32; QUADS]; 2]; 4] =
+    [transpose_round(1), transpose_round(2), transpose_round(4), transpose_round(8)];
+
+/// Splits 16 consecutive groups of 16 values by position in the group: `out[k·ld + q] = src[16·q + k]` for
+/// `q, k` in `0..16` (a 16x16 transpose in registers, four rounds of 16 two-source permutes).
+///
+/// # Panics
+/// If `src` has fewer than 256 values or `out` is shorter than `15·ld + 16` (programming errors).
+#[inline(always)]
+pub(crate) fn split_sixteen(simd: V4, src: &[f32], out: &mut [f32], ld: usize) {
+    let avx = simd.avx512f;
+    let (groups, _) = pulp::as_arrays::<QUADS, f32>(&src[..QUADS * QUADS]);
+    let mut r: [__m512; QUADS] = std::array::from_fn(|q| vector(&groups[q]));
+    for (round, idx) in TRANSPOSE_ROUNDS.iter().enumerate() {
+        let b = 1 << round;
+        let (lo, hi) = (indices(idx[0]), indices(idx[1]));
+        for i in 0..QUADS {
+            if i & b == 0 {
+                let (x, y) = (r[i], r[i + b]);
+                r[i] = avx._mm512_permutex2var_ps(x, lo, y);
+                r[i + b] = avx._mm512_permutex2var_ps(x, hi, y);
+            }
+        }
+    }
+    for (k, v) in r.into_iter().enumerate() {
+        store(&mut out[k * ld..], v);
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -201,5 +249,25 @@ mod tests {
             }
         }
         assert!(out[4 * QUADS].is_nan());
+    }
+
+    #[test]
+    fn split_sixteen_is_the_transpose() {
+        let Some(simd) = V4::try_new() else {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        };
+        let src: Vec<f32> = (0..256).map(|i| i as f32).collect();
+        let ld = 21;
+        let mut out = vec![f32::NAN; 15 * ld + 16 + 3];
+        split_sixteen(simd, &src, &mut out, ld);
+        for k in 0..16 {
+            for q in 0..16 {
+                assert_eq!(out[k * ld + q], src[16 * q + k], "k {k} q {q}");
+            }
+            if k < 15 {
+                assert!(out[k * ld + 16..(k + 1) * ld].iter().all(|v| v.is_nan()), "row {k} wrote past 16");
+            }
+        }
     }
 }

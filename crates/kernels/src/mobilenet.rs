@@ -151,6 +151,7 @@ impl Depthwise {
 /// The even and odd columns of `row` as contiguous vectors, in `scratch`: `even[x] = row[2x]` (`ceil(w/2)`
 /// values) and `odd[x] = row[2x + 1]` (`floor(w/2)`). Split a pair at a time, which vectorises (as shuffles),
 /// unlike `step_by`.
+#[inline(always)]
 fn split_parity<'s>(row: &[f32], scratch: &'s mut Vec<f32>) -> (&'s [f32], &'s [f32]) {
     let w = row.len();
     let n_even = w.div_ceil(2);

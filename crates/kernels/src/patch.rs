@@ -81,20 +81,7 @@ impl PatchEmbed {
         let mut cols = vec![0f32; block_channels * rows_per_channel * ld];
         for c0 in (0..c_in).step_by(block_channels) {
             let channels = c0..(c0 + block_channels).min(c_in);
-            // cols[(c, ky, kx)][(py, px)] = image[c][P·py + ky][P·px + kx], written in order.
-            let dst_rows = cols.chunks_exact_mut(ld);
-            let keys = channels.clone().flat_map(|c| (0..rows_per_channel).map(move |k| (c, k / p, k % p)));
-            for (dst, (c, ky, kx)) in dst_rows.zip(keys) {
-                let plane = &image[c * h * w..(c + 1) * h * w];
-                let mut dst = dst.iter_mut();
-                for py in rows.clone() {
-                    let row = &plane[(p * py + ky) * w + kx..];
-                    // The finite side first, so that `dst` is not advanced past the row.
-                    for (&v, d) in row.iter().step_by(p).take(pw).zip(dst.by_ref()) {
-                        *d = v;
-                    }
-                }
-            }
+            im2col(image, (h, w), p, channels.clone(), rows.clone(), &mut cols, ld);
             let depth = channels.start * rows_per_channel..channels.end * rows_per_channel;
             gemm_depth(&self.weight, depth, c0 > 0, &cols, ld, patches, &mut acc, ld);
         }
@@ -103,5 +90,89 @@ impl PatchEmbed {
             out.extend(row[..patches].iter().map(|&v| v + b));
         }
         out
+    }
+}
+
+/// The im2col of the patch rows `rows` and `channels` of one image: `cols[(c, ky, kx)][(py, px)] =
+/// image[c][P·py + ky][P·px + kx]` (rows relative to `channels.start` and `rows.start`, `ld` apart). Each input
+/// row is split by column position in the patch (column mod P); for P = 16 on AVX-512 that is a 16x16 transpose
+/// in registers per 16 patches, where the strided gather moved one value at a time.
+fn im2col(
+    image: &[f32],
+    (h, w): (usize, usize),
+    p: usize,
+    channels: std::ops::Range<usize>,
+    rows: std::ops::Range<usize>,
+    cols: &mut [f32],
+    ld: usize,
+) {
+    let op = Im2col { image, h, w, p, channels, rows, cols, ld };
+    #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+    if let Some(simd) = pulp::x86::V4::try_new().filter(|_| p == crate::avx512::QUADS) {
+        return pulp::Simd::vectorize(simd, Sixteen(op, simd));
+    }
+    op.run(|_, _, _| 0);
+}
+
+/// The arguments of [`im2col`].
+struct Im2col<'a> {
+    image: &'a [f32],
+    h: usize,
+    w: usize,
+    p: usize,
+    channels: std::ops::Range<usize>,
+    rows: std::ops::Range<usize>,
+    cols: &'a mut [f32],
+    ld: usize,
+}
+
+impl Im2col<'_> {
+    /// The im2col, with `split(src, block, col0)` doing a leading part of each input row's patches (returning
+    /// how many) and the plain loop the rest.
+    #[inline(always)]
+    fn run(self, mut split: impl FnMut(&[f32], &mut [f32], usize) -> usize) {
+        let Self { image, h, w, p, channels, rows, cols, ld } = self;
+        let pw = w / p;
+        for c in channels.clone() {
+            let plane = &image[c * h * w..(c + 1) * h * w];
+            for ky in 0..p {
+                // The P rows (c, ky, 0..P).
+                let block = &mut cols[((c - channels.start) * p + ky) * p * ld..];
+                for (i, py) in rows.clone().enumerate() {
+                    let src = &plane[(p * py + ky) * w..][..p * pw];
+                    let col0 = i * pw;
+                    let done = split(src, block, col0);
+                    for (px, patch) in src.chunks_exact(p).enumerate().skip(done) {
+                        for (kx, &v) in patch.iter().enumerate() {
+                            block[kx * ld + col0 + px] = v;
+                        }
+                    }
+                }
+            }
+        }
+    }
+}
+
+/// [`Im2col`] for 16x16 patches with AVX-512's transposes.
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+struct Sixteen<'a>(Im2col<'a>, pulp::x86::V4);
+
+#[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+impl pulp::WithSimd for Sixteen<'_> {
+    type Output = ();
+
+    #[inline(always)]
+    fn with_simd<S: pulp::Simd>(self, _simd: S) {
+        use crate::avx512::{QUADS, split_sixteen};
+        let Self(op, simd) = self;
+        let ld = op.ld;
+        op.run(|src, block, col0| {
+            let mut done = 0;
+            for group in src.chunks_exact(QUADS * QUADS) {
+                split_sixteen(simd, group, &mut block[col0 + done..], ld);
+                done += QUADS;
+            }
+            done
+        });
     }
 }

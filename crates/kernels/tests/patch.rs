@@ -1,5 +1,6 @@
 //! The patch embedding against a plain strided convolution in f64, on random shapes: sizes that are not whole
-//! patches, batch > 1, channel counts below, at and above one im2col block, the model's 48x240x320; and
+//! patches, batch > 1, channel counts below, at and above one im2col block, the model's 48x240x320, 16x16
+//! patches in rows of more than 32 (the transposed split's blocks of 16 and the rest); and
 //! the same values on 1 and 3 threads as on the default pool.
 
 use uwdepth_kernels::patch::PatchEmbed;
@@ -12,9 +13,14 @@ use common::Lcg;
 fn patch_embedding_matches_the_strided_convolution() {
     let mut rng = Lcg(23);
     // (batch, c_in, c_out, patch, h, w)
-    for (batch, c_in, c_out, p, h, w) in
-        [(1, 1, 1, 1, 1, 1), (2, 3, 5, 4, 9, 13), (1, 7, 9, 2, 6, 10), (1, 48, 48, 16, 240, 320), (2, 20, 3, 8, 17, 40)]
-    {
+    for (batch, c_in, c_out, p, h, w) in [
+        (1, 1, 1, 1, 1, 1),
+        (2, 3, 5, 4, 9, 13),
+        (1, 7, 9, 2, 6, 10),
+        (1, 48, 48, 16, 240, 320),
+        (2, 20, 3, 8, 17, 40),
+        (2, 2, 3, 16, 35, 530),
+    ] {
         let weight = rng.scaled(c_out * c_in * p * p, 0.1);
         let bias = rng.scaled(c_out, 0.5);
         let x = rng.scaled(batch * c_in * h * w, 2.0);
