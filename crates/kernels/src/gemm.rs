@@ -304,7 +304,13 @@ impl WithSimd for GemmOp<'_> {
                 (b, ldb, j0)
             };
             let c = (&mut *c, ldc, j0);
-            strip_panels(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, epilogue);
+            // Two copies of the kernel, so that the one without an epilogue is exactly the plain product.
+            match epilogue {
+                Some(_) => {
+                    strip_panels::<S, true>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, epilogue)
+                }
+                None => strip_panels::<S, false>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, None),
+            }
         }
         STRIP.set(strip);
     }
@@ -316,10 +322,10 @@ thread_local! {
 }
 
 /// `C[:, j0..j0 + 2·lanes] (+)= A[panels, k_range] · B_strip` for one strip of B (`b` with its row stride and the
-/// strip's first column) and of C, then the `epilogue`.
+/// strip's first column) and of C, then the `epilogue` (only with `THEN`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn strip_panels<S: Simd>(
+fn strip_panels<S: Simd, const THEN: bool>(
     simd: S,
     a: &PackedLhs,
     panels: std::ops::Range<usize>,
@@ -358,7 +364,7 @@ fn strip_panels<S: Simd>(
             let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
             store::<S>(&mut out[..lanes], pair[0]);
             store::<S>(&mut out[lanes..], pair[1]);
-            let Some(Epilogue { bias, clamp }) = epilogue else { continue };
+            let Some(Epilogue { bias, clamp }) = epilogue.filter(|_| THEN) else { continue };
             let Some(&b) = bias.get((panels.start + p) * MR + i) else { continue };
             match clamp {
                 Some((lo, hi)) => out.iter_mut().for_each(|v| *v = (*v + b).clamp(lo, hi)),
