@@ -309,8 +309,10 @@ struct InputScratch {
 /// Chunks per thread below which a layer is parallelised inside its chunks.
 const CHUNKS_PER_THREAD: usize = 4;
 /// A chunk's transformed input (`c_in x 36 x ncols` floats) is kept at most about this size, so that it stays
-/// in the L2 cache between the input transform and the GEMMs.
-const CHUNK_BYTES: usize = 1 << 20;
+/// in the L2 cache (2 MiB per core here) with the filters between the input transform and the GEMMs. 1.25 MiB
+/// gives up5.convA (114 channels) and up4.convA (122) chunks of 64 tiles instead of 32 (2-3 % faster than 1 MiB;
+/// BENCHMARKS.md).
+const CHUNK_BYTES: usize = 5 << 18;
 /// Most tiles per chunk.
 const MAX_CHUNK_TILES: usize = 64;
 

@@ -59,6 +59,8 @@ fn matches_direct_convolution_on_random_shapes() {
         (2, 8, 164, vec![2, 3], 5),
         // F(2x2)'s chunks of whole tile rows: several, the last one shorter.
         (2, 37, 61, vec![3, 1], 4),
+        // Enough channels for chunks of 32 tiles instead of 64 (a 3x18 tile grid: two chunks, crossing rows).
+        (1, 9, 70, vec![100, 50], 3),
     ];
     for _ in 0..4 {
         let inputs = (0..1 + rng.below(3)).map(|_| 1 + rng.below(7)).collect();
