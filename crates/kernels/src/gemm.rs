@@ -161,18 +161,19 @@ pub fn gemm_panels(
 
 /// What [`gemm_panels_then`] does to each value of C once its sum is complete: `v + bias[row]` (rows past the
 /// bias's end unchanged), then clamped to `[lo, hi]` if set (NaN stays NaN, as with `f32::clamp`). Done while the
-/// block of C is still in L1, instead of in a pass of its own.
+/// block of C is still in L1, instead of in a pass of its own. Crate-internal: the bounds must be ordered
+/// (`f32::clamp` asserts it), which the crate's only user, ReLU6, guarantees.
 #[derive(Clone, Copy, Debug)]
-pub struct Epilogue<'a> {
+pub(crate) struct Epilogue<'a> {
     /// Per row of A (absolute row index).
-    pub bias: &'a [f32],
-    /// Bounds of the clamp (ReLU6: 0 and 6).
-    pub clamp: Option<(f32, f32)>,
+    pub(crate) bias: &'a [f32],
+    /// Bounds of the clamp (ReLU6: 0 and 6), `lo <= hi`.
+    pub(crate) clamp: Option<(f32, f32)>,
 }
 
 /// [`gemm_panels`] followed by `epilogue` on every value written.
 #[allow(clippy::too_many_arguments)]
-pub fn gemm_panels_then(
+pub(crate) fn gemm_panels_then(
     a: &PackedLhs,
     panels: std::ops::Range<usize>,
     b: &[f32],
