@@ -1,6 +1,6 @@
-//! AVX-512 shuffles for the Winograd transforms: splitting a row into its four column phases (column mod 4) and
-//! interleaving four phases back into a row, 16 quads at a time in registers (two-source permutes), where the
-//! portable loops move one float at a time. Safe: the intrinsics are called through `pulp`'s [`V4`] token,
+//! AVX-512 shuffles for the Winograd transforms: splitting a row into its four or six column phases (column mod
+//! the tile side of F(4x4) or F(6x6)) and interleaving them back into a row, 16 groups at a time in registers
+//! (two-source permutes), where the portable loops move one float at a time. Safe: the intrinsics are called through `pulp`'s [`V4`] token,
 //! which exists only on CPUs that have AVX-512.
 
 use core::arch::x86_64::{__m512, __m512i};
@@ -78,9 +78,10 @@ fn store(out: &mut [f32], v: __m512) {
     out[..QUADS].copy_from_slice(&pulp::cast::<__m512, [f32; QUADS]>(v));
 }
 
-/// Splits the first `16·steps` quads of `row` by phase: `split[m·np + q] = row[4·q + m]`. Returns the quads done.
+/// Splits the first `16·steps` quads of `row` by phase: `split[m·ld + q] = row[4·q + m]` (`ld ≥ np`). Returns
+/// the quads done.
 #[inline(always)]
-pub(crate) fn split_phases(simd: V4, row: &[f32], split: &mut [f32], np: usize) -> usize {
+pub(crate) fn split_phases(simd: V4, row: &[f32], split: &mut [f32], np: usize, ld: usize) -> usize {
     let avx = simd.avx512f;
     // No closures in here: they would not inherit the function's AVX-512 target features.
     let idx = [indices(SPLIT[0]), indices(SPLIT[1]), indices(SPLIT[2]), indices(SPLIT[3])];
@@ -91,7 +92,7 @@ pub(crate) fn split_phases(simd: V4, row: &[f32], split: &mut [f32], np: usize) 
         for (m, &id) in idx.iter().enumerate() {
             let low = avx._mm512_permutex2var_ps(v0, id, v1);
             let high = avx._mm512_permutex2var_ps(v2, id, v3);
-            store(&mut split[m * np + step * QUADS..], avx._mm512_shuffle_f32x4::<LOW_HALVES>(low, high));
+            store(&mut split[m * ld + step * QUADS..], avx._mm512_shuffle_f32x4::<LOW_HALVES>(low, high));
         }
     }
     steps * QUADS
@@ -110,6 +111,154 @@ pub(crate) fn interleave_phases(simd: V4, phases: [&[f32; QUADS]; 4], out: &mut 
     store(&mut out[QUADS..], avx._mm512_permutex2var_ps(a_lo, qh, b_lo));
     store(&mut out[2 * QUADS..], avx._mm512_permutex2var_ps(a_hi, ql, b_hi));
     store(&mut out[3 * QUADS..], avx._mm512_permutex2var_ps(a_hi, qh, b_hi));
+}
+
+/// Hexad (six-column group) phases: `split_hexads` and `interleave_hexads` handle 16 hexads (96 values) a step.
+const HEX: usize = 6;
+
+/// `row[6·q + m]` from the first two vectors of a 48-value half (values 0..32) into lane `q`, for the `q` in
+/// 0..8 whose value lies there, per phase `m` (other lanes 0, unused).
+const HEX_FIRST: [[i32; QUADS]; HEX] = {
+    let mut idx = [[0; QUADS]; HEX];
+    let mut m = 0;
+    while m < HEX {
+        let mut q = 0;
+        while q < 8 && HEX * q + m < 2 * QUADS {
+            idx[m][q] = (HEX * q + m) as i32;
+            q += 1;
+        }
+        m += 1;
+    }
+    idx
+};
+
+/// Completes lanes 0..8 of phase `m` of a half: lane `q` keeps the first step's value if it came from values
+/// 0..32, else takes value `6·q + m − 32` of the half's third vector (the second source).
+const HEX_SECOND: [[i32; QUADS]; HEX] = {
+    let mut idx = [[0; QUADS]; HEX];
+    let mut m = 0;
+    while m < HEX {
+        let mut q = 0;
+        while q < 8 {
+            let i = HEX * q + m;
+            idx[m][q] = if i < 2 * QUADS { q as i32 } else { (QUADS + i - 2 * QUADS) as i32 };
+            q += 1;
+        }
+        m += 1;
+    }
+    idx
+};
+
+/// Splits the `np` hexads of `row` by phase: `split[m·ld + q] = row[6·q + m]`, 16 hexads a step in whole
+/// vectors: `row` must hold `96·⌈np/16⌉` values (those past `6·np` are read, their phases written) and `ld` be at
+/// least `np` rounded up to 16. Per step and phase: two two-source permutes per 48-value half, one shuffle to
+/// join the halves.
+///
+/// # Panics
+/// If `row` or `split` is shorter than that (a programming error).
+#[inline(always)]
+pub(crate) fn split_hexads(simd: V4, row: &[f32], split: &mut [f32], np: usize, ld: usize) {
+    let avx = simd.avx512f;
+    // Index and data vectors are plain casts (no instruction), so `map` and `from_fn` need no target features.
+    let (first, second) = (HEX_FIRST.map(indices), HEX_SECOND.map(indices));
+    let steps = np.div_ceil(QUADS);
+    assert!(ld >= steps * QUADS, "split_hexads: phase stride {ld} below {np} hexads rounded up");
+    let (vectors, _) = pulp::as_arrays::<QUADS, f32>(&row[..steps * HEX * QUADS]);
+    for (step, block) in vectors.chunks_exact(HEX).enumerate() {
+        let v: [__m512; HEX] = std::array::from_fn(|k| vector(&block[k]));
+        for m in 0..HEX {
+            let low = avx._mm512_permutex2var_ps(v[0], first[m], v[1]);
+            let low = avx._mm512_permutex2var_ps(low, second[m], v[2]);
+            let high = avx._mm512_permutex2var_ps(v[3], first[m], v[4]);
+            let high = avx._mm512_permutex2var_ps(high, second[m], v[5]);
+            store(&mut split[m * ld + step * QUADS..], avx._mm512_shuffle_f32x4::<LOW_HALVES>(low, high));
+        }
+    }
+}
+
+/// Output vector `k` (0..3) of a 48-value half of the hexad interleave, from the pair vectors of phases (0, 1)
+/// and (2, 3) (`pairs`: `[a₀ b₀ a₁ b₁ …]`): lane `l` takes its value where it comes from those phases (0 from
+/// phases 4 and 5, filled by [`HEX_JOIN_LAST`]).
+const fn hex_join_first(k: usize) -> [i32; QUADS] {
+    let mut idx = [0; QUADS];
+    let mut l = 0;
+    while l < QUADS {
+        let i = QUADS * k + l;
+        let (q, m) = (i / HEX, i % HEX);
+        let lane = (2 * q + m % 2) as i32;
+        idx[l] = match m / 2 {
+            0 => lane,
+            1 => QUADS as i32 + lane,
+            _ => 0,
+        };
+        l += 1;
+    }
+    idx
+}
+
+/// Completes output vector `k` of a half: lanes from phases 0-3 as the first step placed them, those from
+/// phases 4 and 5 from their pair vector.
+const fn hex_join_last(k: usize) -> [i32; QUADS] {
+    let mut idx = [0; QUADS];
+    let mut l = 0;
+    while l < QUADS {
+        let i = QUADS * k + l;
+        let (q, m) = (i / HEX, i % HEX);
+        idx[l] = if m / 2 == 2 { (QUADS + 2 * q + m % 2) as i32 } else { l as i32 };
+        l += 1;
+    }
+    idx
+}
+
+const HEX_JOIN_FIRST: [[i32; QUADS]; 3] = [hex_join_first(0), hex_join_first(1), hex_join_first(2)];
+const HEX_JOIN_LAST: [[i32; QUADS]; 3] = [hex_join_last(0), hex_join_last(1), hex_join_last(2)];
+
+/// Interleaves the six phases `phases` (each at least `out.len() / 6` rounded up long) into `out`:
+/// `out[6·q + m] = phases[m][q]`, 16 hexads a step. The phases are paired first (`[a₀ b₀ a₁ b₁ …]`, low and
+/// high eight hexads), then each output vector takes its values from three pair vectors in two permutes; the
+/// last, partial step by masked loads and stores.
+#[inline(always)]
+pub(crate) fn interleave_hexads(simd: V4, phases: [&[f32]; HEX], out: &mut [f32]) {
+    let len = out.len();
+    for (step, out) in out.chunks_mut(HEX * QUADS).enumerate() {
+        let q0 = step * QUADS;
+        let n = out.len().div_ceil(HEX);
+        let p: [__m512; HEX] =
+            std::array::from_fn(|m| pulp::cast(pulp::Simd::partial_load_f32s(simd, &phases[m][q0..q0 + n])));
+        interleave_hexad_step(simd, p, out);
+    }
+    debug_assert!(len == 0 || phases[0].len() >= len.div_ceil(HEX));
+}
+
+/// One step of [`interleave_hexads`]: up to 96 values of `out` from six phase vectors.
+#[inline(always)]
+fn interleave_hexad_step(simd: V4, p: [__m512; HEX], out: &mut [f32]) {
+    let avx = simd.avx512f;
+    let (pl, ph) = (indices(PAIRS_LOW), indices(PAIRS_HIGH));
+    let low = [
+        avx._mm512_permutex2var_ps(p[0], pl, p[1]),
+        avx._mm512_permutex2var_ps(p[2], pl, p[3]),
+        avx._mm512_permutex2var_ps(p[4], pl, p[5]),
+    ];
+    let high = [
+        avx._mm512_permutex2var_ps(p[0], ph, p[1]),
+        avx._mm512_permutex2var_ps(p[2], ph, p[3]),
+        avx._mm512_permutex2var_ps(p[4], ph, p[5]),
+    ];
+    let first = [indices(HEX_JOIN_FIRST[0]), indices(HEX_JOIN_FIRST[1]), indices(HEX_JOIN_FIRST[2])];
+    let last = [indices(HEX_JOIN_LAST[0]), indices(HEX_JOIN_LAST[1]), indices(HEX_JOIN_LAST[2])];
+    for (half, pairs) in [low, high].into_iter().enumerate() {
+        for k in 0..3 {
+            let v = avx._mm512_permutex2var_ps(pairs[0], first[k], pairs[1]);
+            let v = avx._mm512_permutex2var_ps(v, last[k], pairs[2]);
+            let start = (3 * half + k) * QUADS;
+            if start + QUADS <= out.len() {
+                store(&mut out[start..], v);
+            } else if start < out.len() {
+                pulp::Simd::partial_store_f32s(simd, &mut out[start..], pulp::cast(v));
+            }
+        }
+    }
 }
 
 /// Resizes one source row along the row, 16 output columns at a time: `out[j] = (1 − lx)·a[c0] + lx·a[c1]`
@@ -232,7 +381,7 @@ mod tests {
             let row: Vec<f32> = (0..4 * quads_n + 3).map(|i| i as f32 * 0.5 - 7.0).collect();
             let np = quads_n + 1;
             let mut split = vec![f32::NAN; 4 * np];
-            let done = split_phases(simd, &row, &mut split, np);
+            let done = split_phases(simd, &row, &mut split, np, np);
             assert_eq!(done, quads_n / QUADS * QUADS);
             for m in 0..4 {
                 for q in 0..done {
@@ -249,6 +398,36 @@ mod tests {
             }
         }
         assert!(out[4 * QUADS].is_nan());
+    }
+
+    #[test]
+    fn hexad_split_and_interleave_match_the_plain_loops() {
+        let Some(simd) = V4::try_new() else {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        };
+        for np in [1usize, 5, 15, 16, 17, 33, 48] {
+            let padded = np.div_ceil(QUADS) * QUADS;
+            let mut row: Vec<f32> = (0..HEX * np).map(|i| i as f32 * 0.5 - 7.0).collect();
+            row.resize(HEX * padded, f32::NAN);
+            let ld = padded + 3;
+            let mut split = vec![f32::NAN; HEX * ld];
+            split_hexads(simd, &row, &mut split, np, ld);
+            for m in 0..HEX {
+                for q in 0..np {
+                    assert_eq!(split[m * ld + q], row[HEX * q + m], "{np} hexads, phase {m}, hexad {q}");
+                }
+                assert!(split[m * ld + padded..(m + 1) * ld].iter().all(|v| v.is_nan()), "wrote past phase {m}");
+            }
+            let row = &row[..HEX * np];
+            for len in [HEX * np, HEX * np - 1, HEX * np - 5] {
+                let mut out = vec![f32::NAN; len + 2];
+                let phases: [&[f32]; HEX] = std::array::from_fn(|m| &split[m * ld..m * ld + np]);
+                interleave_hexads(simd, phases, &mut out[..len]);
+                assert_eq!(out[..len], row[..len], "{np} hexads, length {len}");
+                assert!(out[len..].iter().all(|v| v.is_nan()), "{np} hexads, length {len}: wrote past the end");
+            }
+        }
     }
 
     #[test]

@@ -1,9 +1,10 @@
 //! Framework-free CPU kernels for uwdepth's inference path and the decoder's convolutions in training.
 //!
 //! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
-//! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3), reading a channel concatenation of several
-//!   tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
-//! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase split and interleave.
+//! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3) or F(6x6, 3x3), reading a channel concatenation of
+//!   several tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
+//! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase splits and
+//!   interleaves (by 4 and by 6).
 //! * [`winograd2x2`]: the same convolution by Winograd F(2x2, 3x3), for deep layers on small maps.
 //! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
@@ -41,7 +42,7 @@ pub mod winograd2x2;
 pub use conv_input::Input;
 pub use head::BinHead;
 pub use resize::resize_bilinear_aligned;
-pub use winograd::{Activation, Planes, WinogradConv3x3};
+pub use winograd::{Activation, Planes, WinogradConv3x3, WinogradTile};
 pub use winograd2x2::Winograd2x2Conv3x3;
 
 /// Errors of the kernels: shapes that do not fit together.

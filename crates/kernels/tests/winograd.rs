@@ -1,8 +1,8 @@
-//! Winograd F(4x4, 3x3) and F(2x2, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
+//! Winograd F(4x4, 3x3), F(6x6, 3x3) and F(2x2, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
 //! input tensors, both activations).
 
 use uwdepth_kernels::{
-    Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, resize_bilinear_aligned,
+    Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, WinogradTile, resize_bilinear_aligned,
 };
 
 mod common;
@@ -66,6 +66,7 @@ fn matches_direct_convolution_on_random_shapes() {
         let inputs = (0..1 + rng.below(3)).map(|_| 1 + rng.below(7)).collect();
         cases.push((1 + rng.below(3), 1 + rng.below(40), 1 + rng.below(70), inputs, 1 + rng.below(20)));
     }
+    let (mut worst4, mut worst6) = (0f64, 0f64);
     for (batch, h, w, channels, c_out) in cases {
         let c_in: usize = channels.iter().sum();
         let data: Vec<Vec<f32>> = channels.iter().map(|&c| rng.vec(batch * c * h * w)).collect();
@@ -73,27 +74,37 @@ fn matches_direct_convolution_on_random_shapes() {
         let bias = rng.vec(c_out);
         let conv = WinogradConv3x3::new(c_in, c_out, &weight, &bias).unwrap();
         let conv2x2 = Winograd2x2Conv3x3::new(c_in, c_out, &weight, &bias).unwrap();
+        let conv6x6 = WinogradConv3x3::with_tile(WinogradTile::F6x6, c_in, c_out, &weight, &bias).unwrap();
+        assert_eq!((conv.tile(), conv6x6.tile()), (WinogradTile::F4x4, WinogradTile::F6x6));
         let planes: Vec<Planes> = data.iter().zip(&channels).map(|(d, &c)| Planes { data: d, channels: c }).collect();
         let refs: Vec<(&[f32], usize)> = data.iter().zip(&channels).map(|(d, &c)| (d.as_slice(), c)).collect();
         let want = direct(&refs, &weight, &bias, batch, h, w);
         for act in [Activation::Identity, Activation::LeakyRelu(0.2)] {
             let got = conv.forward(&planes, batch, h, w, act).unwrap();
             let got2x2 = conv2x2.forward(&planes, batch, h, w, act).unwrap();
+            let got6x6 = conv6x6.forward(&planes, batch, h, w, act).unwrap();
             assert_eq!(got.len(), want.len());
+            assert_eq!(got6x6.len(), want.len());
             assert_eq!(got2x2.len(), want.len());
             let slope = if let Activation::LeakyRelu(s) = act { f64::from(s) } else { 1.0 };
             let scale = (c_in * 9) as f64;
             for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
                 let r = leaky(r, slope);
                 // f32 Winograd F(4,3): a few ulps times the magnitude of the sum's terms.
+                worst4 = worst4.max((f64::from(g) - r).abs() / scale);
                 let ok = (f64::from(g) - r).abs() <= 2e-6 * scale;
                 assert!(ok, "batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
                 let g = got2x2[i];
                 let ok = (f64::from(g) - r).abs() <= 1e-6 * scale;
                 assert!(ok, "F(2x2): batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
+                let g = got6x6[i];
+                worst6 = worst6.max((f64::from(g) - r).abs() / scale);
+                let ok = (f64::from(g) - r).abs() <= 2.5e-6 * scale;
+                assert!(ok, "F(6x6): batch {batch} {h}x{w} {channels:?} -> {c_out}, {act:?}: [{i}] {g} vs {r}");
             }
         }
     }
+    eprintln!("worst error x c_in·9: F(4x4) {worst4:.2e}, F(6x6) {worst6:.2e}");
 }
 
 /// Inputs resized as they are read give exactly what resizing them first gives (the same arithmetic), on odd
@@ -118,7 +129,9 @@ fn resized_inputs_match_resizing_first_exactly() {
     ];
     for (batch, h, w, specs, c_out) in cases {
         let c_in: usize = specs.iter().map(|s| s.0).sum();
-        let conv = WinogradConv3x3::new(c_in, c_out, &rng.vec(c_out * c_in * 9), &rng.vec(c_out)).unwrap();
+        let (weight, bias) = (rng.vec(c_out * c_in * 9), rng.vec(c_out));
+        let convs = [WinogradTile::F4x4, WinogradTile::F6x6]
+            .map(|tile| WinogradConv3x3::with_tile(tile, c_in, c_out, &weight, &bias).unwrap());
         let sources: Vec<Vec<f32>> = specs
             .iter()
             .map(|&(c, size)| {
@@ -147,11 +160,14 @@ fn resized_inputs_match_resizing_first_exactly() {
             .collect();
         let planes: Vec<Planes> = resized.iter().zip(&specs).map(|(d, s)| Planes { data: d, channels: s.0 }).collect();
         let act = Activation::LeakyRelu(0.1);
-        let want = conv.forward(&planes, batch, h, w, act).unwrap();
-        let got = conv.forward_inputs(&inputs, batch, h, w, act).unwrap();
-        assert_eq!(got.len(), want.len());
-        let same = got.iter().zip(&want).all(|(g, r)| g.to_bits() == r.to_bits());
-        assert!(same, "batch {batch} {h}x{w} {specs:?}: resized on the fly differs from resized first");
+        for conv in &convs {
+            let want = conv.forward(&planes, batch, h, w, act).unwrap();
+            let got = conv.forward_inputs(&inputs, batch, h, w, act).unwrap();
+            assert_eq!(got.len(), want.len());
+            let same = got.iter().zip(&want).all(|(g, r)| g.to_bits() == r.to_bits());
+            let tile = conv.tile();
+            assert!(same, "{tile:?} batch {batch} {h}x{w} {specs:?}: resized on the fly differs from resized first");
+        }
     }
 }
 

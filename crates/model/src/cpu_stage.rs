@@ -10,7 +10,8 @@
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::{
-    Activation, BinHead, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, resize_bilinear_aligned,
+    Activation, BinHead, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, WinogradTile,
+    resize_bilinear_aligned,
 };
 
 use crate::error::{ModelError, Result};
@@ -19,6 +20,12 @@ use crate::error::{ModelError, Result};
 /// F(4x4)'s transformed filters (4x the weights: 60 MB for up0's convA) would cost more memory than the deep
 /// 15x20 maps gain from them (20 tiles), and streaming them made the layer memory-bound; F(2x2)'s are 16/9.
 const WINOGRAD_MAX_FILTERS: usize = 100_000;
+
+/// Layers with fewer filter pairs than this run by F(6x6, 3x3) instead of F(4x4, 3x3): in this U-Net they are the
+/// shallow decoder layers on the large maps (up3-up5, 60x80 to 240x320), where F(6x6)'s 21 % fewer products and
+/// less transformed data pay for its dearer transforms. On up2's 30x40 map (86 400 pairs) its 6x6 tiles pad the
+/// 35 tiles to 64 GEMM columns and it is 27 % slower (BENCHMARKS.md).
+const WINOGRAD_6X6_MAX_FILTERS: usize = 50_000;
 
 /// One 3x3 convolution on the CPU (also used by training, [`crate::train_ops`]).
 #[derive(Clone, Debug)]
@@ -29,13 +36,15 @@ pub(crate) enum Conv3x3 {
 
 impl Conv3x3 {
     /// From PyTorch's layout (`weight` `[c_out, c_in, 3, 3]`, `bias` `[c_out]`): Winograd F(4x4, 3x3), or
-    /// F(2x2, 3x3) for layers with at least [`WINOGRAD_MAX_FILTERS`] filter pairs.
+    /// F(2x2, 3x3) for layers with at least [`WINOGRAD_MAX_FILTERS`] filter pairs, or F(6x6, 3x3) for those
+    /// with fewer than [`WINOGRAD_6X6_MAX_FILTERS`].
     pub(crate) fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self> {
-        if c_in * c_out >= WINOGRAD_MAX_FILTERS {
-            Winograd2x2Conv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd2x2).map_err(kernel)
-        } else {
-            WinogradConv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd).map_err(kernel)
+        let pairs = c_in * c_out;
+        if pairs >= WINOGRAD_MAX_FILTERS {
+            return Winograd2x2Conv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd2x2).map_err(kernel);
         }
+        let tile = if pairs < WINOGRAD_6X6_MAX_FILTERS { WinogradTile::F6x6 } else { WinogradTile::F4x4 };
+        WinogradConv3x3::with_tile(tile, c_in, c_out, weight, bias).map(Self::Winograd).map_err(kernel)
     }
 
     fn c_out(&self) -> usize {

@@ -1,11 +1,12 @@
 //! `uwdepth bench conv3x3`: the decoder's Winograd 3x3 convolutions at their 480x640 shapes on random values
-//! (F(4x4, 3x3) for up2-up5, F(2x2, 3x3) for the deep up0 and up1), each F(4x4) convA also with its `x` input
-//! at half size, resized first (the tensor built) or as the convolution reads it.
+//! (F(4x4, 3x3) and F(6x6, 3x3) for up2-up5, F(2x2, 3x3) for the deep up0 and up1), each F(4x4) convA also with
+//! its `x` input at half size, resized first (the tensor built) or as the convolution reads it. The model runs
+//! up3-up5 on F(6x6) and up2 on F(4x4) (`uwdepth-model`'s `cpu_stage`).
 
 use anyhow::Result;
 use uwdepth_core::rng::SplitMix64;
 use uwdepth_kernels::{
-    Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, resize_bilinear_aligned,
+    Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, WinogradTile, resize_bilinear_aligned,
 };
 
 use super::time_ms;
@@ -87,6 +88,12 @@ pub fn run(iters: usize, only: Option<&str>) -> Result<()> {
             let mut inputs: Vec<Input> = planes.iter().map(|&p| Input::Full(p)).collect();
             inputs[0] = Input::Resized { planes: Planes { data: &small, channels: split[0] }, height: hx, width: wx };
             report("x resized as read", time_ms(2, iters, || keep(conv.forward_inputs(&inputs, 1, h, w, act))));
+            let conv6 = WinogradConv3x3::with_tile(WinogradTile::F6x6, c_in, c_out, &weight, &bias)?;
+            let run = || keep(conv6.forward_inputs(&inputs, 1, h, w, act));
+            report("x resized as read, F(6x6)", time_ms(2, iters, run));
+        } else {
+            let conv6 = WinogradConv3x3::with_tile(WinogradTile::F6x6, c_in, c_out, &weight, &bias)?;
+            report("full size, F(6x6)", time_ms(2, iters, || keep(conv6.forward(&planes, 1, h, w, act))));
         }
         if let Some(e) = failed {
             return Err(e.into());
