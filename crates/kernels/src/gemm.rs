@@ -142,7 +142,7 @@ pub fn gemm_depth(
     c: &mut [f32],
     ldc: usize,
 ) {
-    gemm_blocks(a, 0..a.rows.div_ceil(MR), depth, accumulate, b, ldb, ncols, c, ldc, None);
+    gemm_blocks(a, 0..a.rows.div_ceil(MR), depth, accumulate, b, ldb, ncols, c, ldc, Options::default());
 }
 
 /// [`gemm`] for the row panels `panels` of A only (rows `panels.start·MR ..`): `c` receives
@@ -156,7 +156,7 @@ pub fn gemm_panels(
     c: &mut [f32],
     ldc: usize,
 ) {
-    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc, None);
+    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc, Options::default());
 }
 
 /// What [`gemm_panels_then`] does to each value of C once its sum is complete: `v + bias[row]` (rows past the
@@ -183,7 +183,30 @@ pub(crate) fn gemm_panels_then(
     ldc: usize,
     epilogue: Epilogue<'_>,
 ) {
-    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc, Some(epilogue));
+    let options = Options { epilogue: Some(epilogue), wide: false };
+    gemm_blocks(a, panels, 0..a.depth, false, b, ldb, ncols, c, ldc, options);
+}
+
+/// What a product does besides `C (+)= A · B`.
+#[derive(Clone, Copy, Debug, Default)]
+struct Options<'a> {
+    /// Applied to C once its sums are complete.
+    epilogue: Option<Epilogue<'a>>,
+    /// Column strips of three vectors instead of two where C's width is a multiple of them (AVX-512 only).
+    wide: bool,
+}
+
+/// [`gemm`] with column strips of three vectors (48 columns, 24 accumulators) where C's width is a multiple of
+/// 48 and the CPU has AVX-512: each row panel of A is then read once per 48 columns of B instead of per 32. For
+/// products with a large, streamed left operand and few columns (F(2x2)'s filters, 1.7 MB per ξ for up0's
+/// convA, against 96 columns): 4-11 % faster there; on MobileNetV2's 1x1 convolutions it was slower
+/// (BENCHMARKS.md). The sums are the same, in the same order, as [`gemm`]'s.
+///
+/// # Panics
+/// As [`gemm`].
+pub fn gemm_wide(a: &PackedLhs, b: &[f32], ldb: usize, ncols: usize, c: &mut [f32], ldc: usize) {
+    let options = Options { epilogue: None, wide: true };
+    gemm_blocks(a, 0..a.rows.div_ceil(MR), 0..a.depth, false, b, ldb, ncols, c, ldc, options);
 }
 
 /// Rows of B per block of the shared dimension.
@@ -203,11 +226,11 @@ fn gemm_blocks(
     ncols: usize,
     c: &mut [f32],
     ldc: usize,
-    epilogue: Option<Epilogue<'_>>,
+    options: Options<'_>,
 ) {
     if depth.is_empty() {
         if !accumulate {
-            gemm_block(a, panels, depth, false, b, ldb, ncols, c, ldc, epilogue);
+            gemm_block(a, panels, depth, false, b, ldb, ncols, c, ldc, options);
         }
         return;
     }
@@ -215,7 +238,7 @@ fn gemm_blocks(
         let block = k0..(k0 + DEPTH_BLOCK).min(depth.end);
         let rows = &b[((k0 - depth.start) * ldb).min(b.len())..];
         let last = block.end == depth.end;
-        let then = epilogue.filter(|_| last);
+        let then = Options { epilogue: options.epilogue.filter(|_| last), ..options };
         gemm_block(a, panels.clone(), block, accumulate || i > 0, rows, ldb, ncols, c, ldc, then);
     }
 }
@@ -232,7 +255,7 @@ fn gemm_block(
     ncols: usize,
     c: &mut [f32],
     ldc: usize,
-    epilogue: Option<Epilogue<'_>>,
+    Options { epilogue, wide }: Options<'_>,
 ) {
     let (kd, a_depth) = (depth.len(), a.depth);
     let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
@@ -242,7 +265,7 @@ fn gemm_block(
         assert!(b.len() >= (kd - 1) * ldb + ncols, "gemm: right operand too short");
     }
     assert!(c.len() >= (panels.len().max(1) * MR - 1) * ldc + c_cols, "gemm: output too short");
-    pulp::Arch::new().dispatch(GemmOp { a, panels, depth, accumulate, b, ldb, ncols, c, ldc, epilogue });
+    pulp::Arch::new().dispatch(GemmOp { a, panels, depth, accumulate, b, ldb, ncols, c, ldc, epilogue, wide });
 }
 
 struct GemmOp<'a> {
@@ -256,24 +279,31 @@ struct GemmOp<'a> {
     c: &'a mut [f32],
     ldc: usize,
     epilogue: Option<Epilogue<'a>>,
+    /// Strips of three vectors where C's width allows ([`gemm_wide`]).
+    wide: bool,
 }
+
+/// The SIMD width (floats) that has registers for three-vector strips: AVX-512.
+const WIDE_LANES: usize = 16;
 
 impl WithSimd for GemmOp<'_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
-        let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc, epilogue } = self;
+        let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc, epilogue, wide } = self;
         let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
-        let nr = 2 * lanes;
+        let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
+        // Three-vector strips only with AVX-512's 32 registers (24 accumulators), and without an epilogue.
+        let three = wide && epilogue.is_none() && lanes == WIDE_LANES && c_cols.is_multiple_of(3 * lanes);
+        let nr = if three { 3 * lanes } else { 2 * lanes };
         let depth = k_range.len();
         // Column strips outside, row panels inside: a strip of B (`depth x 2·lanes`, 32 KB for a 256-deep block
-        // with AVX-512) stays in L1 while every panel of A passes over it. A strided strip is copied into a
+        // with AVX-512; 48 KB with three vectors) stays in L1 while every panel of A passes over it. A strided strip is copied into a
         // contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction of L1's sets, so the
         // strip would not stay there (320 columns, an im2col of the 15x20 maps: 75 instead of 150 GFLOP/s).
         // The last strip of a width that is not a multiple of the strip's is copied too, zero-padded.
         let pack = ldb != nr && panels.len() > 1;
-        let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
         // Taken out of the thread-local and put back, not borrowed in a closure: closures do not inherit the
         // SIMD target features of this function.
         let mut strip = STRIP.take();
@@ -285,12 +315,13 @@ impl WithSimd for GemmOp<'_> {
                 // wholly in C's padding: width 0, and B has no column there to slice.
                 let rows = strip.chunks_exact_mut(nr).take(depth).enumerate();
                 if width == nr {
-                    // Two vector moves per row: `copy_from_slice` of a length not known here calls `memmove`,
-                    // whose call costs as much as these 128 bytes.
+                    // Vector moves, two or three per row: `copy_from_slice` of a length not known here calls
+                    // `memmove`, whose call costs as much as these 128 or 192 bytes.
                     for (k, dst) in rows {
                         let src = &b[k * ldb + j0..k * ldb + j0 + nr];
-                        store::<S>(&mut dst[..lanes], load::<S>(&src[..lanes]));
-                        store::<S>(&mut dst[lanes..], load::<S>(&src[lanes..]));
+                        for (d, s) in dst.chunks_exact_mut(lanes).zip(src.chunks_exact(lanes)) {
+                            store::<S>(d, load::<S>(s));
+                        }
                     }
                 } else {
                     for (k, dst) in rows {
@@ -306,11 +337,16 @@ impl WithSimd for GemmOp<'_> {
             };
             let c = (&mut *c, ldc, j0);
             // Two copies of the kernel, so that the one without an epilogue is exactly the plain product.
-            match epilogue {
-                Some(_) => {
-                    strip_panels::<S, true>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, epilogue)
+            match (epilogue, three) {
+                (Some(_), _) => {
+                    strip_panels::<S, true, 2>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, epilogue)
                 }
-                None => strip_panels::<S, false>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, None),
+                (None, false) => {
+                    strip_panels::<S, false, 2>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, None)
+                }
+                (None, true) => {
+                    strip_panels::<S, false, 3>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, None)
+                }
             }
         }
         STRIP.set(strip);
@@ -326,7 +362,7 @@ thread_local! {
 /// strip's first column) and of C, then the `epilogue` (only with `THEN`).
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
-fn strip_panels<S: Simd, const THEN: bool>(
+fn strip_panels<S: Simd, const THEN: bool, const NV: usize>(
     simd: S,
     a: &PackedLhs,
     panels: std::ops::Range<usize>,
@@ -337,34 +373,40 @@ fn strip_panels<S: Simd, const THEN: bool>(
     epilogue: Option<Epilogue<'_>>,
 ) {
     let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
-    let nr = 2 * lanes;
+    let nr = NV * lanes;
     let depth = k_range.len();
     let size = (a.depth * MR).max(1);
     for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
         let panel = &full_panel[k_range.start * MR..k_range.end * MR];
         let c_panel = &mut c[p * MR * ldc..];
-        let mut acc = [[simd.splat_f32s(0.0); 2]; MR];
+        let mut acc = [[simd.splat_f32s(0.0); NV]; MR];
         if accumulate {
-            for (i, pair) in acc.iter_mut().enumerate() {
+            for (i, row_acc) in acc.iter_mut().enumerate() {
                 let row = &c_panel[i * ldc + j0..i * ldc + j0 + nr];
-                *pair = [load::<S>(&row[..lanes]), load::<S>(&row[lanes..])];
+                for (v, acc) in row_acc.iter_mut().enumerate() {
+                    *acc = load::<S>(&row[v * lanes..(v + 1) * lanes]);
+                }
             }
         }
         for k in 0..depth {
             let row = &b[k * ldb + jb..k * ldb + jb + nr];
-            let b0 = load::<S>(&row[..lanes]);
-            let b1 = load::<S>(&row[lanes..]);
+            let mut bv = [simd.splat_f32s(0.0); NV];
+            for (v, bv) in bv.iter_mut().enumerate() {
+                *bv = load::<S>(&row[v * lanes..(v + 1) * lanes]);
+            }
             let col = &panel[k * MR..k * MR + MR];
             for i in 0..MR {
                 let av = simd.splat_f32s(col[i]);
-                acc[i][0] = simd.mul_add_f32s(av, b0, acc[i][0]);
-                acc[i][1] = simd.mul_add_f32s(av, b1, acc[i][1]);
+                for v in 0..NV {
+                    acc[i][v] = simd.mul_add_f32s(av, bv[v], acc[i][v]);
+                }
             }
         }
-        for (i, pair) in acc.iter().enumerate() {
+        for (i, row_acc) in acc.iter().enumerate() {
             let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
-            store::<S>(&mut out[..lanes], pair[0]);
-            store::<S>(&mut out[lanes..], pair[1]);
+            for (v, &acc) in row_acc.iter().enumerate() {
+                store::<S>(&mut out[v * lanes..(v + 1) * lanes], acc);
+            }
             let Some(Epilogue { bias, clamp }) = epilogue.filter(|_| THEN) else { continue };
             let Some(&b) = bias.get((panels.start + p) * MR + i) else { continue };
             match clamp {
@@ -410,6 +452,10 @@ mod tests {
             (17, 9, 20, 0),
             (8, 300, 45, 2),
             (24, 40, 300, 0),
+            // Widths that are multiples of 48 (three-vector strips on AVX-512), one deeper than a block.
+            (13, 300, 96, 0),
+            (9, 70, 80, 3),
+            (17, 9, 288, 0),
         ];
         for &(rows, depth, ncols, ldb_extra) in &shapes {
             let a: Vec<f32> = (0..rows * depth).map(|_| lcg(&mut seed)).collect();
@@ -420,6 +466,10 @@ mod tests {
             let ldc = c_cols + 5;
             let mut c = vec![f32::NAN; packed.padded_rows() * ldc];
             gemm(&packed, &b, ldb, ncols, &mut c, ldc);
+            // The three-vector strips give the same sums in the same order.
+            let mut c_wide = vec![f32::NAN; packed.padded_rows() * ldc];
+            gemm_wide(&packed, &b, ldb, ncols, &mut c_wide, ldc);
+            assert!(c.iter().zip(&c_wide).all(|(x, y)| x.to_bits() == y.to_bits()), "gemm_wide {rows}x{depth}x{ncols}");
             for r in 0..packed.padded_rows() {
                 for j in 0..c_cols {
                     let want: f64 = if r < rows && j < ncols {
@@ -459,6 +509,7 @@ mod tests {
             c: &mut c,
             ldc,
             epilogue: None,
+            wide: false,
         };
         simd.vectorize(op);
         let want = (0..packed.padded_rows() * ldc)

@@ -15,7 +15,7 @@
 use rayon::prelude::*;
 
 use crate::KernelError;
-use crate::gemm::{COL_ALIGN, PackedLhs, gemm};
+use crate::gemm::{COL_ALIGN, PackedLhs, gemm_wide};
 use crate::winograd::{Activation, Planes, check_inputs, transformed_filters};
 
 /// Output tile side (F(2x2, 3x3)).
@@ -119,7 +119,7 @@ impl Winograd2x2Conv3x3 {
         let kp = self.filters[0].padded_rows();
         let mut m = crate::buffers::zeroed(XI * kp * ncols);
         m.par_chunks_mut(kp * ncols).zip(self.filters.par_iter()).enumerate().for_each(|(xi, (mx, u))| {
-            gemm(u, &v[xi * ncols..], XI * ncols, ncols, mx, ncols);
+            gemm_wide(u, &v[xi * ncols..], XI * ncols, ncols, mx, ncols);
         });
         let plane = grid.height * grid.width;
         let rows = (TILE * chunk.ty0)..grid.height.min(TILE * chunk.ty1);
