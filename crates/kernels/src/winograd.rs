@@ -6,8 +6,8 @@
 //! `c_in x tiles`), which need 36 multiplies per tile and channel pair instead of the direct method's 144: a
 //! quarter of the arithmetic. F(6x6) takes 8x8 input tiles: 64 GEMMs, 64 multiplies per 36 outputs instead of
 //! 324 (21 % fewer than F(4x4), and 21 % less transformed data), with larger transform coefficients (21/4, 32)
-//! and so about ten times F(4x4)'s rounding error. The filter transform `U = G g Gᵀ` is done once, in f64, at
-//! construction.
+//! and so more rounding: 1.2x F(4x4)'s worst error on the random shapes of `tests/winograd.rs`, 1.5-2x in the
+//! model's decoder (BENCHMARKS.md). The filter transform `U = G g Gᵀ` is done once, in f64, at construction.
 //!
 //! The input may be several NCHW tensors read as one channel concatenation, some of them resized as they are
 //! read ([`crate::conv_input`]: the decoder's `cat([resize(x), skip, resize(prior)])` is never built), and the
@@ -34,7 +34,7 @@ use tiling::{F4, F6, MAX_ALPHA, MAX_TILE, MAX_XI, PHASE_ALIGN, PhaseSplit, Tilin
 pub enum WinogradTile {
     /// F(4x4, 3x3): 36 products per 16 outputs.
     F4x4,
-    /// F(6x6, 3x3): 64 products per 36 outputs, about ten times F(4x4)'s rounding error.
+    /// F(6x6, 3x3): 64 products per 36 outputs, with more rounding error than F(4x4) (1.2-2x in the tests).
     F6x6,
 }
 

@@ -70,8 +70,8 @@ impl Conv3x3 {
     }
 }
 
-/// `CombinedUpsample`'s convA and convB for the CPU kernels (Winograd F(4x4, 3x3) or, for the deepest layers,
-/// F(2x2, 3x3)).
+/// `CombinedUpsample`'s convA and convB for the CPU kernels (Winograd F(6x6, 3x3) for up3-up5, F(4x4, 3x3) for
+/// up2, F(2x2, 3x3) for the deepest layers).
 #[derive(Clone, Debug)]
 pub struct CpuStage {
     conv_a: Conv3x3,

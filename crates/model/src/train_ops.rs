@@ -2,7 +2,7 @@
 //! of burn-flex's generic convolution and BatchNorm.
 //!
 //! * The decoder's 3x3 convolutions (spec §11.1: 84 % of the network's arithmetic; the backward costs twice the
-//!   forward). Forward: Winograd F(4x4, 3x3), or F(2x2, 3x3) for the deepest layers ([`crate::cpu_stage`]'s);
+//!   forward). Forward: Winograd F(6x6, 3x3), F(4x4, 3x3) or F(2x2, 3x3) by layer ([`crate::cpu_stage`]'s);
 //!   input gradient: the same kernels with the filters transposed and rotated by 180°; weight gradient: one GEMM
 //!   per tap over a channels-last copy of the input ([`uwdepth_kernels::conv_grad`]); bias gradient: the sum of
 //!   the output gradient.
@@ -486,7 +486,7 @@ fn forward_kernels(x: &FlexTensor, weight: &FlexTensor, bias: &FlexTensor, act: 
 }
 
 /// The 3x3 convolution (no activation) of `inputs` (`c_in` channels in all) with `weight` `[c_out, c_in, 3, 3]`
-/// and `bias`, on the inference kernels ([`Conv3x3`]: Winograd F(4x4, 3x3), or F(2x2, 3x3) for the deepest layers; the
+/// and `bias`, on the inference kernels ([`Conv3x3`]: Winograd F(6x6, 3x3), F(4x4, 3x3) or F(2x2, 3x3) by layer; the
 /// filters are transformed again at every call, as the weights change at every step).
 #[allow(clippy::too_many_arguments)]
 fn conv_kernel(

@@ -3,8 +3,9 @@
 //! has integer entries). Each has its filter transform `G`, its input transform `Bᵀ` and output transform `Aᵀ`
 //! applied element-wise along rows of tiles, and its split of a row by column phase (column mod tile side).
 //!
-//! The transform matrices are checked against the direct correlation in exact arithmetic by this module's
-//! tests; the convolutions against a direct convolution in `tests/winograd.rs`.
+//! The transforms are checked against the 2-D correlation of one tile (scalar code) by this module's tests, the
+//! splits against their definition, and the convolutions (every SIMD path) against a direct convolution in
+//! `tests/winograd.rs`.
 
 use pulp::Simd;
 
@@ -433,7 +434,7 @@ mod tests {
     }
 
     /// `Aᵀ [(G g Gᵀ) ⊙ (Bᵀ d B)] A` is the 2-D correlation of the tile `d` with the filter `g` (within f32
-    /// rounding), for both tilings' transforms as implemented, scalar and with the widest SIMD.
+    /// rounding), for both tilings' transforms as implemented, on the scalar path.
     #[test]
     fn transforms_compute_the_correlation_of_a_tile() {
         fn check<W: Tiling, const A: usize, S: Simd>(simd: S, g_t: &[[f64; 3]; A]) {
