@@ -192,7 +192,7 @@ pub fn conv3x3_weight_grad(
 }
 
 /// The weight gradient `[c_out, c_in]` of a 1x1 convolution (no padding): `dW[o][c] = Σ_n Σ_p dY[n][o][p] ·
-/// X[n][c][p]`, in blocks of [`BLOCK_PIXELS`] pixels (each the output gradient packed and the input transposed
+/// X[n][c][p]`, in blocks of `BLOCK_PIXELS` (1024) pixels (each the output gradient packed and the input transposed
 /// to channels-last, then one GEMM), the blocks in parallel.
 ///
 /// # Shapes

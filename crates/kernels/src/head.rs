@@ -20,7 +20,7 @@ const EXPONENT_BIAS: u32 = 127;
 /// calls or branches so that loops over it vectorise. Inputs below -87.3 give about 1e-38 (the softmax's
 /// shifted logits are ≤ 0).
 ///
-/// The power of two `2ⁿ` is built from `n`'s bits through [`ROUND_MAGIC`] rather than `n as i32`: Rust's
+/// The power of two `2ⁿ` is built from `n`'s bits through `ROUND_MAGIC` (1.5·2²³) rather than `n as i32`: Rust's
 /// float-to-int cast saturates and maps NaN to 0, which LLVM did not vectorise (a scalar conversion per lane made
 /// the head kernel twice as slow). For the clamped `x`, `n` is an integer in [-126, 128], so both give the same
 /// bits; a NaN input gives NaN either way.

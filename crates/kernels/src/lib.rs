@@ -15,7 +15,7 @@
 //! * [`patch`]: the mViT's 16x16 stride-16 patch embedding as a GEMM over channel blocks.
 //! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
-//! * [`buffers`]: large output buffers zeroed by every thread; [`concat`]: channel concatenation and split.
+//! * [`buffers`]: large output buffers zeroed by every thread; [`mod@concat`]: channel concatenation and split.
 //! * [`dropout`]: inverted dropout masks drawn by every thread, for training.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
