@@ -22,10 +22,10 @@ use crate::error::{ModelError, Result};
 const WINOGRAD_MAX_FILTERS: usize = 100_000;
 
 /// Layers with fewer filter pairs than this run by F(6x6, 3x3) instead of F(4x4, 3x3): in this U-Net they are the
-/// shallow decoder layers on the large maps (up3-up5, 60x80 to 240x320), where F(6x6)'s 21 % fewer products and
-/// less transformed data pay for its dearer transforms. On up2's 30x40 map (86 400 pairs) its 6x6 tiles pad the
-/// 35 tiles to 64 GEMM columns and it is 27 % slower (BENCHMARKS.md).
-const WINOGRAD_6X6_MAX_FILTERS: usize = 50_000;
+/// shallow decoder layers on the large maps (up3-up5, 60x80 to 240x320, at most 21 696 pairs), where F(6x6)'s
+/// 21 % fewer products and less transformed data pay for its dearer transforms. On up2's 30x40 map (convA 86 400
+/// pairs, convB 36 864) its 6x6 tiles pad the 35 tiles to 64 GEMM columns and it is slower (BENCHMARKS.md).
+const WINOGRAD_6X6_MAX_FILTERS: usize = 30_000;
 
 /// One 3x3 convolution on the CPU (also used by training, [`crate::train_ops`]).
 #[derive(Clone, Debug)]
