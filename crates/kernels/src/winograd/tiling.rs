@@ -433,47 +433,71 @@ mod tests {
         }
     }
 
-    /// `Aᵀ [(G g Gᵀ) ⊙ (Bᵀ d B)] A` is the 2-D correlation of the tile `d` with the filter `g` (within f32
-    /// rounding), for both tilings' transforms as implemented, on the scalar path.
+    /// `Aᵀ [(G g Gᵀ) ⊙ (Bᵀ d B)] A` is the 2-D correlation of each of 32 tiles `d` with the filter `g` (within
+    /// f32 rounding), for both tilings' transforms as implemented, on every SIMD width this CPU has: the tiles
+    /// side by side as the kernels lay them out, the transforms over 29 of them (a partial last vector).
     #[test]
-    fn transforms_compute_the_correlation_of_a_tile() {
+    fn transforms_compute_the_correlation_of_each_tile() {
+        const TILES: usize = 32;
+        const USED: usize = 29;
         fn check<W: Tiling, const A: usize, S: Simd>(simd: S, g_t: &[[f64; 3]; A]) {
             let alpha = W::ALPHA;
-            let d: Vec<f32> = (0..alpha * alpha).map(|i| ((i * 7 + 3) % 11) as f32 - 5.0).collect();
+            // d[r][c][t]: row r, column c of tile t.
+            let at = |r: usize, c: usize| (r * alpha + c) * TILES;
+            let d: Vec<f32> = (0..alpha * alpha * TILES).map(|i| ((i * 7 + i / 5) % 13) as f32 - 6.0).collect();
             let g: [f64; 9] = [2.0, -3.0, 5.0, 1.0, 0.5, -2.0, 4.0, -1.0, 3.0];
-            // Bᵀ along the rows, then along the columns of each transformed row.
-            let rows: [&[f32]; MAX_ALPHA] =
-                std::array::from_fn(|k| if k < alpha { &d[k * alpha..(k + 1) * alpha] } else { &[] });
-            let mut rows_t = vec![f32::NAN; alpha * alpha];
-            W::input_rows(simd, rows, &mut rows_t, alpha, alpha);
-            let mut v = vec![f32::NAN; alpha * alpha];
-            for i in 0..alpha {
-                let cols: [&[f32]; MAX_ALPHA] =
-                    std::array::from_fn(|j| if j < alpha { &rows_t[i * alpha + j..][..1] } else { &[] });
-                W::input_rows(simd, cols, &mut v[i * alpha..], 1, 1);
+            let rows = |src: &[f32], pick: &dyn Fn(usize) -> usize| -> Vec<Vec<f32>> {
+                (0..MAX_ALPHA).map(|k| if k < alpha { src[pick(k)..][..TILES].to_vec() } else { vec![] }).collect()
+            };
+            // Bᵀ along the tile's rows (for each column c), then along its columns (for each transformed row i).
+            let mut rows_t = vec![f32::NAN; alpha * alpha * TILES];
+            for c in 0..alpha {
+                let r = rows(&d, &|k| at(k, c));
+                let r: [&[f32]; MAX_ALPHA] = std::array::from_fn(|k| r[k].as_slice());
+                let mut out = vec![f32::NAN; alpha * TILES];
+                W::input_rows(simd, r, &mut out, TILES, USED);
+                for i in 0..alpha {
+                    rows_t[at(i, c)..][..TILES].copy_from_slice(&out[i * TILES..][..TILES]);
+                }
             }
-            // U = G g Gᵀ, M = U ⊙ V.
-            let prod: Vec<f32> = (0..alpha * alpha)
-                .map(|xi| {
+            let mut v = vec![f32::NAN; alpha * alpha * TILES];
+            for i in 0..alpha {
+                let cols = rows(&rows_t, &|j| at(i, j));
+                let cols: [&[f32]; MAX_ALPHA] = std::array::from_fn(|k| cols[k].as_slice());
+                W::input_rows(simd, cols, &mut v[at(i, 0)..], TILES, USED);
+            }
+            // U = G g Gᵀ, M = U ⊙ V, element ξ = i·α + j.
+            let m: Vec<f32> = (0..alpha * alpha * TILES)
+                .map(|e| {
+                    let xi = e / TILES;
                     let (i, j) = (xi / alpha, xi % alpha);
-                    let u: f64 = (0..3)
-                        .flat_map(|a| (0..3).map(move |b| (a, b)))
-                        .map(|(a, b)| g_t[i][a] * g[a * 3 + b] * g_t[j][b])
-                        .sum();
-                    (u * f64::from(v[xi])) as f32
+                    let u: f64 = (0..9).map(|k| g_t[i][k / 3] * g[k] * g_t[j][k % 3]).sum();
+                    (u * f64::from(v[e])) as f32
                 })
                 .collect();
             let m: [&[f32]; MAX_XI] =
-                std::array::from_fn(|xi| if xi < alpha * alpha { &prod[xi..xi + 1] } else { &[] });
-            let mut y = vec![f32::NAN; W::TILE * W::TILE];
-            W::output_transform(simd, &m, 1, 0.0, super::super::Activation::Identity, &mut y, &mut Vec::new());
-            for (rc, &y) in y.iter().enumerate() {
+                std::array::from_fn(|xi| if xi < alpha * alpha { &m[xi * TILES..][..TILES] } else { &[] });
+            let mut y = vec![f32::NAN; W::TILE * W::TILE * TILES];
+            W::output_transform(simd, &m, TILES, 0.0, super::super::Activation::Identity, &mut y, &mut Vec::new());
+            for (e, &y) in y.iter().enumerate().filter(|(e, _)| e % TILES < USED) {
+                let (rc, t) = (e / TILES, e % TILES);
                 let (r, c) = (rc / W::TILE, rc % W::TILE);
-                let want: f64 = (0..9).map(|k| f64::from(d[(r + k / 3) * alpha + c + k % 3]) * g[k]).sum();
-                assert!((f64::from(y) - want).abs() < 1e-3, "F({}): output ({r}, {c}): {y} vs {want}", W::TILE);
+                let want: f64 = (0..9).map(|k| f64::from(d[at(r + k / 3, c + k % 3) + t]) * g[k]).sum();
+                let tile = W::TILE;
+                assert!((f64::from(y) - want).abs() < 1e-3, "F({tile}), tile {t}: output ({r}, {c}): {y} vs {want}");
             }
         }
         check::<F4, 6, _>(pulp::Scalar::new(), &G4);
         check::<F6, 8, _>(pulp::Scalar::new(), &G6);
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = pulp::x86::V3::try_new() {
+            check::<F4, 6, _>(simd, &G4);
+            check::<F6, 8, _>(simd, &G6);
+        }
+        #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+        if let Some(simd) = pulp::x86::V4::try_new() {
+            check::<F4, 6, _>(simd, &G4);
+            check::<F6, 8, _>(simd, &G6);
+        }
     }
 }
