@@ -199,7 +199,7 @@ struct Options<'a> {
 /// [`gemm`] with column strips of three vectors (48 columns, 24 accumulators) where C's width is a multiple of
 /// 48 and the CPU has AVX-512: each row panel of A is then read once per 48 columns of B instead of per 32. For
 /// products with a large, streamed left operand and few columns (F(2x2)'s filters, 1.7 MB per ξ for up0's
-/// convA, against 96 columns): 4-11 % faster there; on MobileNetV2's 1x1 convolutions it was slower
+/// convA, against 96 columns): 0.89-1.02x the time there; on MobileNetV2's 1x1 convolutions it was slower
 /// (BENCHMARKS.md). The sums are the same, in the same order, as [`gemm`]'s.
 ///
 /// # Panics
@@ -299,9 +299,10 @@ impl WithSimd for GemmOp<'_> {
         let nr = if three { 3 * lanes } else { 2 * lanes };
         let depth = k_range.len();
         // Column strips outside, row panels inside: a strip of B (`depth x 2·lanes`, 32 KB for a 256-deep block
-        // with AVX-512; 48 KB with three vectors) stays in L1 while every panel of A passes over it. A strided strip is copied into a
-        // contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction of L1's sets, so the
-        // strip would not stay there (320 columns, an im2col of the 15x20 maps: 75 instead of 150 GFLOP/s).
+        // with AVX-512; 48 KB with three vectors) stays in L1 while every panel of A passes over it. A strided
+        // strip is copied into a contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction
+        // of L1's sets, so the strip would not stay there (320 columns, an im2col of the 15x20 maps: 75 instead
+        // of 150 GFLOP/s).
         // The last strip of a width that is not a multiple of the strip's is copied too, zero-padded.
         let pack = ldb != nr && panels.len() > 1;
         // Taken out of the thread-local and put back, not borrowed in a closure: closures do not inherit the
@@ -315,12 +316,14 @@ impl WithSimd for GemmOp<'_> {
                 // wholly in C's padding: width 0, and B has no column there to slice.
                 let rows = strip.chunks_exact_mut(nr).take(depth).enumerate();
                 if width == nr {
-                    // Vector moves, two or three per row: `copy_from_slice` of a length not known here calls
+                    // Two or three vector moves per row: `copy_from_slice` of a length not known here calls
                     // `memmove`, whose call costs as much as these 128 or 192 bytes.
                     for (k, dst) in rows {
                         let src = &b[k * ldb + j0..k * ldb + j0 + nr];
-                        for (d, s) in dst.chunks_exact_mut(lanes).zip(src.chunks_exact(lanes)) {
-                            store::<S>(d, load::<S>(s));
+                        store::<S>(&mut dst[..lanes], load::<S>(&src[..lanes]));
+                        store::<S>(&mut dst[lanes..2 * lanes], load::<S>(&src[lanes..2 * lanes]));
+                        if three {
+                            store::<S>(&mut dst[2 * lanes..], load::<S>(&src[2 * lanes..]));
                         }
                     }
                 } else {

@@ -1,5 +1,5 @@
-//! Winograd F(4x4, 3x3), F(6x6, 3x3) and F(2x2, 3x3) against a plain direct convolution in f64, on random shapes (odd sizes, batch > 1, several
-//! input tensors, both activations).
+//! Winograd F(4x4, 3x3), F(6x6, 3x3) and F(2x2, 3x3) against a plain direct convolution in f64, on random shapes
+//! (odd sizes, batch > 1, several input tensors, both activations).
 
 use uwdepth_kernels::{
     Activation, Input, KernelError, Planes, Winograd2x2Conv3x3, WinogradConv3x3, WinogradTile, resize_bilinear_aligned,
