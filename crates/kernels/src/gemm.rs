@@ -292,7 +292,7 @@ impl WithSimd for GemmOp<'_> {
     #[inline(always)]
     fn with_simd<S: Simd>(self, simd: S) {
         let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc, epilogue, wide } = self;
-        let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
+        let lanes = lanes::<S>();
         let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
         // Three-vector strips only with AVX-512's 32 registers (24 accumulators), and without an epilogue.
         let three = wide && epilogue.is_none() && lanes == WIDE_LANES && c_cols.is_multiple_of(3 * lanes);
@@ -375,7 +375,7 @@ fn strip_panels<S: Simd, const THEN: bool, const NV: usize>(
     (c, ldc, j0): (&mut [f32], usize, usize),
     epilogue: Option<Epilogue<'_>>,
 ) {
-    let lanes = std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>();
+    let lanes = lanes::<S>();
     let nr = NV * lanes;
     let depth = k_range.len();
     let size = (a.depth * MR).max(1);
@@ -418,6 +418,12 @@ fn strip_panels<S: Simd, const THEN: bool, const NV: usize>(
             }
         }
     }
+}
+
+/// Floats per vector of `S`.
+#[inline(always)]
+pub(crate) fn lanes<S: Simd>() -> usize {
+    std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>()
 }
 
 /// One vector from `lanes` unaligned values.

@@ -10,7 +10,7 @@
 use pulp::Simd;
 
 use super::Activation;
-use crate::gemm::{load, store};
+use crate::gemm::{lanes, load, store};
 use crate::grow;
 
 /// Largest output tile side (F(6x6)).
@@ -253,12 +253,6 @@ impl Tiling for F6 {
         }
         y.iter_mut().for_each(|v| *v = activation.apply(*v + bias));
     }
-}
-
-/// Floats per vector of `S`.
-#[inline(always)]
-fn lanes<S: Simd>() -> usize {
-    std::mem::size_of::<S::f32s>() / std::mem::size_of::<f32>()
 }
 
 /// F(6x6)'s `Bᵀ` on 8 vectors, rows 1-6 in pairs `x ± y` (ncnn's factoring). Its rows:
