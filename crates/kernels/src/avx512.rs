@@ -367,9 +367,54 @@ pub(crate) fn split_sixteen(simd: V4, src: &[f32], out: &mut [f32], ld: usize) {
     }
 }
 
+/// Lane `i` takes value `2·i + parity` of two concatenated vectors.
+const fn parity_lanes(parity: i32) -> [i32; QUADS] {
+    let mut idx = [0; QUADS];
+    let mut i = 0;
+    while i < QUADS {
+        idx[i] = 2 * i as i32 + parity;
+        i += 1;
+    }
+    idx
+}
+
+/// The even and odd columns of `row`, 32 values a step (two two-source permutes): `even[i] = row[2·i]`,
+/// `odd[i] = row[2·i + 1]` for `i` below the returned count, a multiple of 16 (the rest is the caller's).
+#[inline(always)]
+pub(crate) fn split_pairs(simd: V4, row: &[f32], even: &mut [f32], odd: &mut [f32]) -> usize {
+    let avx = simd.avx512f;
+    let (lo, hi) = (indices(parity_lanes(0)), indices(parity_lanes(1)));
+    let steps = (row.len() / (2 * QUADS)).min(even.len() / QUADS).min(odd.len() / QUADS);
+    let (vectors, _) = pulp::as_arrays::<QUADS, f32>(&row[..steps * 2 * QUADS]);
+    for (step, pair) in vectors.chunks_exact(2).enumerate() {
+        let (v0, v1) = (vector(&pair[0]), vector(&pair[1]));
+        store(&mut even[step * QUADS..], avx._mm512_permutex2var_ps(v0, lo, v1));
+        store(&mut odd[step * QUADS..], avx._mm512_permutex2var_ps(v0, hi, v1));
+    }
+    steps * QUADS
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn split_pairs_matches_the_plain_loop() {
+        let Some(simd) = V4::try_new() else {
+            eprintln!("skipped: this CPU has no AVX-512");
+            return;
+        };
+        for (len, out_len) in [(0usize, 0usize), (31, 16), (32, 16), (33, 17), (64, 40), (100, 40), (97, 49)] {
+            let row: Vec<f32> = (0..len).map(|i| i as f32).collect();
+            let (mut even, mut odd) = (vec![-1.0; out_len], vec![-1.0; out_len]);
+            let done = split_pairs(simd, &row, &mut even, &mut odd);
+            assert_eq!(done, (len / 32).min(out_len / 16) * 16, "{len} {out_len}");
+            for i in 0..out_len {
+                let (e, o) = if i < done { ((2 * i) as f32, (2 * i + 1) as f32) } else { (-1.0, -1.0) };
+                assert_eq!((even[i], odd[i]), (e, o), "{len} {out_len} [{i}]");
+            }
+        }
+    }
 
     #[test]
     fn split_and_interleave_match_the_plain_loops() {

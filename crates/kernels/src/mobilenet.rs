@@ -11,6 +11,10 @@ use crate::{KernelError, grow};
 
 use crate::gemm::{COL_ALIGN, Epilogue, MR, PackedLhs, gemm_panels_then};
 
+mod depthwise;
+pub use depthwise::Depthwise;
+use depthwise::out_size;
+
 /// ReLU6's upper bound.
 const RELU6_MAX: f32 = 6.0;
 /// A band's expanded activations are kept at most about this size (L2-resident).
@@ -75,100 +79,14 @@ impl Pointwise {
     }
 }
 
-/// A 3x3 depthwise convolution (padding 1, stride 1 or 2) with bias and ReLU6.
-#[derive(Clone, Debug, PartialEq)]
-pub struct Depthwise {
-    /// `[c][9]`.
-    weight: Vec<f32>,
-    bias: Vec<f32>,
-    stride: usize,
-}
-
-impl Depthwise {
-    /// From PyTorch's `[c, 1, 3, 3]` weight and `[c]` bias.
-    pub fn new(channels: usize, stride: usize, weight: &[f32], bias: &[f32]) -> Result<Self, KernelError> {
-        if channels == 0 || weight.len() != channels * 9 || bias.len() != channels || !(1..=2).contains(&stride) {
-            return Err(KernelError::Shape(format!(
-                "depthwise conv of {channels} channels, stride {stride}: weight {} values, bias {}",
-                weight.len(),
-                bias.len()
-            )));
-        }
-        Ok(Self { weight: weight.to_vec(), bias: bias.to_vec(), stride })
-    }
-
-    /// Output rows `rows` of one channel (`c`) from its input rows `in_lo..` (`input`, `w` wide, `h` rows in the
-    /// whole image), into `out` (`rows.len() x wo`).
-    #[allow(clippy::too_many_arguments)]
-    fn channel(
-        &self,
-        c: usize,
-        input: &[f32],
-        in_lo: usize,
-        (h, w): (usize, usize),
-        rows: std::ops::Range<usize>,
-        out: &mut [f32],
-        scratch: &mut Vec<f32>,
-    ) {
-        let s = self.stride;
-        let wo = out_size(w, s);
-        let k = &self.weight[c * 9..c * 9 + 9];
-        for (r, out_row) in rows.zip(out.chunks_exact_mut(wo)) {
-            out_row.fill(self.bias[c]);
-            for (ky, kr) in k.chunks_exact(3).enumerate() {
-                let Some(y) = (s * r + ky).checked_sub(1).filter(|&y| y < h) else { continue };
-                let src = &input[(y - in_lo) * w..(y - in_lo + 1) * w];
-                // Output column x reads input columns s·x - 1, s·x, s·x + 1 (zero outside).
-                let (left, centre, right): (&[f32], &[f32], &[f32]) = if s == 1 {
-                    (src, src, &src[1.min(w)..])
-                } else {
-                    // s·x = even[x], s·x ± 1 = odd[x - 1], odd[x].
-                    let (even, odd) = split_parity(src, scratch);
-                    (odd, even, odd)
-                };
-                // x = 0: no left neighbour.
-                out_row[0] += kr[1] * centre[0] + right.first().map_or(0.0, |&v| kr[2] * v);
-                // Interior: left[x - 1] (s = 1: src[x - 1]; s = 2: odd[x - 1]), centre[x], right[x].
-                let n_right = right.len().min(wo); // columns with a right neighbour
-                if n_right > 1 {
-                    let span = n_right - 1;
-                    let (o, l, m, rr) =
-                        (&mut out_row[1..n_right], &left[..span], &centre[1..n_right], &right[1..n_right]);
-                    for (o, ((&a, &b), &z)) in o.iter_mut().zip(l.iter().zip(m).zip(rr)) {
-                        *o += kr[0] * a + kr[1] * b + kr[2] * z;
-                    }
-                }
-                // Columns past the last right neighbour (at most one): left and centre only.
-                for x in n_right.max(1)..wo {
-                    out_row[x] += kr[0] * left[x - 1] + kr[1] * centre[x];
-                }
-            }
-            out_row.iter_mut().for_each(|v| *v = v.clamp(0.0, RELU6_MAX));
-        }
-    }
-}
-
 /// The even and odd columns of `row` as contiguous vectors, in `scratch`: `even[x] = row[2x]` (`ceil(w/2)`
-/// values) and `odd[x] = row[2x + 1]` (`floor(w/2)`). Split a pair at a time, which vectorises (as shuffles),
-/// unlike `step_by`.
-#[inline(always)]
+/// values) and `odd[x] = row[2x + 1]` (`floor(w/2)`).
 fn split_parity<'s>(row: &[f32], scratch: &'s mut Vec<f32>) -> (&'s [f32], &'s [f32]) {
     let w = row.len();
-    let n_even = w.div_ceil(2);
-    grow(scratch, w + 1);
-    let (even, odd) = scratch.split_at_mut(n_even);
-    for ((e, o), pair) in even.iter_mut().zip(odd.iter_mut()).zip(row.chunks_exact(2)) {
-        (*e, *o) = (pair[0], pair[1]);
-    }
-    if w % 2 == 1 {
-        even[n_even - 1] = row[w - 1];
-    }
-    (&*even, &odd[..w / 2])
-}
-
-/// Output size of a 3x3, padding-1 convolution with `stride`.
-fn out_size(n: usize, stride: usize) -> usize {
-    (n - 1) / stride + 1
+    grow(scratch, w);
+    let (even, odd) = scratch[..w].split_at_mut(w.div_ceil(2));
+    depthwise::split_parity(row, (&mut *even, &mut *odd));
+    (&*even, &*odd)
 }
 
 /// `InvertedResidual` with folded BatchNorm.
@@ -188,13 +106,14 @@ struct BandScratch {
     hidden: Vec<f32>,
     dw: Vec<f32>,
     out: Vec<f32>,
+    /// The depthwise convolution's padded input rows.
     taps: Vec<f32>,
 }
 
 impl InvertedResidual {
     /// Checks that the parts fit together (`c_in → hidden → c_out`).
     pub fn new(expand: Option<Pointwise>, depthwise: Depthwise, project: Pointwise) -> Result<Self, KernelError> {
-        let hidden = depthwise.bias.len();
+        let hidden = depthwise.channels();
         let fits = expand.as_ref().is_none_or(|e| e.c_out() == hidden) && project.c_in() == hidden;
         if !fits || project.relu6 {
             return Err(KernelError::Shape("inverted residual parts do not fit together".into()));
@@ -204,7 +123,7 @@ impl InvertedResidual {
 
     /// Input channels.
     pub fn c_in(&self) -> usize {
-        self.expand.as_ref().map_or(self.depthwise.bias.len(), Pointwise::c_in)
+        self.expand.as_ref().map_or(self.depthwise.channels(), Pointwise::c_in)
     }
 
     /// Output channels.
@@ -214,12 +133,12 @@ impl InvertedResidual {
 
     /// The depthwise stride.
     pub fn stride(&self) -> usize {
-        self.depthwise.stride
+        self.depthwise.stride()
     }
 
     /// The residual is added when the stride is 1 and the channels match (torchvision's rule).
     fn residual(&self) -> bool {
-        self.depthwise.stride == 1 && self.c_in() == self.c_out()
+        self.depthwise.stride() == 1 && self.c_in() == self.c_out()
     }
 
     /// # Shapes
@@ -232,9 +151,9 @@ impl InvertedResidual {
                 x.len()
             )));
         }
-        let s = self.depthwise.stride;
+        let s = self.depthwise.stride();
         let (ho, wo) = (out_size(h, s), out_size(w, s));
-        let hidden = self.depthwise.bias.len();
+        let hidden = self.depthwise.channels();
         let row_bytes = hidden * w * s * std::mem::size_of::<f32>();
         let fit = (BAND_BYTES / row_bytes.max(1)).max(1);
         let want = BANDS_PER_THREAD * rayon::current_num_threads();
@@ -269,13 +188,13 @@ impl InvertedResidual {
         mut out_bands: Vec<&mut [f32]>,
         scratch: &mut BandScratch,
     ) {
-        let s = self.depthwise.stride;
+        let s = self.depthwise.stride();
         let wo = out_size(w, s);
         // Input rows the depthwise needs: s·r - 1 ..= s·(r_last) + 1, clipped.
         let in_lo = (s * rows.start).saturating_sub(1);
         let in_hi = (s * (rows.end - 1) + 2).min(h);
         let n_in = (in_hi - in_lo) * w;
-        let hidden_c = self.depthwise.bias.len();
+        let hidden_c = self.depthwise.channels();
         let BandScratch { hidden, dw, out, taps } = scratch;
         // Hidden activations of the band's input rows: `[hidden][n_in]` at row stride `ld_hidden`.
         let (hidden_values, ld_hidden): (&[f32], usize) = match &self.expand {
@@ -287,10 +206,7 @@ impl InvertedResidual {
         };
         let n_out = rows.len() * wo;
         dw.resize(hidden_c * n_out, 0.0);
-        for (c, dw_c) in dw.chunks_exact_mut(n_out).enumerate().take(hidden_c) {
-            let input = &hidden_values[c * ld_hidden..c * ld_hidden + n_in];
-            self.depthwise.channel(c, input, in_lo, (h, w), rows.clone(), dw_c, taps);
-        }
+        self.depthwise.band(hidden_values, ld_hidden, (in_lo, in_hi - in_lo), (h, w), rows.clone(), dw, taps);
         let np = self.project.apply(dw, n_out, n_out, out);
         let residual = self.residual();
         for (o, band) in out_bands.iter_mut().enumerate() {

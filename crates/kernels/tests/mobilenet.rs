@@ -74,6 +74,15 @@ fn inverted_residual_matches_plain_convolutions() {
         (3, 2, 6, 4, 2, 1, 1),
         (1, 8, 6, 8, 1, 40, 33),
         (2, 6, 6, 9, 2, 17, 50),
+        // Widths around the AVX-512 and AVX2 vectors (16 and 8 columns), at both strides: whole vectors, an
+        // overlapping last vector, rows narrower than one vector.
+        (1, 3, 6, 5, 1, 6, 16),
+        (2, 4, 6, 4, 1, 9, 17),
+        (1, 16, 1, 8, 1, 5, 35),
+        (1, 3, 6, 5, 2, 7, 33),
+        (1, 4, 6, 4, 2, 11, 64),
+        (2, 8, 1, 8, 2, 6, 37),
+        (1, 2, 6, 3, 2, 4, 31),
     ];
     for (batch, c_in, t, c_out, stride, h, w) in cases {
         let hidden = c_in * t;
