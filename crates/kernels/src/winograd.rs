@@ -265,9 +265,11 @@ impl WinogradConv3x3 {
         grow(&mut scratch.v, self.c_in * xi_n * ncols);
         grow(&mut scratch.m, xi_n * kp * ncols);
         let (v, m) = (&mut scratch.v[..self.c_in * xi_n * ncols], &mut scratch.m[..xi_n * kp * ncols]);
-        // V is [ξ][c_in][ncols] (each GEMM's right operand contiguous), except when the channels are transformed
-        // in parallel: then [c_in][ξ][ncols], one disjoint block per channel.
-        let (xi_stride, row_stride) = if inner { (ncols, xi_n * ncols) } else { (self.c_in * ncols, ncols) };
+        // V is [c_in][ξ][ncols]: one channel's transformed tiles are one contiguous block (the column pass of
+        // the input transform writes its ξ rows a vector apart instead of `c_in` vectors apart: 3-9 % faster
+        // on up4 and up5 than [ξ][c_in][ncols], BENCHMARKS.md), and channels transformed in parallel write
+        // disjoint blocks. Each GEMM reads its right operand as rows `ξ·ncols` apart (copied into strips).
+        let (xi_stride, row_stride) = (ncols, xi_n * ncols);
         if inner {
             v.par_chunks_mut(xi_n * ncols)
                 .zip(planes.par_iter())
@@ -275,14 +277,13 @@ impl WinogradConv3x3 {
                     transform_channel::<W>(plane, grid, &segments, vc, xi_stride, buf)
                 });
         } else {
-            for (c, plane) in planes.iter().enumerate() {
-                let vc = &mut v[c * ncols..];
+            for (vc, plane) in v.chunks_exact_mut(xi_n * ncols).zip(planes) {
                 transform_channel::<W>(plane, grid, &segments, vc, xi_stride, &mut scratch.input);
             }
         }
         // M: [ξ][c_out padded][ncols]
         let v = &*v;
-        let b_start = |xi: usize| if inner { xi * ncols } else { xi * self.c_in * ncols };
+        let b_start = |xi: usize| xi * ncols;
         let multiply = |(xi, (mx, u)): (usize, (&mut [f32], &PackedLhs))| {
             gemm(u, &v[b_start(xi)..], row_stride, ncols, mx, ncols);
         };

@@ -107,6 +107,36 @@ fn matches_direct_convolution_on_random_shapes() {
     eprintln!("worst error x c_in·9: F(4x4) {worst4:.2e}, F(6x6) {worst6:.2e}");
 }
 
+/// Layers with many chunks per thread, where the chunks run in parallel and each transforms, multiplies and
+/// scatters its tiles serially (the decoder's large maps), on one and on two threads, against the direct
+/// convolution: the small shapes above run their few chunks with parallel channels instead.
+#[test]
+fn many_chunks_match_direct_convolution_on_one_and_two_threads() {
+    let mut rng = Lcg(17);
+    // (batch, height, width, channels per input, c_out)
+    let cases = [(1, 40, 100, vec![2, 1], 3), (2, 45, 61, vec![3], 5), (1, 66, 70, vec![1, 2, 1], 4)];
+    for (batch, h, w, channels, c_out) in cases {
+        let c_in: usize = channels.iter().sum();
+        let data: Vec<Vec<f32>> = channels.iter().map(|&c| rng.vec(batch * c * h * w)).collect();
+        let (weight, bias) = (rng.vec(c_out * c_in * 9), rng.vec(c_out));
+        let planes: Vec<Planes> = data.iter().zip(&channels).map(|(d, &c)| Planes { data: d, channels: c }).collect();
+        let refs: Vec<(&[f32], usize)> = data.iter().zip(&channels).map(|(d, &c)| (d.as_slice(), c)).collect();
+        let want = direct(&refs, &weight, &bias, batch, h, w);
+        for tile in [WinogradTile::F4x4, WinogradTile::F6x6] {
+            let conv = WinogradConv3x3::with_tile(tile, c_in, c_out, &weight, &bias).unwrap();
+            for threads in [1, 2] {
+                let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+                let got = pool.install(|| conv.forward(&planes, batch, h, w, Activation::Identity)).unwrap();
+                let scale = (c_in * 9) as f64;
+                for (i, (&g, &r)) in got.iter().zip(&want).enumerate() {
+                    let ok = (f64::from(g) - r).abs() <= 2.5e-6 * scale;
+                    assert!(ok, "{tile:?}, {threads} threads, batch {batch} {h}x{w} {channels:?}: [{i}] {g} vs {r}");
+                }
+            }
+        }
+    }
+}
+
 /// Inputs resized as they are read give exactly what resizing them first gives (the same arithmetic), on odd
 /// sizes, upsampling and downsampling, one-pixel sources and batch > 1.
 #[test]
