@@ -166,13 +166,19 @@ pub fn run(args: &Args) -> Result<()> {
 
 /// Median and minimum wall time of `f` in milliseconds over `iters` runs after `warmup` runs.
 fn time_ms(warmup: usize, iters: usize, mut f: impl FnMut()) -> (f64, f64) {
+    time_ms_with(warmup, iters, || (), |()| f())
+}
+
+/// [`time_ms`] of `f` on a fresh input from `setup` each run, `setup` not timed.
+fn time_ms_with<T>(warmup: usize, iters: usize, mut setup: impl FnMut() -> T, mut f: impl FnMut(T)) -> (f64, f64) {
     for _ in 0..warmup {
-        f();
+        f(setup());
     }
     let mut times: Vec<f64> = (0..iters)
         .map(|_| {
+            let input = setup();
             let t = Instant::now();
-            f();
+            f(input);
             t.elapsed().as_secs_f64() * 1e3
         })
         .collect();
@@ -242,10 +248,12 @@ fn bench_model(
     let index = read_index_csv(Path::new(EXAMPLE_INDEX)).context("the model bench runs from the workspace root")?;
     let sample = load_sample(&index.samples[0], 0, &LoadOptions::default())?;
     let batch: Vec<_> = (0..batch_size).map(|_| (&sample.rgb, &sample.prior_maps)).collect();
-    let (rgb, prior) = batch_inputs(&batch, device)?;
+    // Each pass gets input tensors of its own, made as `infer` makes them (a tensor the bench kept would be
+    // copied when the model reads it); making them is not timed, as PyTorch's baseline times the model alone.
+    let fresh = || batch_inputs(&batch, device);
     let mut result = Ok(());
-    let (median, min) = time_ms(MODEL_WARMUP, iters, || {
-        result = model.forward(rgb.clone(), prior.clone()).map(|out| {
+    let (median, min) = time_ms_with(MODEL_WARMUP, iters, fresh, |inputs| {
+        result = inputs.and_then(|(rgb, prior)| model.forward(rgb, prior)).map(|out| {
             // Reading the output back waits for the computation to finish.
             std::hint::black_box(out.depth_m.into_data());
         });
@@ -265,7 +273,10 @@ fn bench_model(
     if profile {
         // One warm-up pass, then `iters` timed passes (the plain forward, nothing kept).
         let runs = (0..=iters)
-            .map(|_| model.forward_timed(rgb.clone(), prior.clone()).map(|(_, times)| times))
+            .map(|_| {
+                let (rgb, prior) = fresh()?;
+                model.forward_timed(rgb, prior).map(|(_, times)| times)
+            })
             .collect::<Result<Vec<_>, _>>()?;
         print_model_profile(&runs[1..]);
     }
