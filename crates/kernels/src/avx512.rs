@@ -1,6 +1,7 @@
 //! AVX-512 shuffles for the Winograd transforms: splitting a row into its four or six column phases (column mod
 //! the tile side of F(4x4) or F(6x6)) and interleaving them back into a row, 16 groups at a time in registers
-//! (two-source permutes), where the portable loops move one float at a time. Safe: the intrinsics are called
+//! (two-source permutes), where the portable loops move one float at a time; and the same split by two (column
+//! parity) for the stride-2 depthwise convolution. Safe: the intrinsics are called
 //! through `pulp`'s [`V4`] token, which exists only on CPUs that have AVX-512.
 
 use core::arch::x86_64::{__m512, __m512i};

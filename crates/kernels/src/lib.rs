@@ -4,7 +4,7 @@
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3) or F(6x6, 3x3), reading a channel concatenation of
 //!   several tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
 //! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase splits and
-//!   interleaves (by 4 and by 6).
+//!   interleaves (by 4 and by 6), and the depthwise convolution's split by column parity.
 //! * [`winograd2x2`]: the same convolution by Winograd F(2x2, 3x3), for deep layers on small maps.
 //! * [`conv_grad`]: the input, weight and bias gradients of that convolution, for training.
 //! * [`resize`]: PyTorch's bilinear resize with `align_corners=True`.
@@ -14,7 +14,8 @@
 //!   backward pass, for training.
 //! * [`patch`]: the mViT's 16x16 stride-16 patch embedding as a GEMM over channel blocks.
 //! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
-//! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band, its stem and 1x1 head.
+//! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band (the depthwise convolution in
+//!   explicit SIMD), its stem and 1x1 head.
 //! * [`buffers`]: large output buffers zeroed by every thread; [`mod@concat`]: channel concatenation and split.
 //! * [`dropout`]: inverted dropout masks drawn by every thread, for training.
 //!

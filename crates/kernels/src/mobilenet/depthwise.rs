@@ -1,12 +1,12 @@
 //! MobileNetV2's 3x3 depthwise convolution (padding 1, stride 1 or 2) with bias and ReLU6, one band of output
 //! rows of every channel at a time, in explicit SIMD.
 //!
-//! Each output vector keeps its sum in a register over all nine taps (three input rows of three columns) and is
-//! clamped there before its one store: nine unaligned loads and nine FMAs per vector. A stride-2 row is split
-//! into its even and odd columns first, once per band (each input row feeds two output rows), so that the three
-//! columns an output column reads become three contiguous runs: `odd[x - 1]`, `even[x]`, `odd[x]`. The first
-//! output column (no left neighbour) and the last ones (no right neighbour, or past the last whole vector) are
-//! computed one at a time, in the same order.
+//! Each input row of the band is copied once per channel into a zero-padded row (stride 1: `[0, row, 0]`), or
+//! split into the even and odd columns of that padded row (stride 2, by AVX-512 two-source permutes where the
+//! CPU has them), so that the three columns an output column reads are three contiguous runs and no column is a
+//! special case. Each output vector then sums its nine taps in a register (three input rows of three columns,
+//! in row order, by FMA), is clamped there and stored once. Rows narrower than one vector are computed one value
+//! at a time, in the same order.
 
 use pulp::{Simd, WithSimd};
 
