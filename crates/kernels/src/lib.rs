@@ -16,7 +16,8 @@
 //! * [`transformer`]: the mini-ViT's transformer encoder layer (eval mode) on the GEMM, tokens feature-major.
 //! * [`mobilenet`]: MobileNetV2's inverted residual blocks fused band by band (the depthwise convolution in
 //!   explicit SIMD), its stem and 1x1 head.
-//! * [`buffers`]: large output buffers zeroed by every thread; [`mod@concat`]: channel concatenation and split.
+//! * [`buffers`]: large output buffers zeroed by every thread, or recycled from finished layers;
+//!   [`mod@concat`]: channel concatenation and split.
 //! * [`dropout`]: inverted dropout masks drawn by every thread, for training.
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.

@@ -160,7 +160,7 @@ impl InvertedResidual {
         let band_rows = fit.min(ho.div_ceil(want.div_ceil(batch).max(1))).clamp(1, ho);
         let bands_per_image = ho.div_ceil(band_rows);
         let c_out = self.c_out();
-        let mut output = crate::buffers::zeroed(batch * c_out * ho * wo);
+        let mut output = crate::buffers::for_overwrite(batch * c_out * ho * wo);
         // For each (image, band): its rows of every output channel.
         let mut bands: Vec<Vec<&mut [f32]>> = (0..batch * bands_per_image).map(|_| Vec::new()).collect();
         for (index, plane) in output.chunks_mut(ho * wo).enumerate() {
@@ -246,7 +246,7 @@ impl Stem {
         let c_out = self.conv.c_out();
         let band_rows = 8usize.min(ho);
         let bands_per_image = ho.div_ceil(band_rows);
-        let mut output = crate::buffers::zeroed(batch * c_out * ho * wo);
+        let mut output = crate::buffers::for_overwrite(batch * c_out * ho * wo);
         let mut bands: Vec<Vec<&mut [f32]>> = (0..batch * bands_per_image).map(|_| Vec::new()).collect();
         for (index, plane) in output.chunks_mut(ho * wo).enumerate() {
             for (band, rows) in plane.chunks_mut(band_rows * wo).enumerate() {
@@ -324,7 +324,7 @@ impl Pointwise {
                 x.len()
             )));
         }
-        let mut output = crate::buffers::zeroed(batch * c_out * pixels);
+        let mut output = crate::buffers::for_overwrite(batch * c_out * pixels);
         output.par_chunks_mut(c_out * pixels).zip(x.par_chunks(c_in * pixels)).for_each(|(out_image, xi)| {
             self.forward_image(xi, pixels, pixels, out_image, |v| v);
         });

@@ -40,7 +40,7 @@ pub fn resize_bilinear_aligned(
     }
     let rows = taps(in_h, out_h);
     let cols = taps(in_w, out_w);
-    let mut out = crate::buffers::zeroed(planes * out_h * out_w);
+    let mut out = crate::buffers::for_overwrite(planes * out_h * out_w);
     if out.is_empty() {
         return Ok(out);
     }

@@ -223,7 +223,7 @@ impl WinogradConv3x3 {
         activation: Activation,
     ) -> Vec<f32> {
         let plane = height * width;
-        let mut output = crate::buffers::zeroed(batch * self.c_out * plane);
+        let mut output = crate::buffers::for_overwrite(batch * self.c_out * plane);
         if plane == 0 {
             return output;
         }

@@ -85,7 +85,7 @@ impl Winograd2x2Conv3x3 {
     ) -> Result<Vec<f32>, KernelError> {
         check_inputs(inputs, self.c_in, batch, height, width)?;
         let plane = height * width;
-        let mut output = crate::buffers::zeroed(batch * self.c_out * plane);
+        let mut output = crate::buffers::for_overwrite(batch * self.c_out * plane);
         if plane == 0 {
             return Ok(output);
         }
@@ -110,14 +110,15 @@ impl Winograd2x2Conv3x3 {
     fn chunk(&self, sources: &[&[f32]], grid: Grid, chunk: Chunk, activation: Activation, out: &mut [f32]) {
         let tiles = (chunk.ty1 - chunk.ty0) * grid.tiles_x;
         let ncols = tiles.div_ceil(COL_ALIGN) * COL_ALIGN;
-        // V: [c_in][ξ][ncols], one block per channel (transformed in parallel); the padding columns stay zero.
-        let mut v = crate::buffers::zeroed(self.c_in * XI * ncols);
+        // V: [c_in][ξ][ncols], one block per channel (transformed in parallel). Its padding columns may hold
+        // stale values: they only feed padding columns of M, which nobody reads.
+        let mut v = crate::buffers::for_overwrite(self.c_in * XI * ncols);
         v.par_chunks_mut(XI * ncols).zip(sources.par_iter()).for_each(|(vc, src)| {
             input_transform(src, grid, chunk, vc, ncols);
         });
         // M: [ξ][c_out padded][ncols]
         let kp = self.filters[0].padded_rows();
-        let mut m = crate::buffers::zeroed(XI * kp * ncols);
+        let mut m = crate::buffers::for_overwrite(XI * kp * ncols);
         m.par_chunks_mut(kp * ncols).zip(self.filters.par_iter()).enumerate().for_each(|(xi, (mx, u))| {
             gemm_wide(u, &v[xi * ncols..], XI * ncols, ncols, mx, ncols);
         });
@@ -128,6 +129,8 @@ impl Winograd2x2Conv3x3 {
             let out_rows = &mut out_plane[rows.start * grid.width..rows.end * grid.width];
             output_transform(&m_k, grid, bias, activation, out_rows);
         });
+        crate::buffers::recycle(v);
+        crate::buffers::recycle(m);
     }
 }
 

@@ -15,6 +15,8 @@ use uwdepth_kernels::{
 };
 
 use crate::error::{ModelError, Result};
+use crate::udfnet::recycle_data;
+use uwdepth_kernels::buffers::recycle;
 
 /// Layers with at least this many `c_in x c_out` filter pairs run by Winograd F(2x2, 3x3) instead of F(4x4, 3x3):
 /// F(4x4)'s transformed filters (4x the weights: 60 MB for up0's convA) would cost more memory than the deep
@@ -202,7 +204,13 @@ impl CpuStage {
                 for (data, [_, channels, height, width]) in data.iter().zip(sizes) {
                     inputs.push(Input::Resized { planes: Planes { data: f32s(data)?, channels }, height, width });
                 }
-                conv.forward_inputs(&inputs, n, h, w, act).map_err(kernel)?
+                let y = conv.forward_inputs(&inputs, n, h, w, act).map_err(kernel)?;
+                drop(inputs);
+                // x and the skip are read by nobody else; the prior is shared by every stage.
+                let [x, skip, _] = data;
+                recycle_data(x);
+                recycle_data(skip);
+                y
             }
             Conv3x3::Winograd2x2(_) => {
                 let channels = [x.dims()[1], skip.dims()[1], prior.dims()[1]];
@@ -211,11 +219,17 @@ impl CpuStage {
                 let data = [x.as_slice(), f32s(&skip)?, prior.as_slice()];
                 let planes: Vec<Planes> =
                     data.iter().zip(channels).map(|(&d, channels)| Planes { data: d, channels }).collect();
-                self.conv_a.forward(&planes, n, h, w, act)?
+                let y = self.conv_a.forward(&planes, n, h, w, act)?;
+                drop(planes);
+                recycle(x);
+                recycle(prior);
+                recycle_data(skip);
+                y
             }
         };
         let c_mid = self.conv_a.c_out();
         let z = self.conv_b.forward(&[Planes { data: &y, channels: c_mid }], n, h, w, act)?;
+        recycle(y);
         Ok(Tensor::from_data(TensorData::new(z, [n, self.conv_b.c_out(), h, w]), &device))
     }
 }

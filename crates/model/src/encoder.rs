@@ -243,6 +243,8 @@ impl CpuEncoder {
             let input = std::mem::replace(&mut x, y);
             if SKIP_INDICES.contains(&(i + 1)) {
                 skips.push(Tensor::<4>::from_data(TensorData::new(input, x_shape), &device));
+            } else {
+                uwdepth_kernels::buffers::recycle(input);
             }
             let s = block.stride();
             (h, w) = ((h - 1) / s + 1, (w - 1) / s + 1);

@@ -4,7 +4,7 @@ use std::sync::Arc;
 
 use burn::module::Module;
 use burn::nn::conv::Conv2d;
-use burn::tensor::{Device, Tensor};
+use burn::tensor::{Device, Tensor, TensorData};
 use rayon::prelude::*;
 use serde::{Deserialize, Serialize};
 
@@ -355,6 +355,9 @@ impl UdfNet {
             },
             (None, None, None) => return Err(ModelError::Input("the range attention maps were not computed".into())),
         };
+        if let Some(values) = x_data {
+            uwdepth_kernels::buffers::recycle(values);
+        }
         if let Some(t) = trace {
             t.times_s.push(("bins and head (conv_out, softmax, mixture)".into(), clock.elapsed().as_secs_f64()));
         }
@@ -369,14 +372,24 @@ impl UdfNet {
 fn concatenated_values(a: Tensor<4>, b: Tensor<4>) -> Result<Vec<f32>> {
     let ([n, ca, h, w], cb) = (a.dims(), b.dims()[1]);
     let (a, b) = (a.into_data(), b.into_data());
-    let (a, b) = (f32s(&a)?, f32s(&b)?);
+    let (a_values, b_values) = (f32s(&a)?, f32s(&b)?);
     let (a_image, b_image) = (ca * h * w, cb * h * w);
     let mut out = Vec::with_capacity(n * (a_image + b_image));
     // Each image's values appended by every thread (an indexed parallel iterator writes in place).
-    for (a, b) in a.chunks_exact(a_image.max(1)).zip(b.chunks_exact(b_image.max(1))).take(n) {
+    for (a, b) in a_values.chunks_exact(a_image.max(1)).zip(b_values.chunks_exact(b_image.max(1))).take(n) {
         out.par_extend(a.par_iter().copied().chain(b.par_iter().copied()));
     }
+    recycle_data(a);
     Ok(out)
+}
+
+/// Gives the values of a tensor nobody reads any more to the kernels' next outputs
+/// ([`uwdepth_kernels::buffers::recycle`]). They are moved, not copied, when the tensor was made from a vector
+/// and not shared (as the CPU kernels' outputs are).
+pub(crate) fn recycle_data(data: TensorData) {
+    if let Ok(values) = data.try_into_vec::<f32>() {
+        uwdepth_kernels::buffers::recycle(values);
+    }
 }
 
 /// What `UdfNet::run` records while tracing: the times, and the intermediates with `tensors`.
