@@ -7,6 +7,7 @@
 //! weights change afterwards must be loaded again (the inference form is not trainable anyway: its BatchNorm is
 //! folded).
 
+use burn::module::Param;
 use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::{
@@ -232,6 +233,14 @@ impl CpuStage {
         recycle(y);
         Ok(Tensor::from_data(TensorData::new(z, [n, self.conv_b.c_out(), h, w]), &device))
     }
+}
+
+/// Replaces a convolution's weight by an empty tensor (`[c_out, c_in, 0, 0]`, on the same device): for a layer
+/// that only the CPU kernels run, which keep its values in their own form. The bias stays (it is small).
+pub(crate) fn release_weight(conv: &mut Conv2d) {
+    let [c_out, c_in, ..] = conv.weight.dims();
+    let device = conv.weight.device();
+    conv.weight = Param::from_tensor(Tensor::empty([c_out, c_in, 0, 0], &device));
 }
 
 /// Weight and bias of a folded convolution as plain values.

@@ -7,7 +7,7 @@ use burn::nn::conv::Conv2d;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{CpuStage, conv_values, f32s, is_plain_cpu, kernel};
+use crate::cpu_stage::{CpuStage, conv_values, f32s, is_plain_cpu, kernel, release_weight};
 use crate::encoder::{EncoderFeatures, LAST_CHANNELS};
 use crate::error::Result;
 use crate::export::Exporter;
@@ -66,6 +66,16 @@ impl CombinedUpsample {
         let cpu =
             if cpu_kernels && is_plain_cpu(device) { Some(Arc::new(CpuStage::new(&conv_a, &conv_b)?)) } else { None };
         Ok(Self { conv_a, conv_b, cpu })
+    }
+
+    /// Frees the burn copies of convA's and convB's weights if the CPU kernels hold them in their own form.
+    fn release_cpu_copies(&mut self) -> bool {
+        if self.cpu.is_none() {
+            return false;
+        }
+        release_weight(&mut self.conv_a);
+        release_weight(&mut self.conv_b);
+        true
     }
 
     /// # Shapes
@@ -167,6 +177,22 @@ impl Decoder {
             None
         };
         Ok(Self { conv1x1, up, cpu_conv1x1 })
+    }
+
+    /// Frees the burn copies of the weights that the CPU kernels hold in their own form (the stages' 3x3
+    /// filters, which they keep transformed, and the bottleneck's, packed): 10.9 M values (43.7 MB) for UDFNet.
+    /// The decoder then runs only on the CPU and cannot be exported. Returns whether it freed them (only a
+    /// decoder loaded for inference on the CPU has the kernels).
+    pub(crate) fn release_cpu_copies(&mut self) -> bool {
+        if self.cpu_conv1x1.is_none() {
+            return false;
+        }
+        release_weight(&mut self.conv1x1);
+        let mut all = true;
+        for stage in &mut self.up {
+            all &= stage.release_cpu_copies();
+        }
+        all
     }
 
     /// # Shapes

@@ -24,6 +24,10 @@ pub enum ModelError {
     /// An input tensor has a size the network cannot take.
     #[error("invalid input: {0}")]
     Input(String),
+    /// The model cannot be saved: it was loaded for inference on the CPU, which keeps some weights only in the
+    /// kernels' packed and transformed form.
+    #[error("cannot export the model: {0}")]
+    NotExportable(String),
     /// Writing a checkpoint failed.
     #[error("{}: cannot write: {reason}", path.display())]
     Write {

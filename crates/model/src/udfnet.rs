@@ -85,13 +85,29 @@ pub struct UdfNet {
     /// `conv_out` for the CPU head kernel (inference form on the CPU only, see [`crate::cpu_stage`]).
     #[module(skip)]
     cpu_head: Option<Arc<CpuHead>>,
+    /// Whether the decoder's burn weights were freed, the CPU kernels holding their own copies
+    /// ([`UdfNet::from_state_dict`]): such a model runs but cannot be exported.
+    #[module(skip)]
+    released: bool,
 }
 
 impl UdfNet {
     /// Builds the network for inference from a state dict in the authors' key layout (spec §1.7), with
     /// BatchNorm folded into the convolutions. `n_bins` is read from `conv_out.0.weight`. Missing keys and wrong
     /// shapes are errors; unused keys are reported.
+    ///
+    /// On the CPU backend the decoder's convolutions are kept only in the CPU kernels' form (transformed 3x3
+    /// filters, packed 1x1), which saves 43.7 MB; such a model cannot be saved or exported. Load with
+    /// [`from_state_dict_for_export`](Self::from_state_dict_for_export) to convert a checkpoint.
     pub fn from_state_dict(sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
+        let (mut model, report) = Self::build(sd, true, device)?;
+        model.released = model.decoder.release_cpu_copies();
+        Ok((model, report))
+    }
+
+    /// Like [`from_state_dict`](Self::from_state_dict) (BatchNorm folded), keeping every weight in its plain
+    /// form as well, so that the model can be saved ([`save_as`](Self::save_as)).
+    pub fn from_state_dict_for_export(sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
         Self::build(sd, true, device)
     }
 
@@ -115,26 +131,47 @@ impl UdfNet {
         let conv_out = conv2d_from(&mut sd, "conv_out.0", ConvSpec::new(EMBEDDING_DIM, n_bins, 1, 0), device)?;
         let report = sd.finish()?;
         let cpu_head = if fold && is_plain_cpu(device) { Some(Arc::new(CpuHead::new(&conv_out)?)) } else { None };
-        Ok((Self { encoder, decoder, mvit, conv_out, n_bins, cpu_head }, report))
+        Ok((Self { encoder, decoder, mvit, conv_out, n_bins, cpu_head, released: false }, report))
     }
 
-    /// Loads a `.pth` (as `torch.save(model.state_dict())`) or `.safetensors` file.
+    /// Loads a `.pth` (as `torch.save(model.state_dict())`) or `.safetensors` file for inference. On the CPU
+    /// the model cannot be saved afterwards ([`from_state_dict`](Self::from_state_dict)).
     pub fn load(path: &std::path::Path, device: &Device) -> Result<(Self, LoadReport)> {
         Self::from_state_dict(StateDict::load(path)?, device)
     }
 
+    /// Loads a checkpoint in inference form keeping every weight, to save it again
+    /// ([`from_state_dict_for_export`](Self::from_state_dict_for_export)).
+    pub fn load_for_export(path: &std::path::Path, device: &Device) -> Result<(Self, LoadReport)> {
+        Self::from_state_dict_for_export(StateDict::load(path)?, device)
+    }
+
     /// All weights in the authors' state-dict layout (BatchNorm as identity plus bias).
-    pub fn exporter(&self) -> Exporter {
+    ///
+    /// # Errors
+    /// [`ModelError::NotExportable`] for a model loaded for inference on the CPU ([`UdfNet::load`]), whose
+    /// decoder weights exist only in the CPU kernels' form.
+    pub fn exporter(&self) -> Result<Exporter> {
+        if self.released {
+            return Err(ModelError::NotExportable(
+                "it was loaded for inference on the CPU (UdfNet::load), which keeps the decoder's weights only in \
+                 the CPU kernels' form; load it with UdfNet::load_for_export to save it"
+                    .into(),
+            ));
+        }
         let mut ex = Exporter::default();
         self.encoder.export(&mut ex);
         self.decoder.export(&mut ex);
         self.mvit.export(&mut ex);
         ex.conv("conv_out.0", &self.conv_out);
-        ex
+        Ok(ex)
     }
 
     /// Saves a checkpoint: safetensors with the authors' keys (loadable by their PyTorch code with a strict
     /// `load_state_dict`) and the config as JSON beside it ([`config_path`]). Both are written atomically.
+    ///
+    /// # Errors
+    /// As [`exporter`](Self::exporter) (a model from [`UdfNet::load`] on the CPU cannot be saved), and writing.
     pub fn save(&self, path: &std::path::Path) -> Result<()> {
         self.save_as(path, Storage::F32)
     }
@@ -144,7 +181,7 @@ impl UdfNet {
         let config = serde_json::to_string_pretty(&self.config())
             .map_err(|e| ModelError::Write { path: path.to_path_buf(), reason: e.to_string() })?;
         let meta = [("format".to_string(), "pt".to_string()), ("uwdepth_config".to_string(), config.clone())];
-        self.exporter().write(path, meta.into_iter().collect(), storage)?;
+        self.exporter()?.write(path, meta.into_iter().collect(), storage)?;
         let json = config_path(path);
         uwdepth_core::io::atomic::write_bytes_atomic(&json, config.as_bytes())
             .map_err(|e| ModelError::Write { path: json.clone(), reason: e.to_string() })

@@ -7,8 +7,10 @@ mod common;
 
 use std::collections::BTreeMap;
 
+use burn::tensor::Tensor;
 use common::{input, values};
 use uwdepth_model::export::Storage;
+use uwdepth_model::state_dict::StateDict;
 use uwdepth_model::{UdfNet, UdfNetConfig, default_device};
 use uwdepth_testkit::{Fixture, reference_path};
 
@@ -16,7 +18,7 @@ use uwdepth_testkit::{Fixture, reference_path};
 fn export_has_the_reference_layout_and_reloads_identically() {
     uwdepth_testkit::require_shared!("export_has_the_reference_layout_and_reloads_identically");
     let device = default_device();
-    let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
+    let (model, _) = UdfNet::load_for_export(&reference_path("uw_1.pth"), &device).unwrap();
     let dir = uwdepth_testkit::ScratchDir::new("export");
     let path = dir.join("udfnet.safetensors");
     model.save(&path).unwrap();
@@ -56,13 +58,57 @@ fn export_has_the_reference_layout_and_reloads_identically() {
     assert!(max_ref <= 1e-5, "reloaded prediction is {max_ref:e} from the reference");
 }
 
+/// A model loaded for inference on the CPU keeps the decoder's weights only in the kernels' form: saving it is a
+/// clear error that names the loader to use, and writes nothing.
+#[test]
+fn an_inference_model_refuses_to_save_and_names_the_export_loader() {
+    uwdepth_testkit::require_shared!("an_inference_model_refuses_to_save_and_names_the_export_loader");
+    let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &default_device()).unwrap();
+    let dir = uwdepth_testkit::ScratchDir::new("export-refused");
+    let path = dir.join("udfnet.safetensors");
+    let err = model.save(&path).unwrap_err();
+    assert!(matches!(err, uwdepth_model::ModelError::NotExportable(_)), "{err}");
+    assert!(err.to_string().contains("UdfNet::load_for_export"), "{err}");
+    assert!(model.exporter().is_err());
+    assert!(!path.exists() && !dir.join("udfnet.json").exists());
+}
+
+/// Without `../shared`: a seeded random UDFNet in both inference forms. The export form keeps every weight and
+/// saves; the plain inference form frees the decoder's 10.9 M plain weights (its kernels keep their own), gives
+/// bit-identical depth, and refuses to export.
+#[test]
+fn the_inference_form_frees_the_decoder_weights_and_predicts_the_same() {
+    let device = default_device();
+    let sd = || {
+        let mut sd = StateDict::from_tensors("random", BTreeMap::new()).with_default_init(5);
+        sd.ensure("conv_out.0.weight", &[80, 48, 1, 1]);
+        sd
+    };
+    let (lean, _) = UdfNet::from_state_dict(sd(), &device).unwrap();
+    let (full, _) = UdfNet::from_state_dict_for_export(sd(), &device).unwrap();
+    let floats = full.exporter().unwrap().floats().clone();
+    let decoder: usize = floats
+        .iter()
+        .filter(|(k, _)| k.starts_with("decoder.") && k.ends_with(".weight"))
+        .map(|(_, v)| v.data.len())
+        .sum();
+    assert_eq!(decoder, 10_933_440, "the decoder's convolution weights");
+    assert!(matches!(lean.exporter(), Err(uwdepth_model::ModelError::NotExportable(_))));
+    let rgb = Tensor::<4>::ones([1, 3, 256, 320], &device).mul_scalar(0.5);
+    let prior = Tensor::<4>::ones([1, 2, 128, 160], &device);
+    let depth = |m: &UdfNet| values(m.forward(rgb.clone(), prior.clone()).unwrap().depth_m);
+    let (a, b) = (depth(&lean), depth(&full));
+    assert!(a.iter().all(|v| v.is_finite()));
+    assert!(a.iter().zip(&b).all(|(x, y)| x.to_bits() == y.to_bits()), "the two forms differ");
+}
+
 /// The f16 checkpoint: weight tensors (2-D and more) as F16, vectors as F32, the keys of the f32 file, under 52 %
 /// of its size, and depth within 1 mm of the f32 model's on the fixture's example frame.
 #[test]
 fn f16_storage_halves_the_file_and_keeps_depth_within_a_millimetre() {
     uwdepth_testkit::require_shared!("f16_storage_halves_the_file_and_keeps_depth_within_a_millimetre");
     let device = default_device();
-    let (model, _) = UdfNet::load(&reference_path("uw_1.pth"), &device).unwrap();
+    let (model, _) = UdfNet::load_for_export(&reference_path("uw_1.pth"), &device).unwrap();
     let dir = uwdepth_testkit::ScratchDir::new("export-f16");
     let (full, half) = (dir.join("f32.safetensors"), dir.join("f16.safetensors"));
     model.save(&full).unwrap();

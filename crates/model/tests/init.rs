@@ -19,7 +19,7 @@ fn random_and_pretrained_encoder_initialisation() {
     let (b, _) = UdfNet::init_for_training(None, 80, 7, &device).unwrap();
     let (c, _) = UdfNet::init_for_training(None, 80, 8, &device).unwrap();
     let key = "decoder.up5.convA.weight";
-    let w = |m: &UdfNet| m.exporter().floats()[key].data.clone();
+    let w = |m: &UdfNet| m.exporter().unwrap().floats()[key].data.clone();
     assert!(w(&a) == w(&b), "same seed, same weights");
     assert!(w(&a) != w(&c), "another seed, other weights");
     let rgb = Tensor::<4>::ones([1, 3, 256, 320], &device).mul_scalar(0.5);
@@ -32,7 +32,7 @@ fn random_and_pretrained_encoder_initialisation() {
     let reference = StateDict::load(&reference_path("uw_1.pth")).unwrap();
     let reference_floats = {
         let (m, _) = UdfNet::from_state_dict_for_training(reference, &device).unwrap();
-        m.exporter().floats().clone()
+        m.exporter().unwrap().floats().clone()
     };
     let torchvision: BTreeMap<_, _> = reference_floats
         .iter()
@@ -46,7 +46,7 @@ fn random_and_pretrained_encoder_initialisation() {
     }
     ex.write(&path, BTreeMap::new(), uwdepth_model::export::Storage::F32).unwrap();
     let (m, _) = UdfNet::init_for_training(Some(&path), 80, 7, &device).unwrap();
-    let floats = m.exporter().floats().clone();
+    let floats = m.exporter().unwrap().floats().clone();
     let enc = format!("{ENCODER_PREFIX}features.17.conv.1.0.weight");
     assert!(floats[&enc].data == reference_floats[&enc].data, "the encoder is the given one");
     assert!(floats[key].data == w(&a), "the rest is the seeded random init, whatever else was given");

@@ -30,7 +30,7 @@ fn train_mode_batch_norm_matches_the_reference_step() {
 
     model.update_running_stats(&stats, 0.1);
     let key = "encoder.original_model.features.0.1";
-    let ex = model.exporter();
+    let ex = model.exporter().unwrap();
     let floats = ex.floats();
     for stat in ["running_mean", "running_var"] {
         let got = &floats[&format!("{key}.{stat}")].data;

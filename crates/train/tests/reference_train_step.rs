@@ -35,7 +35,7 @@ fn input(fx: &Fixture, key: &str, device: &Device) -> Tensor<4> {
 }
 
 fn floats(model: &UdfNet) -> BTreeMap<String, Vec<f32>> {
-    model.exporter().floats().iter().map(|(k, v)| (k.clone(), v.data.clone())).collect()
+    model.exporter().unwrap().floats().iter().map(|(k, v)| (k.clone(), v.data.clone())).collect()
 }
 
 #[test]
