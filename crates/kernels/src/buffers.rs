@@ -6,8 +6,7 @@
 //!
 //! Zeroing them at all took about 6 % of a one-thread forward pass: the kernels that write their whole output
 //! take a buffer from [`for_overwrite`] instead, which reuses the buffers of inputs and intermediates that their
-//! users gave back with [`recycle`] (at most 48 MB kept, also between passes; `bench model`'s
-//! peak RSS rose by 14 MiB, BENCHMARKS.md).
+//! users gave back with [`recycle`] (at most 48 MB kept, also between passes; BENCHMARKS.md).
 
 use std::sync::Mutex;
 
@@ -54,9 +53,10 @@ pub fn recycle(buffer: Vec<f32>) {
 }
 
 /// A buffer of `len` values for an output that its kernel writes in full: a [`recycle`]d one when one fits
-/// (its values are stale, and only its part past its old length is zeroed). When none fits, the kept buffers
-/// are freed first, so that the allocator can reuse their memory for this one (keeping them would raise the
-/// peak memory by their size), and the buffer is [`zeroed`].
+/// (its values are stale, and only its part past its old length is zeroed), else a [`zeroed`] one. The kept
+/// buffers that do not fit stay for later requests: the encoder asks for ever smaller outputs, and the
+/// decoder's large ones come from the buffers the encoder's first layers gave back (freeing them at the first
+/// miss zeroed 81 MB a forward instead of 17 MB, BENCHMARKS.md).
 ///
 /// With debug assertions, a recycled buffer is filled with NaN instead, so that a kernel that leaves values
 /// unwritten fails its tests.
@@ -68,13 +68,7 @@ pub fn for_overwrite(len: usize) -> Vec<f32> {
         let mut kept = recycled();
         let fits = |b: &Vec<f32>| b.capacity() >= len && b.capacity() <= RECYCLED_MAX_WASTE * len;
         let best = kept.iter().enumerate().filter(|(_, b)| fits(b)).min_by_key(|(_, b)| b.capacity()).map(|(i, _)| i);
-        match best {
-            Some(i) => Some(kept.swap_remove(i)),
-            None => {
-                kept.clear();
-                None
-            }
-        }
+        best.map(|i| kept.swap_remove(i))
     };
     let Some(mut buffer) = reused else { return zeroed(len) };
     buffer.truncate(len);
@@ -112,11 +106,14 @@ mod tests {
         assert_eq!((again.as_ptr(), again.len()), (at, len - 5));
         // Debug builds poison the stale values.
         assert!(again.iter().all(|v| v.is_nan() == cfg!(debug_assertions)));
-        // A buffer more than twice the length asked for is not taken: nothing fits, so the kept buffers are
-        // freed and the new one is zeroed.
+        // A buffer more than twice the length asked for is not taken: the new one is zeroed, and the kept one
+        // stays for a later request it fits.
         recycle(again);
         let small = for_overwrite(len / 3);
         assert!(small.iter().all(|&v| v == 0.0));
+        assert_ne!(small.as_ptr(), at);
+        let reused = for_overwrite(len);
+        assert_eq!(reused.as_ptr(), at);
         assert!(recycled().is_empty());
         // The kept buffers stay under their limit.
         for _ in 0..100 {
