@@ -230,3 +230,32 @@ impl Decoder {
         Ok(x)
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+
+    /// Freeing the plain copies empties every convolution weight the CPU kernels hold (their shapes' first two
+    /// sizes kept) and leaves the biases; a decoder without the CPU kernels keeps its weights.
+    #[test]
+    fn releasing_the_cpu_copies_empties_every_weight_the_kernels_hold() {
+        let device = Device::flex();
+        let sd = || StateDict::from_tensors("random", BTreeMap::new()).with_default_init(3);
+        let elements = |d: &Decoder| -> Vec<usize> {
+            let convs = [&d.conv1x1].into_iter().chain(d.up.iter().flat_map(|s| [&s.conv_a, &s.conv_b]));
+            convs.map(|c| c.weight.dims().iter().product()).collect()
+        };
+        let mut lean = Decoder::from_state_dict(&mut sd(), true, &device).unwrap();
+        let before: usize = elements(&lean).iter().sum();
+        assert_eq!(before, 10_933_440);
+        assert!(lean.release_cpu_copies());
+        assert!(elements(&lean).iter().all(|&n| n == 0));
+        assert_eq!(lean.up[0].conv_a.weight.dims()[..2], [384, 1090]);
+        assert!(lean.up.iter().all(|s| s.conv_a.bias.is_some() && s.conv_b.bias.is_some()));
+        let mut plain = Decoder::from_state_dict(&mut sd(), false, &device).unwrap();
+        assert!(!plain.release_cpu_copies());
+        assert_eq!(elements(&plain).iter().sum::<usize>(), before);
+    }
+}
