@@ -117,7 +117,8 @@ pub struct Scratch {
 #[derive(Default)]
 struct HeadScratch {
     scores: Vec<f32>,
-    transposed: Vec<f32>,
+    q_scaled: Vec<f32>,
+    stats: Vec<f32>,
     head_out: Vec<f32>,
 }
 
@@ -163,30 +164,26 @@ impl EncoderLayer {
         let qkv: &[f32] = qkv;
         context[..e * ld].par_chunks_mut(hd * ld).zip(heads.par_iter_mut()).enumerate().for_each(
             |(h, (context_rows, scratch))| {
-                let HeadScratch { scores, transposed, head_out } = scratch;
+                let HeadScratch { scores, q_scaled, stats, head_out } = scratch;
                 let row = |part: usize, d: usize| &qkv[(part * e + h * hd + d) * ld..][..s];
-                // scores[i][j] = q_i · k_j / √d: Qᵀ (scaled) packed as the left operand, K as the right.
-                let q = PackedLhs::from_fn(s, hd, |i, d| row(0, d)[i] * scale);
-                crate::grow(scores, q.padded_rows() * ld);
-                gemm(&q, &qkv[(e + h * hd) * ld..], ld, s, scores, ld);
-                // Softmax over the keys j of each query i.
-                pulp::Arch::new().dispatch(Softmax { scores, s, ld });
-                // contextᵀ[i][d] = Σ_j P[i][j]·v_j[d]: P packed as the left operand (its rows read as 8 streams),
-                // Vᵀ (`s x hd`) as the right.
-                let p = PackedLhs::from_fn(s, s, |i, j| scores[i * ld + j]);
-                transposed.clear();
-                transposed.resize(s * hd, 0.0);
-                for d in 0..hd {
-                    for (j, &v) in row(2, d).iter().enumerate() {
-                        transposed[j * hd + d] = v;
-                    }
+                // scoresᵀ[j][i] = k_j · q_i / √d: K (`s x hd`) packed as the left operand, the scaled rows of Q
+                // as the right (the products and their order are those of q_i · k_j).
+                let k = PackedLhs::from_fn(s, hd, |j, d| row(1, d)[j]);
+                q_scaled.clear();
+                q_scaled.resize(hd * ld, 0.0);
+                for (d, dst) in q_scaled.chunks_exact_mut(ld).enumerate() {
+                    dst[..s].iter_mut().zip(row(0, d)).for_each(|(o, &v)| *o = v * scale);
                 }
-                let ctx_cols = EncoderLayer::stride(hd);
-                crate::grow(head_out, p.padded_rows() * ctx_cols);
-                gemm(&p, transposed, hd, hd, head_out, ctx_cols);
-                for (d, dst) in context_rows.chunks_exact_mut(ld).enumerate() {
-                    dst[..s].iter_mut().zip(head_out.chunks_exact(ctx_cols)).for_each(|(c, r)| *c = r[d]);
-                }
+                crate::grow(scores, k.padded_rows() * ld);
+                gemm(&k, q_scaled, ld, s, scores, ld);
+                // Softmax over the keys j (rows) of each query i (column): Pᵀ.
+                pulp::Arch::new().dispatch(ColumnSoftmax { scores, s, ld, stats });
+                // context[d][i] = Σ_j v_j[d]·Pᵀ[j][i]: V (`hd x s`) packed as the left operand, Pᵀ as the
+                // right, the output written as the context's rows.
+                let v = PackedLhs::from_fn(hd, s, |d, j| row(2, d)[j]);
+                crate::grow(head_out, v.padded_rows() * ld);
+                gemm(&v, scores, ld, s, head_out, ld);
+                context_rows.copy_from_slice(&head_out[..hd * ld]);
             },
         );
         self.out_proj.apply(context, s, ld, projected);
@@ -201,46 +198,51 @@ impl EncoderLayer {
     }
 }
 
-/// Lanes of the reductions in [`softmax`]: independent partial maxima and sums, so that they vectorise (a single
-/// running value would wait on each addition in turn).
-const LANES: usize = 16;
-
-/// The softmax of the first `s` values of each of the first `s` rows of `scores` (row stride `ld`), with the
-/// widest SIMD the CPU has.
-struct Softmax<'a> {
+/// The softmax over the first `s` rows (row stride `ld`) of each of the first `s` columns of `scores`, in place,
+/// with the widest SIMD the CPU has (the loops run across columns, so they vectorise); `stats` is scratch.
+struct ColumnSoftmax<'a> {
     scores: &'a mut [f32],
     s: usize,
     ld: usize,
+    stats: &'a mut Vec<f32>,
 }
 
-impl pulp::WithSimd for Softmax<'_> {
+impl pulp::WithSimd for ColumnSoftmax<'_> {
     type Output = ();
 
     #[inline(always)]
     fn with_simd<S: pulp::Simd>(self, _simd: S) {
-        for r in self.scores.chunks_exact_mut(self.ld).take(self.s) {
-            softmax(&mut r[..self.s]);
-        }
+        let Self { scores, s, ld, stats } = self;
+        column_softmax(scores, s, ld, stats);
     }
 }
 
-/// `r[j] = exp(r[j] - max) / Σ exp(r - max)` in place.
+/// [`ColumnSoftmax`]'s loops: no closures, which would not inherit the caller's SIMD target features.
 #[inline(always)]
-fn softmax(r: &mut [f32]) {
-    let (chunks, tail) = r.split_at(r.len() / LANES * LANES);
-    let mut lanes = [f32::NEG_INFINITY; LANES];
-    for chunk in chunks.chunks_exact(LANES) {
-        lanes.iter_mut().zip(chunk).for_each(|(m, &v)| *m = m.max(v));
+fn column_softmax(scores: &mut [f32], s: usize, ld: usize, stats: &mut Vec<f32>) {
+    stats.clear();
+    stats.resize(2 * s, 0.0);
+    let (max, sum) = stats.split_at_mut(s);
+    max.copy_from_slice(&scores[..s]);
+    for row in scores.chunks_exact(ld).take(s).skip(1) {
+        for (m, &v) in max.iter_mut().zip(&row[..s]) {
+            *m = m.max(v);
+        }
     }
-    let max = lanes.iter().chain(tail).fold(f32::NEG_INFINITY, |m, &v| m.max(v));
-    r.iter_mut().for_each(|v| *v = exp_f32(*v - max));
-    let (chunks, tail) = r.split_at(r.len() / LANES * LANES);
-    let mut sums = [0f32; LANES];
-    for chunk in chunks.chunks_exact(LANES) {
-        sums.iter_mut().zip(chunk).for_each(|(s, &v)| *s += v);
+    for row in scores.chunks_exact_mut(ld).take(s) {
+        for ((v, &m), total) in row[..s].iter_mut().zip(&*max).zip(sum.iter_mut()) {
+            *v = exp_f32(*v - m);
+            *total += *v;
+        }
     }
-    let inv = 1.0 / (sums.iter().sum::<f32>() + tail.iter().sum::<f32>());
-    r.iter_mut().for_each(|v| *v *= inv);
+    for total in sum.iter_mut() {
+        *total = 1.0 / *total;
+    }
+    for row in scores.chunks_exact_mut(ld).take(s) {
+        for (v, &inv) in row[..s].iter_mut().zip(&*sum) {
+            *v *= inv;
+        }
+    }
 }
 
 /// `x[r][..s] += y[r][..s]` for the first `rows` rows at stride `ld`.
