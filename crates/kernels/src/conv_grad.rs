@@ -31,7 +31,7 @@ pub fn input_grad_weights(weight: &[f32], c_in: usize, c_out: usize) -> Result<V
             c_out * c_in * TAPS
         )));
     }
-    let mut flipped = vec![0f32; weight.len()];
+    let mut flipped = crate::buffers::for_overwrite(weight.len());
     flipped.par_chunks_exact_mut((c_out * TAPS).max(1)).enumerate().for_each(|(c, for_c)| {
         for (o, dst) in for_c.chunks_exact_mut(TAPS).enumerate() {
             let filter = &weight[(o * c_in + c) * TAPS..][..TAPS];
@@ -180,7 +180,7 @@ pub fn conv3x3_weight_grad(
         (acc, xt)
     };
     let sums = summed_blocks(batch * blocks_per_image, TAPS * tap_size, block);
-    let mut out = vec![0f32; c_out * c_in * TAPS];
+    let mut out = crate::buffers::for_overwrite(c_out * c_in * TAPS);
     out.par_chunks_exact_mut(c_in * TAPS).enumerate().for_each(|(o, filters)| {
         for (c, filter) in filters.chunks_exact_mut(TAPS).enumerate() {
             for (tap, v) in filter.iter_mut().enumerate() {

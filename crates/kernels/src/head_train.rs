@@ -74,18 +74,21 @@ impl BinHeadTrain {
             .map(|i| self.block(features, pixels, centers, grad, i * PIXELS))
             .collect();
         let mut out = BinHeadGrads {
-            features: vec![0f32; channels * pixels],
+            features: crate::buffers::for_overwrite(channels * pixels),
             weight: vec![0f32; n_bins * channels],
             bias: vec![0f32; n_bins],
             centers: vec![0f32; n_bins],
         };
-        let (mut weight, mut bias, mut cent) = (vec![0f64; n_bins * ch_cols], vec![0f64; n_bins], vec![0f64; n_bins]);
-        for (i, (dfeat, dw, db, dc)) in blocks.iter().enumerate() {
-            let p0 = i * PIXELS;
-            let width = PIXELS.min(pixels - p0);
-            for (c, row) in dfeat.chunks_exact(width).enumerate() {
-                out.features[c * pixels + p0..][..width].copy_from_slice(row);
+        // Each channel's row of the feature gradient gathered from the blocks by its own task (serial, this
+        // was a 15 MB copy on the calling thread per step).
+        out.features.par_chunks_exact_mut(pixels.max(1)).enumerate().for_each(|(c, row)| {
+            for (dst, (dfeat, ..)) in row.chunks_mut(PIXELS).zip(&blocks) {
+                let width = dst.len();
+                dst.copy_from_slice(&dfeat[c * width..][..width]);
             }
+        });
+        let (mut weight, mut bias, mut cent) = (vec![0f64; n_bins * ch_cols], vec![0f64; n_bins], vec![0f64; n_bins]);
+        for (_, dw, db, dc) in &blocks {
             weight.iter_mut().zip(dw).for_each(|(a, &v)| *a += f64::from(v));
             bias.iter_mut().zip(db).for_each(|(a, v)| *a += v);
             cent.iter_mut().zip(dc).for_each(|(a, v)| *a += v);

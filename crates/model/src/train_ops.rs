@@ -388,7 +388,9 @@ fn patch_conv(conv: &Conv2d, x: Tensor<4>) -> Tensor<4> {
     let [n, c_in, h, w] = x.dims();
     let [c_out, _, k, _] = conv.weight.dims();
     let (ph, pw) = (h / k, w / k);
-    let x = x.narrow(2, 0, ph * k).narrow(3, 0, pw * k);
+    // Only where needed: in training, each narrow's backward is a zero tensor of the input's size (29 MB for a
+    // batch of two) with the gradient copied into it, both on the calling thread.
+    let x = if (ph * k, pw * k) == (h, w) { x } else { x.narrow(2, 0, ph * k).narrow(3, 0, pw * k) };
     let patches = x.reshape([n, c_in, ph, k, pw, k]).permute([0, 2, 4, 1, 3, 5]).reshape([n, ph * pw, c_in * k * k]);
     let weight = conv.weight.val().reshape([1, c_out, c_in * k * k]).swap_dims(1, 2); // [1, c_in·k·k, c_out]
     let y = patches.matmul(weight); // [N, patches, c_out]

@@ -72,7 +72,7 @@ fn kernel_convolutions_match_burns_in_value_and_gradients() {
 
     let device = Device::flex().autodiff();
     let mut seed = 17;
-    let specs: [(Spec, [usize; 3]); 8] = [
+    let specs: [(Spec, [usize; 3]); 9] = [
         ((7, 5, 3, 1, 1, 1, true), [2, 9, 13]),  // decoder conv, Winograd
         ((5, 3, 3, 1, 1, 1, true), [3, 1, 2]),   // below one Winograd tile
         ((6, 6, 3, 1, 1, 6, false), [2, 11, 7]), // depthwise, stride 1
@@ -81,6 +81,7 @@ fn kernel_convolutions_match_burns_in_value_and_gradients() {
         ((3, 4, 1, 1, 0, 1, true), [1, 4, 3]),   // pointwise with bias
         ((5, 6, 1, 1, 1, 1, true), [2, 3, 4]),   // the decoder's padded 1x1 bottleneck
         ((3, 5, 4, 4, 0, 1, true), [2, 9, 13]),  // patch embedding (4x4, stride 4), remainder rows dropped
+        ((3, 5, 4, 4, 0, 1, true), [2, 8, 12]),  // patch embedding, whole patches only (no narrowing)
     ];
     // Each without an activation and with the decoder's fused LeakyReLU(0.2).
     for ((spec, [n, h, w]), slope) in specs.into_iter().flat_map(|c| [(c, None), (c, Some(0.2))]) {
