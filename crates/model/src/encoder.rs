@@ -9,7 +9,7 @@ use burn::tensor::module::batch_norm;
 use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::mobilenet;
 
-use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel};
+use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel, release_weight};
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
 use crate::layers::{
@@ -295,6 +295,22 @@ impl Encoder {
         self.head.update_running_stats(&mut it, momentum);
     }
 
+    /// Frees the burn copies of the weights that the CPU kernels hold in their own form (every convolution's;
+    /// the kernels keep them packed): 2.19 M values (8.8 MB) for MobileNetV2's features. The encoder then runs only
+    /// on the CPU kernels, in eval mode, and cannot be exported. Returns whether it freed them (only an encoder
+    /// loaded for inference on the CPU has the kernels).
+    pub(crate) fn release_cpu_copies(&mut self) -> bool {
+        if self.cpu.is_none() {
+            return false;
+        }
+        release_weight(&mut self.stem.conv);
+        for block in &mut self.blocks {
+            block.convs_mut().for_each(|c| release_weight(&mut c.conv));
+        }
+        release_weight(&mut self.head.conv);
+        true
+    }
+
     /// Loads `encoder.original_model.features.*`, with BatchNorm folded (`fold`, inference) or kept (training).
     pub fn from_state_dict(sd: &mut StateDict, fold: bool, device: &Device) -> Result<Self> {
         let p = "encoder.original_model.features";
@@ -357,5 +373,38 @@ impl Encoder {
         <[Tensor<4>; 7]>::try_from(feats)
             .map(|skips| EncoderFeatures { skips })
             .map_err(|_| ModelError::Input("the encoder collects exactly seven skips".into()))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use std::collections::BTreeMap;
+
+    use super::*;
+
+    /// Freeing the plain copies empties every convolution weight of the encoder (the CPU kernels hold them
+    /// packed) and leaves the biases; an encoder without the CPU kernels keeps its weights.
+    #[test]
+    fn releasing_the_cpu_copies_empties_every_convolution_weight() {
+        let device = Device::flex();
+        let sd = || StateDict::from_tensors("random", BTreeMap::new()).with_default_init(3);
+        let elements = |e: &mut Encoder| -> Vec<usize> {
+            let mut convs: Vec<usize> = vec![e.stem.conv.weight.dims().iter().product()];
+            for block in &mut e.blocks {
+                convs.extend(block.convs_mut().map(|c| c.conv.weight.dims().iter().product::<usize>()));
+            }
+            convs.push(e.head.conv.weight.dims().iter().product());
+            convs
+        };
+        let mut lean = Encoder::from_state_dict(&mut sd(), true, &device).unwrap();
+        let before: usize = elements(&mut lean).iter().sum();
+        assert_eq!(before, 2_189_760);
+        assert!(lean.release_cpu_copies());
+        assert!(elements(&mut lean).iter().all(|&n| n == 0));
+        assert_eq!(lean.head.conv.weight.dims()[..2], [LAST_CHANNELS, 320]);
+        assert!(lean.head.conv.bias.is_some() && lean.stem.conv.bias.is_some());
+        let mut plain = Encoder::from_state_dict(&mut sd(), false, &device).unwrap();
+        assert!(!plain.release_cpu_copies());
+        assert_eq!(elements(&mut plain).iter().sum::<usize>(), before);
     }
 }

@@ -11,7 +11,7 @@ use burn::tensor::{Device, Tensor, TensorData};
 use uwdepth_kernels::patch::PatchEmbed;
 use uwdepth_kernels::transformer as cpu_transformer;
 
-use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel};
+use crate::cpu_stage::{conv_values, f32s, is_plain_cpu, kernel, release_weight};
 
 use crate::error::{ModelError, Result};
 use crate::export::Exporter;
@@ -77,6 +77,17 @@ pub struct MiniVit {
 }
 
 impl MiniVit {
+    /// Frees the burn copy of the patch embedding's weight (590 k values, 2.36 MB) if the CPU kernel holds it in
+    /// its own form; the inference form on the CPU then always runs that kernel (its input's values are always
+    /// given there). Returns whether it freed it.
+    pub(crate) fn release_cpu_copies(&mut self) -> bool {
+        if self.cpu_patch.is_none() {
+            return false;
+        }
+        release_weight(&mut self.embedding_conv);
+        true
+    }
+
     /// Writes `mViT.*`.
     pub fn export(&self, ex: &mut Exporter) {
         let p = "mViT.patch_transformer_encoder";

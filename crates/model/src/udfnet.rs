@@ -96,12 +96,16 @@ impl UdfNet {
     /// BatchNorm folded into the convolutions. `n_bins` is read from `conv_out.0.weight`. Missing keys and wrong
     /// shapes are errors; unused keys are reported.
     ///
-    /// On the CPU backend the decoder's convolutions are kept only in the CPU kernels' form (transformed 3x3
-    /// filters, packed 1x1), which saves 43.7 MB; such a model cannot be saved or exported. Load with
+    /// On the CPU backend the encoder's and decoder's convolutions and the mViT's patch embedding are kept only in
+    /// the CPU kernels' form (transformed 3x3 filters, packed 1x1 and depthwise), which saves 55 MB; such a model
+    /// cannot be saved, exported or trained. Load with
     /// [`from_state_dict_for_export`](Self::from_state_dict_for_export) to convert a checkpoint.
     pub fn from_state_dict(sd: StateDict, device: &Device) -> Result<(Self, LoadReport)> {
         let (mut model, report) = Self::build(sd, true, device)?;
-        model.released = model.decoder.release_cpu_copies();
+        let decoder = model.decoder.release_cpu_copies();
+        let encoder = model.encoder.release_cpu_copies();
+        let mvit = model.mvit.release_cpu_copies();
+        model.released = decoder || encoder || mvit;
         Ok((model, report))
     }
 
@@ -150,12 +154,12 @@ impl UdfNet {
     ///
     /// # Errors
     /// [`ModelError::NotExportable`] for a model loaded for inference on the CPU ([`UdfNet::load`]), whose
-    /// decoder weights exist only in the CPU kernels' form.
+    /// convolution weights exist only in the CPU kernels' form.
     pub fn exporter(&self) -> Result<Exporter> {
         if self.released {
             return Err(ModelError::NotExportable(
-                "it was loaded for inference on the CPU (UdfNet::load), which keeps the decoder's weights only in \
-                 the CPU kernels' form; load it with UdfNet::load_for_export to save it"
+                "it was loaded for inference on the CPU (UdfNet::load), which keeps the convolution weights only \
+                 in the CPU kernels' form; load it with UdfNet::load_for_export to save it"
                     .into(),
             ));
         }
@@ -270,10 +274,15 @@ impl UdfNet {
         if !(0.0..1.0).contains(&dropout_p) {
             return Err(ModelError::Input(format!("dropout probability {dropout_p} is not in [0, 1)")));
         }
+        let folded = || ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into());
+        // A model loaded for inference on the CPU has no burn weights left for the train-mode pass to run on.
+        if self.released {
+            return Err(folded());
+        }
         let mut stats = Vec::new();
         let output = self.run(rgb, prior, None, Some(&mut stats), dropout_p, false)?;
         if stats.is_empty() {
-            return Err(ModelError::Input("train mode needs a model loaded for training (BatchNorm is folded)".into()));
+            return Err(folded());
         }
         Ok((output, stats))
     }

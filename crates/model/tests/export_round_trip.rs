@@ -58,7 +58,7 @@ fn export_has_the_reference_layout_and_reloads_identically() {
     assert!(max_ref <= 1e-5, "reloaded prediction is {max_ref:e} from the reference");
 }
 
-/// A model loaded for inference on the CPU keeps the decoder's weights only in the kernels' form: saving it is a
+/// A model loaded for inference on the CPU keeps its convolution weights only in the kernels' form: saving it is a
 /// clear error that names the loader to use, and writes nothing.
 #[test]
 fn an_inference_model_refuses_to_save_and_names_the_export_loader() {
