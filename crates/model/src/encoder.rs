@@ -286,13 +286,14 @@ impl Encoder {
     /// statistics, in forward order.
     pub fn update_running_stats(&mut self, stats: &[BatchStats], momentum: f64) {
         let mut it = stats.iter();
-        self.stem.update_running_stats(&mut it, momentum);
-        for block in &mut self.blocks {
-            for conv in block.convs_mut() {
-                conv.update_running_stats(&mut it, momentum);
-            }
-        }
-        self.head.update_running_stats(&mut it, momentum);
+        self.convs_mut().for_each(|conv| conv.update_running_stats(&mut it, momentum));
+    }
+
+    /// Every convolution, in forward order: the stem, each block's, the head.
+    fn convs_mut(&mut self) -> impl Iterator<Item = &mut ConvAct> {
+        std::iter::once(&mut self.stem)
+            .chain(self.blocks.iter_mut().flat_map(InvertedResidual::convs_mut))
+            .chain([&mut self.head])
     }
 
     /// Frees the burn copies of the weights that the CPU kernels hold in their own form (every convolution's;
@@ -303,11 +304,7 @@ impl Encoder {
         if self.cpu.is_none() {
             return false;
         }
-        release_weight(&mut self.stem.conv);
-        for block in &mut self.blocks {
-            block.convs_mut().for_each(|c| release_weight(&mut c.conv));
-        }
-        release_weight(&mut self.head.conv);
+        self.convs_mut().for_each(|c| release_weight(&mut c.conv));
         true
     }
 
@@ -388,14 +385,8 @@ mod tests {
     fn releasing_the_cpu_copies_empties_every_convolution_weight() {
         let device = Device::flex();
         let sd = || StateDict::from_tensors("random", BTreeMap::new()).with_default_init(3);
-        let elements = |e: &mut Encoder| -> Vec<usize> {
-            let mut convs: Vec<usize> = vec![e.stem.conv.weight.dims().iter().product()];
-            for block in &mut e.blocks {
-                convs.extend(block.convs_mut().map(|c| c.conv.weight.dims().iter().product::<usize>()));
-            }
-            convs.push(e.head.conv.weight.dims().iter().product());
-            convs
-        };
+        let elements =
+            |e: &mut Encoder| -> Vec<usize> { e.convs_mut().map(|c| c.conv.weight.dims().iter().product()).collect() };
         let mut lean = Encoder::from_state_dict(&mut sd(), true, &device).unwrap();
         let before: usize = elements(&mut lean).iter().sum();
         assert_eq!(before, 2_189_760);
