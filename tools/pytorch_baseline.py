@@ -273,13 +273,15 @@ def forward_fn(model, fx, mode):
     if mode == "onnx":
         import onnxruntime as ort
 
-        path = os.path.join(tempfile.mkdtemp(prefix="udfnet-onnx-"), "udfnet.onnx")
-        torch.onnx.export(model, (rgb, prior), path, input_names=["rgb", "prior"], output_names=["depth", "edges"],
-                          opset_version=17, dynamo=False)
         opts = ort.SessionOptions()
         opts.intra_op_num_threads = torch.get_num_threads()
         opts.inter_op_num_threads = 1
-        sess = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
+        # The session keeps the model in memory, so the exported file goes with its folder (54 MB per run).
+        with tempfile.TemporaryDirectory(prefix="udfnet-onnx-") as tmp:
+            path = os.path.join(tmp, "udfnet.onnx")
+            torch.onnx.export(model, (rgb, prior), path, input_names=["rgb", "prior"],
+                              output_names=["depth", "edges"], opset_version=17, dynamo=False)
+            sess = ort.InferenceSession(path, opts, providers=["CPUExecutionProvider"])
         feeds = {"rgb": rgb.numpy(), "prior": prior.numpy()}
         out = sess.run(None, feeds)[0]
         err = abs(out - fx["prediction"].numpy()).max()
