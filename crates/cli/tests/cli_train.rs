@@ -44,7 +44,20 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
     assert!(run.join("config.json").is_file());
 
     // A flag that contradicts the saved recipe is refused, each one named; repeating the saved values is fine.
-    let changed = uwdepth(&["train", "--resume", s(&run), "--batch-size", "1", "--seed", "4", "--no-augment"]);
+    let changed = uwdepth(&[
+        "train",
+        "--resume",
+        s(&run),
+        "--batch-size",
+        "1",
+        "--seed",
+        "4",
+        "--no-augment",
+        "--photometric-augment",
+        "--prior-holes",
+        "--depth-factor-range",
+        "0.5,2",
+    ]);
     let stderr = String::from_utf8_lossy(&changed.stderr);
     assert!(!changed.status.success(), "{stderr}");
     assert!(
@@ -52,6 +65,9 @@ fn train_checkpoints_resumes_and_infer_loads_the_checkpoint() {
         "{stderr}"
     );
     assert!(stderr.contains("--no-augment") && stderr.contains("only --epochs, --threads and --device"), "{stderr}");
+    assert!(stderr.contains("--photometric-augment (the run has it off)"), "{stderr}");
+    assert!(stderr.contains("--prior-holes (the run has it off)"), "{stderr}");
+    assert!(stderr.contains("--depth-factor-range 0.5,2 (the run has 0.8,1.2)"), "{stderr}");
     let other_data = uwdepth(&["train", "--resume", s(&run), "--dataset", s(&examples_dir().join("dataset.csv"))]);
     assert!(String::from_utf8_lossy(&other_data.stderr).contains("(the run trains on index CSV"));
     let config = std::fs::read_to_string(run.join("config.json")).unwrap();

@@ -92,13 +92,19 @@ pub struct Augmentation {
 }
 
 impl Augmentation {
-    /// Draws an augmentation from `rng`.
+    /// Draws an augmentation from `rng`, the reference's.
     pub fn draw(rng: &mut SplitMix64) -> Self {
+        Self::draw_with_depth_factors(rng, DEPTH_FACTOR_RANGE)
+    }
+
+    /// [`Augmentation::draw`] with the depth factor uniform in `[lo, hi)` instead of the reference's
+    /// [`DEPTH_FACTOR_RANGE`] (the same draws otherwise: with the reference's range it is [`Augmentation::draw`]).
+    pub fn draw_with_depth_factors(rng: &mut SplitMix64, (lo, hi): (f32, f32)) -> Self {
         let uniform = |rng: &mut SplitMix64, lo: f32, hi: f32| lo + (hi - lo) * rng.next_f64() as f32;
         let brightness = uniform(rng, 1.0 - BRIGHTNESS, 1.0 + BRIGHTNESS);
         let hue = uniform(rng, -HUE, HUE);
         let hue_first = rng.next_f64() < 0.5;
-        let depth_factor = uniform(rng, DEPTH_FACTOR_RANGE.0, DEPTH_FACTOR_RANGE.1);
+        let depth_factor = uniform(rng, lo, hi);
         let flip = rng.next_f64() < FLIP_PROBABILITY;
         Self { brightness, hue, hue_first, depth_factor, flip }
     }
@@ -190,5 +196,13 @@ mod tests {
         assert!(draws.iter().all(|d| (0.8..1.2).contains(&d.depth_factor)));
         let flips = draws.iter().filter(|d| d.flip).count();
         assert!((400..600).contains(&flips), "{flips} flips of 1000");
+        // A wider depth factor range changes only the depth factor.
+        let (mut a, mut b) = (SplitMix64::new(9), SplitMix64::new(9));
+        for _ in 0..100 {
+            let (reference, wide) =
+                (Augmentation::draw(&mut a), Augmentation::draw_with_depth_factors(&mut b, (0.5, 2.0)));
+            assert!((0.5..2.0).contains(&wide.depth_factor), "{wide:?}");
+            assert_eq!(Augmentation { depth_factor: reference.depth_factor, ..wide }, reference);
+        }
     }
 }

@@ -6,6 +6,9 @@
 //! * [`index`]: the index CSV (`rgb,depth,features` per line, no header) and [`flsea`]: the FLSea folder
 //!   layout with the paper's split; both produce a [`DatasetIndex`] whose files can be checked all at once.
 //! * [`naming`]: where a frame's prior file goes and which file of a folder is its depth map.
+//! * [`augment`]: the reference's training augmentations; [`photometric`]: a stronger colour augmentation of
+//!   our own, for training on synthetic water; [`prior_holes`]: priors removed in random rectangles, so that
+//!   their absence says nothing about range.
 //! * [`sample`]: loading one sample: RGB → 640x480 Pillow bicubic, depth → 320x240 Pillow nearest with
 //!   `ReplaceInvalid("max")`, priors → seeded subset of 200 → S1/S2 maps. A frame whose depth has no valid pixel
 //!   is an error for that sample ([`DataError`]); callers report and skip it.
@@ -14,6 +17,8 @@ pub mod augment;
 pub mod flsea;
 pub mod index;
 pub mod naming;
+pub mod photometric;
+pub mod prior_holes;
 pub mod sample;
 
 use std::path::PathBuf;

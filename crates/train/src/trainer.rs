@@ -13,7 +13,9 @@ use uwdepth_core::SparsePoint;
 use uwdepth_core::io::atomic::{write_atomic_via_path, write_bytes_atomic};
 use uwdepth_core::kill_points;
 use uwdepth_core::rng::SplitMix64;
-use uwdepth_data::augment::Augmentation;
+use uwdepth_data::augment::{Augmentation, DEPTH_FACTOR_RANGE};
+use uwdepth_data::photometric::Photometric;
+use uwdepth_data::prior_holes::{draw_holes, outside_holes};
 use uwdepth_data::sample::{INPUT_HEIGHT, INPUT_WIDTH};
 use uwdepth_data::{Sample, sample_seed};
 use uwdepth_dense_priors::{DEFAULT_MAX_PRIORS, PriorMapConfig, prior_maps, select_priors};
@@ -53,6 +55,19 @@ pub struct TrainConfig {
     pub dropout_p: f64,
     /// The reference's augmentations (ColorJitter, depth factor, horizontal flip; `uwdepth_data::augment`).
     pub augment: bool,
+    /// Also the strong photometric augmentation (`uwdepth_data::photometric`; not in the reference), after the
+    /// reference's, on its own seeded stream.
+    #[serde(default)]
+    pub photometric_augment: bool,
+    /// The augmentation's depth factor on target and S1 is uniform in `[lo, hi)`; the reference's is
+    /// [`DEPTH_FACTOR_RANGE`]. Wider, it hides the scene's scale from the image, so that it must come from the
+    /// priors.
+    #[serde(default = "reference_depth_factors")]
+    pub depth_factor_range: (f32, f32),
+    /// Remove the priors in random rectangles before the subset is drawn (`uwdepth_data::prior_holes`; not in
+    /// the reference).
+    #[serde(default)]
+    pub prior_holes: bool,
     /// Priors per sample (a fresh seeded subset per epoch).
     pub max_priors: usize,
     /// Seed of shuffling and prior subsets.
@@ -99,6 +114,10 @@ impl std::fmt::Display for DataSource {
     }
 }
 
+fn reference_depth_factors() -> (f32, f32) {
+    DEPTH_FACTOR_RANGE
+}
+
 fn reference_input_size() -> (usize, usize) {
     (INPUT_WIDTH, INPUT_HEIGHT)
 }
@@ -123,6 +142,9 @@ impl Default for TrainConfig {
             inf_guidance: true,
             dropout_p: TRAIN_DROPOUT,
             augment: true,
+            photometric_augment: false,
+            depth_factor_range: DEPTH_FACTOR_RANGE,
+            prior_holes: false,
             max_priors: DEFAULT_MAX_PRIORS,
             seed: 0,
             checkpoint_every_steps: 0,
@@ -578,13 +600,27 @@ pub fn checkpoint_path(run_dir: &Path, state: &RunState) -> PathBuf {
 /// Salt of the augmentation streams, so they are independent of the shuffle and prior-subset streams.
 const AUGMENT_STREAM: u64 = 0x9E37_79B9_7F4A_7C15;
 
+/// Salt of the prior holes' streams.
+const PRIOR_HOLE_STREAM: u64 = 0x94D0_49BB_1331_11EB;
+
+/// Salt of the photometric augmentation's streams.
+const PHOTOMETRIC_STREAM: u64 = 0xD1B5_4A32_D192_ED03;
+
 /// A sample's network input in `epoch`: augmented (seeded by seed, epoch and sample) unless switched off.
 fn training_input(s: &TrainSample, config: &TrainConfig, epoch: usize) -> Result<TrainInput, TrainError> {
     let mut input = TrainInput::of(&s.sample)?;
     if config.augment {
         let stream = config.seed ^ AUGMENT_STREAM.wrapping_mul(epoch as u64 + 1);
         let mut rng = SplitMix64::new(sample_seed(stream, s.index));
-        Augmentation::draw(&mut rng).apply(&mut input.rgb, &mut input.target, &mut input.prior);
+        Augmentation::draw_with_depth_factors(&mut rng, config.depth_factor_range).apply(
+            &mut input.rgb,
+            &mut input.target,
+            &mut input.prior,
+        );
+    }
+    if config.photometric_augment {
+        let stream = config.seed ^ PHOTOMETRIC_STREAM.wrapping_mul(epoch as u64 + 1);
+        Photometric::draw(&mut SplitMix64::new(sample_seed(stream, s.index))).apply(&mut input.rgb);
     }
     Ok(input)
 }
@@ -594,6 +630,11 @@ fn refresh_priors(s: &mut TrainSample, config: &TrainConfig, epoch: usize) -> Re
     let grid = PriorMapConfig::scaled(s.sample.prior_maps.s1_depth_m.width(), s.sample.prior_maps.s1_depth_m.height());
     let points = if config.null_priors {
         Vec::new()
+    } else if config.prior_holes {
+        let stream = config.seed ^ PRIOR_HOLE_STREAM.wrapping_mul(epoch as u64 + 1);
+        let holes = draw_holes(&mut SplitMix64::new(sample_seed(stream, s.index)), grid.height, grid.width);
+        let kept = outside_holes(&s.all_priors, &holes);
+        select_priors(&kept, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
     } else {
         select_priors(&s.all_priors, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
     };

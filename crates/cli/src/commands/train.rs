@@ -69,6 +69,18 @@ pub struct Args {
     /// No augmentations (the reference trains with ColorJitter, a depth factor and horizontal flips).
     #[arg(long)]
     no_augment: bool,
+    /// Also randomise each sample's gamma, colour gains, contrast and veil, and make a fifth of them grey (not in
+    /// the reference): for training on synthetic water, so that the model cannot read range from its colour.
+    #[arg(long)]
+    photometric_augment: bool,
+    /// The augmentation's depth factor (on target and S1) is uniform in [LO, HI) [default: 0.8,1.2, the
+    /// reference's]. Wider, it hides the scene's scale from the image, so that it must come from the priors.
+    #[arg(long, value_name = "LO,HI", value_parser = parse_factor_range)]
+    depth_factor_range: Option<(f32, f32)>,
+    /// Remove the priors inside one or two random rectangles of half the samples before their subset is drawn (not
+    /// in the reference): so that a region without priors does not mean "far", as it does in rendered dives.
+    #[arg(long)]
+    prior_holes: bool,
     /// Transformer dropout [default: 0.1].
     #[arg(long, allow_negative_numbers = true)]
     dropout: Option<f64>,
@@ -187,6 +199,17 @@ pub fn run(args: &Args) -> Result<()> {
 }
 
 /// `WIDTHxHEIGHT`, both positive multiples of 32 (the encoder downsamples 32x).
+/// `LO,HI` with `0 < LO <= HI`, both finite.
+fn parse_factor_range(s: &str) -> Result<(f32, f32), String> {
+    let (lo, hi) = s.split_once(',').ok_or_else(|| format!("`{s}`: expected LO,HI, e.g. 0.5,2"))?;
+    let parse = |v: &str| v.trim().parse::<f32>().map_err(|e| format!("`{s}`: {e}"));
+    let (lo, hi) = (parse(lo)?, parse(hi)?);
+    if !(lo.is_finite() && hi.is_finite() && lo > 0.0 && lo <= hi) {
+        return Err(format!("`{s}`: the factors must be finite with 0 < LO <= HI"));
+    }
+    Ok((lo, hi))
+}
+
 fn parse_size(s: &str) -> Result<(usize, usize), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 320x256"))?;
     let parse = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("`{s}`: {e}"));
@@ -230,5 +253,16 @@ mod tests {
             assert!(help.contains(&format!("[default: {value}")), "--{id}: {help}");
         }
         assert_eq!(config.input_size, (640, 480), "the --input-size help says 640x480");
+        let range = command.get_arguments().find(|a| a.get_id() == "depth_factor_range").unwrap();
+        let (lo, hi) = config.depth_factor_range;
+        assert!(range.get_help().unwrap().to_string().contains(&format!("[default: {lo},{hi}")));
+    }
+
+    #[test]
+    fn depth_factor_ranges_are_checked() {
+        assert_eq!(parse_factor_range("0.5, 2"), Ok((0.5, 2.0)));
+        for bad in ["2,0.5", "0,1", "-1,1", "1", "nan,1", "1,inf", "a,b"] {
+            assert!(parse_factor_range(bad).is_err(), "{bad}");
+        }
     }
 }

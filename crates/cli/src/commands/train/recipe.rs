@@ -29,6 +29,9 @@ pub fn fresh(args: &Args) -> Result<TrainConfig> {
         inf_guidance: !args.no_inf_guidance,
         dropout_p: args.dropout.unwrap_or(defaults.dropout_p),
         augment: !args.no_augment,
+        photometric_augment: args.photometric_augment,
+        depth_factor_range: args.depth_factor_range.unwrap_or(defaults.depth_factor_range),
+        prior_holes: args.prior_holes,
         max_priors: args.max_priors.unwrap_or(defaults.max_priors),
         seed: args.seed.unwrap_or(defaults.seed),
         checkpoint_every_steps: args.checkpoint_every.unwrap_or(0),
@@ -64,6 +67,8 @@ pub fn resumed(args: &Args, run_dir: &Path) -> Result<TrainConfig> {
     value("--dropout", args.dropout.map(|v| v.to_string()), saved.dropout_p.to_string());
     value("--max-priors", args.max_priors.map(|v| v.to_string()), saved.max_priors.to_string());
     value("--seed", args.seed.map(|v| v.to_string()), saved.seed.to_string());
+    let range = |(lo, hi): (f32, f32)| format!("{lo},{hi}");
+    value("--depth-factor-range", args.depth_factor_range.map(range), range(saved.depth_factor_range));
     let size = |(w, h): (usize, usize)| format!("{w}x{h}");
     value("--input-size", args.input_size.map(size), size(saved.input_size));
     value("--checkpoint-every", args.checkpoint_every.map(|v| v.to_string()), saved.checkpoint_every_steps.to_string());
@@ -77,6 +82,8 @@ pub fn resumed(args: &Args, run_dir: &Path) -> Result<TrainConfig> {
         ("--null-priors", args.null_priors && !saved.null_priors),
         ("--no-inf-guidance", args.no_inf_guidance && saved.inf_guidance),
         ("--no-augment", args.no_augment && saved.augment),
+        ("--photometric-augment", args.photometric_augment && !saved.photometric_augment),
+        ("--prior-holes", args.prior_holes && !saved.prior_holes),
     ];
     conflicts.extend(
         switches.iter().filter(|(_, differs)| *differs).map(|(flag, _)| format!("{flag} (the run has it off)")),
