@@ -7,7 +7,9 @@
 //! scale. One draw, applied to the `[0, 1]` RGB planes in this order, then clamped to `[0, 1]`:
 //!
 //! 1. a gamma `x ← x^γ`, `γ` log-uniform in `[1/1.5, 1.5]`;
-//! 2. a gain per channel, log-uniform in `[1/1.5, 1.5]` (white balance, the water's colour cast);
+//! 2. a gain per channel, log-uniform in `[1/1.5, 1.5]` (white balance, the water's colour cast), times an
+//!    exposure log-uniform in `[0.2, 1.2]` (the renders are much brighter than real dives: the mean green of
+//!    `uwdepth synth` frames is about 0.77, of the FLSea example frames 0.15-0.58);
 //! 3. a contrast `c ~ U[0.5, 1.5]` about each channel's mean (`x ← m + c · (x − m)`);
 //! 4. a veil: a blend `x ← (1 − α) · x + α · v` with a random colour `v ~ U[0, 1]³`, `α ~ U[0, 0.3]`
 //!    (backscatter);
@@ -20,6 +22,8 @@ use uwdepth_core::rng::SplitMix64;
 
 /// Gamma and channel gains are log-uniform in `[1 / SPREAD, SPREAD]`.
 pub const GAMMA_GAIN_SPREAD: f32 = 1.5;
+/// The exposure factor is log-uniform in this range.
+pub const EXPOSURE_RANGE: (f32, f32) = (0.2, 1.2);
 /// Contrast factors in `[1 - 0.5, 1 + 0.5]`.
 pub const CONTRAST: f32 = 0.5;
 /// The veil's largest blend weight.
@@ -36,6 +40,8 @@ pub struct Photometric {
     pub gamma: f32,
     /// Gain of R, G, B.
     pub gains: [f32; 3],
+    /// Factor on all three channels, with the gains.
+    pub exposure: f32,
     /// Contrast about each channel's mean.
     pub contrast: f32,
     /// Veil colour (R, G, B) in `[0, 1]`.
@@ -48,8 +54,15 @@ pub struct Photometric {
 
 impl Photometric {
     /// The identity: no change to any value in `[0, 1]`.
-    pub const IDENTITY: Self =
-        Self { gamma: 1.0, gains: [1.0; 3], contrast: 1.0, veil: [0.0; 3], veil_weight: 0.0, grey: false };
+    pub const IDENTITY: Self = Self {
+        gamma: 1.0,
+        gains: [1.0; 3],
+        exposure: 1.0,
+        contrast: 1.0,
+        veil: [0.0; 3],
+        veil_weight: 0.0,
+        grey: false,
+    };
 
     /// Draws one from `rng`.
     pub fn draw(rng: &mut SplitMix64) -> Self {
@@ -57,11 +70,12 @@ impl Photometric {
         let spread = GAMMA_GAIN_SPREAD.ln();
         let gamma = uniform(-spread, spread).exp();
         let gains = [uniform(-spread, spread).exp(), uniform(-spread, spread).exp(), uniform(-spread, spread).exp()];
+        let exposure = uniform(EXPOSURE_RANGE.0.ln(), EXPOSURE_RANGE.1.ln()).exp();
         let contrast = uniform(1.0 - CONTRAST, 1.0 + CONTRAST);
         let veil = [uniform(0.0, 1.0), uniform(0.0, 1.0), uniform(0.0, 1.0)];
         let veil_weight = uniform(0.0, MAX_VEIL);
         let grey = f64::from(uniform(0.0, 1.0)) < GREY_PROBABILITY;
-        Self { gamma, gains, contrast, veil, veil_weight, grey }
+        Self { gamma, gains, exposure, contrast, veil, veil_weight, grey }
     }
 
     /// Applies it to `rgb` in place (planes R, G, B; values in `[0, 1]` before and after).
@@ -71,7 +85,7 @@ impl Photometric {
             return;
         }
         for (c, plane) in rgb.data.chunks_exact_mut(n).enumerate().take(3) {
-            let gain = self.gains[c];
+            let gain = self.gains[c] * self.exposure;
             for v in plane.iter_mut() {
                 *v = v.max(0.0).powf(self.gamma) * gain;
             }
@@ -132,6 +146,10 @@ mod tests {
         let mut rgb = RgbPlanes { width: 1, height: 1, data: vec![1.0, 0.0, 0.0] };
         Photometric { grey: true, ..Photometric::IDENTITY }.apply(&mut rgb);
         assert_eq!(rgb.data, vec![LUMA[0]; 3]);
+        // Exposure scales all channels.
+        let mut rgb = RgbPlanes { width: 1, height: 1, data: vec![0.5, 0.2, 0.9] };
+        Photometric { exposure: 0.5, ..Photometric::IDENTITY }.apply(&mut rgb);
+        assert!(rgb.data.iter().zip([0.25f32, 0.1, 0.45]).all(|(a, b)| (a - b).abs() < 1e-6), "{:?}", rgb.data);
         // Gamma 2 squares.
         let mut rgb = RgbPlanes { width: 1, height: 1, data: vec![0.5, 0.2, 0.9] };
         Photometric { gamma: 2.0, ..Photometric::IDENTITY }.apply(&mut rgb);
@@ -147,6 +165,7 @@ mod tests {
             let p = Photometric::draw(&mut rng);
             let in_spread = |v: f32| (1.0 / GAMMA_GAIN_SPREAD - 1e-6..=GAMMA_GAIN_SPREAD + 1e-6).contains(&v);
             assert!(in_spread(p.gamma) && p.gains.iter().all(|&g| in_spread(g)), "{p:?}");
+            assert!((EXPOSURE_RANGE.0 - 1e-6..=EXPOSURE_RANGE.1 + 1e-6).contains(&p.exposure), "{p:?}");
             assert!((0.5..=1.5).contains(&p.contrast) && (0.0..=MAX_VEIL).contains(&p.veil_weight), "{p:?}");
             greys += usize::from(p.grey);
             let mut rgb = image();

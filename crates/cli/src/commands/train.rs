@@ -69,7 +69,7 @@ pub struct Args {
     /// No augmentations (the reference trains with ColorJitter, a depth factor and horizontal flips).
     #[arg(long)]
     no_augment: bool,
-    /// Also randomise each sample's gamma, colour gains, contrast and veil, and make a fifth of them grey (not in
+    /// Also randomise each sample's gamma, colour gains, exposure, contrast and veil, and make a fifth of them grey (not in
     /// the reference): for training on synthetic water, so that the model cannot read range from its colour.
     #[arg(long)]
     photometric_augment: bool,
