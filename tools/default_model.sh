@@ -19,8 +19,8 @@ root="${ROOT:-/var/tmp/uwdepth-runs}"
 bin="${UWDEPTH:-${CARGO_TARGET_DIR:-$repo/target}/release/uwdepth}"
 bin="$(realpath "$bin")"
 threads="${THREADS:-2}"
-run="$root/default-model-v3-384"
-fine="$root/default-model-v3-640"
+run="$root/default-model-v6-384"
+fine="$root/default-model-v6-640"
 mkdir -p "$root"
 cd "$root"
 
@@ -60,9 +60,11 @@ case "${1:-}" in
     fi
     # Stage 1 at 36 % of the pixels (384x288: a 192x144 target and prior grid, S2's sigma scaled with it), 2.8
     # times the steps per hour. Batch 4 at 1e-4: a first run at batch 2 and 2e-4 diverged (docs/default-model.md).
+    # The three augmentations of our own keep the model from reading range from the renders' colour and
+    # brightness, from where priors are missing, and from the image alone (docs/default-model.md).
     exec "$bin" train --dataset dm-data/train.csv --val-dataset synth/val-structures-s9/dataset.csv \
       --from-scratch --input-size 384x288 --batch-size 4 --lr 1e-4 --epochs "${EPOCHS:-20}" \
-      --checkpoint-every 50 \
+      --photometric-augment --prior-holes --depth-factor-range 0.5,1.5 --checkpoint-every 50 \
       --keep-step-checkpoints 2 --seed 1 --threads "$threads" --out "$run"
     ;;
   finetune)
