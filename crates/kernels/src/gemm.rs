@@ -192,7 +192,8 @@ pub(crate) fn gemm_panels_then(
 struct Options<'a> {
     /// Applied to C once its sums are complete.
     epilogue: Option<Epilogue<'a>>,
-    /// Column strips of three vectors instead of two where C's width is a multiple of them (AVX-512 only).
+    /// With AVX-512, column strips of three vectors instead of two where C's width is a multiple of them
+    /// (narrower vectors always use three).
     wide: bool,
 }
 
@@ -200,7 +201,8 @@ struct Options<'a> {
 /// 48 and the CPU has AVX-512: each row panel of A is then read once per 48 columns of B instead of per 32. For
 /// products with a large, streamed left operand and few columns (F(2x2)'s filters, 1.7 MB per ξ for up0's
 /// convA, against 96 columns): 0.89-1.02x the time there; on MobileNetV2's 1x1 convolutions it was slower
-/// (BENCHMARKS.md). The sums are the same, in the same order, as [`gemm`]'s.
+/// (BENCHMARKS.md). Without AVX-512 it is [`gemm`], which uses three-vector strips there anyway. The sums are the
+/// same, in the same order, as [`gemm`]'s.
 ///
 /// # Panics
 /// As [`gemm`].
@@ -283,7 +285,7 @@ struct GemmOp<'a> {
     wide: bool,
 }
 
-/// The SIMD width (floats) that has registers for three-vector strips: AVX-512.
+/// The SIMD width (floats) of AVX-512, whose 32 registers hold a full [`MR`]-row register block.
 const WIDE_LANES: usize = 16;
 
 impl WithSimd for GemmOp<'_> {
@@ -294,65 +296,82 @@ impl WithSimd for GemmOp<'_> {
         let Self { a, panels, depth: k_range, accumulate, b, ldb, ncols, c, ldc, epilogue, wide } = self;
         let lanes = lanes::<S>();
         let c_cols = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
-        // Three-vector strips only with AVX-512's 32 registers (24 accumulators), and without an epilogue.
-        let three = wide && epilogue.is_none() && lanes == WIDE_LANES && c_cols.is_multiple_of(3 * lanes);
-        let nr = if three { 3 * lanes } else { 2 * lanes };
+        // Strips of three vectors: with AVX-512 only where asked ([`gemm_wide`]: 24 accumulators of its 32
+        // registers), without an epilogue and where C's width is a multiple of them; with narrower vectors
+        // ([`strip_panels`]' 4-row blocks, 12 accumulators) always, the last strip one or two vectors wide.
+        let narrow = lanes < WIDE_LANES;
+        let three = narrow || (wide && epilogue.is_none() && c_cols.is_multiple_of(3 * lanes));
+        let main_nv = if three { 3 } else { 2 };
+        let main_cols = c_cols - c_cols % (main_nv * lanes);
         let depth = k_range.len();
         // Column strips outside, row panels inside: a strip of B (`depth x 2·lanes`, 32 KB for a 256-deep block
-        // with AVX-512; 48 KB with three vectors) stays in L1 while every panel of A passes over it. A strided
-        // strip is copied into a contiguous one first: rows of B a multiple of 256 bytes apart map to a fraction
-        // of L1's sets, so the strip would not stay there (320 columns, an im2col of the 15x20 maps: 75 instead
-        // of 150 GFLOP/s).
+        // with AVX-512; 48 KB with three vectors; 24 KB for AVX2's three) stays in L1 while every panel of A
+        // passes over it. A strided strip is copied into a contiguous one first: rows of B a multiple of 256
+        // bytes apart map to a fraction of L1's sets, so the strip would not stay there (320 columns, an im2col
+        // of the 15x20 maps: 75 instead of 150 GFLOP/s).
         // The last strip of a width that is not a multiple of the strip's is copied too, zero-padded.
-        let pack = ldb != nr && panels.len() > 1;
+        let pack = panels.len() > 1;
         // Taken out of the thread-local and put back, not borrowed in a closure: closures do not inherit the
         // SIMD target features of this function.
         let mut strip = STRIP.take();
-        grow(&mut strip, depth * nr);
-        for j0 in (0..c_cols).step_by(nr) {
+        grow(&mut strip, depth * main_nv * lanes);
+        let strips = (0..main_cols).step_by(main_nv * lanes).map(|j0| (j0, main_nv));
+        let last = (main_cols < c_cols).then_some((main_cols, (c_cols - main_cols) / lanes));
+        for (j0, nv) in strips.chain(last) {
+            let nr = nv * lanes;
             let width = ncols.saturating_sub(j0).min(nr);
-            let (b, ldb, jb) = if pack || width < nr {
-                // With strips narrower than COL_ALIGN (AVX2's 16 columns, NEON's 8), the last strips may lie
-                // wholly in C's padding: width 0, and B has no column there to slice.
-                let rows = strip.chunks_exact_mut(nr).take(depth).enumerate();
-                if width == nr {
-                    // Two or three vector moves per row: `copy_from_slice` of a length not known here calls
-                    // `memmove`, whose call costs as much as these 128 or 192 bytes.
-                    for (k, dst) in rows {
-                        let src = &b[k * ldb + j0..k * ldb + j0 + nr];
-                        store::<S>(&mut dst[..lanes], load::<S>(&src[..lanes]));
-                        store::<S>(&mut dst[lanes..2 * lanes], load::<S>(&src[lanes..2 * lanes]));
-                        if three {
-                            store::<S>(&mut dst[2 * lanes..], load::<S>(&src[2 * lanes..]));
-                        }
-                    }
-                } else {
-                    for (k, dst) in rows {
-                        if width > 0 {
-                            dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
-                        }
-                        dst[width..].fill(0.0);
-                    }
+            let (b, ldb, jb) = if (pack && ldb != nr) || width < nr {
+                let strip = &mut strip[..depth * nr];
+                match nv {
+                    1 => copy_strip::<S, 1>(b, ldb, j0, width, strip),
+                    2 => copy_strip::<S, 2>(b, ldb, j0, width, strip),
+                    _ => copy_strip::<S, 3>(b, ldb, j0, width, strip),
                 }
-                (&strip[..depth * nr], nr, 0)
+                (&*strip, nr, 0)
             } else {
                 (b, ldb, j0)
             };
             let c = (&mut *c, ldc, j0);
-            // Two copies of the kernel, so that the one without an epilogue is exactly the plain product.
-            match (epilogue, three) {
-                (Some(_), _) => {
-                    strip_panels::<S, true, 2>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, epilogue)
-                }
-                (None, false) => {
-                    strip_panels::<S, false, 2>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, None)
-                }
-                (None, true) => {
-                    strip_panels::<S, false, 3>(simd, a, panels.clone(), &k_range, accumulate, (b, ldb, jb), c, None)
-                }
+            let panels = panels.clone();
+            // Two copies of each kernel, so that the one without an epilogue is exactly the plain product.
+            match (epilogue.is_some(), nv) {
+                (true, 1) => strip_panels::<S, true, 1>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue),
+                (true, 2) => strip_panels::<S, true, 2>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue),
+                (true, _) => strip_panels::<S, true, 3>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue),
+                (false, 1) => strip_panels::<S, false, 1>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, None),
+                (false, 2) => strip_panels::<S, false, 2>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, None),
+                (false, _) => strip_panels::<S, false, 3>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, None),
             }
         }
         STRIP.set(strip);
+    }
+}
+
+/// Copies columns `j0..j0 + width` of B's `strip.len() / (NV·lanes)` rows into `strip`, rows of `NV` vectors,
+/// zero-padded past `width`.
+#[inline(always)]
+fn copy_strip<S: Simd, const NV: usize>(b: &[f32], ldb: usize, j0: usize, width: usize, strip: &mut [f32]) {
+    let lanes = lanes::<S>();
+    let nr = NV * lanes;
+    let rows = strip.chunks_exact_mut(nr).enumerate();
+    if width == nr {
+        // NV vector moves per row: `copy_from_slice` of a length not known here calls `memmove`, whose call
+        // costs as much as these 64 to 192 bytes.
+        for (k, dst) in rows {
+            let src = &b[k * ldb + j0..k * ldb + j0 + nr];
+            for v in 0..NV {
+                store::<S>(&mut dst[v * lanes..(v + 1) * lanes], load::<S>(&src[v * lanes..(v + 1) * lanes]));
+            }
+        }
+    } else {
+        // With strips narrower than COL_ALIGN the last strips may lie wholly in C's padding: width 0, and B has
+        // no column there to slice.
+        for (k, dst) in rows {
+            if width > 0 {
+                dst[..width].copy_from_slice(&b[k * ldb + j0..k * ldb + j0 + width]);
+            }
+            dst[width..].fill(0.0);
+        }
     }
 }
 
@@ -361,11 +380,43 @@ thread_local! {
     static STRIP: std::cell::Cell<Vec<f32>> = const { std::cell::Cell::new(Vec::new()) };
 }
 
-/// `C[:, j0..j0 + 2·lanes] (+)= A[panels, k_range] · B_strip` for one strip of B (`b` with its row stride and the
+/// `C[:, j0..j0 + NV·lanes] (+)= A[panels, k_range] · B_strip` for one strip of B (`b` with its row stride and the
 /// strip's first column) and of C, then the `epilogue` (only with `THEN`).
+///
+/// With 16 floats a vector (AVX-512's 32 registers) a panel's [`MR`] rows are one register block of
+/// `MR x NV` accumulators. With narrower vectors (AVX2's 16 registers) `MR x 2` accumulators plus the strip's
+/// vectors and the broadcast do not fit: the compiler kept four accumulators on the stack, a store and a reload
+/// per FMA (AMD EPYC, 29-38 GFLOP/s of one core's ~78). There the panel is computed as blocks of
+/// [`NARROW_ROWS`] rows, each reading the strip again from L1, with strips of three vectors (BENCHMARKS.md).
+/// Each value of C is the same sum in the same order either way.
 #[inline(always)]
 #[allow(clippy::too_many_arguments)]
 fn strip_panels<S: Simd, const THEN: bool, const NV: usize>(
+    simd: S,
+    a: &PackedLhs,
+    panels: std::ops::Range<usize>,
+    k_range: &std::ops::Range<usize>,
+    accumulate: bool,
+    b: (&[f32], usize, usize),
+    c: (&mut [f32], usize, usize),
+    epilogue: Option<Epilogue<'_>>,
+) {
+    // One-vector strips keep MR rows: 8 accumulators, as many as hide the FMA latency on two FMA units.
+    if lanes::<S>() >= WIDE_LANES || NV == 1 {
+        strip_rows::<S, THEN, NV, MR>(simd, a, panels, k_range, accumulate, b, c, epilogue)
+    } else {
+        strip_rows::<S, THEN, NV, NARROW_ROWS>(simd, a, panels, k_range, accumulate, b, c, epilogue)
+    }
+}
+
+/// Rows of a register block with vectors narrower than AVX-512's ([`strip_panels`]): 4 x 3 accumulators, three
+/// strip vectors and a broadcast, AVX2's 16 registers.
+const NARROW_ROWS: usize = 4;
+
+/// [`strip_panels`] with register blocks of `ROWS` rows (a divisor of [`MR`]).
+#[inline(always)]
+#[allow(clippy::too_many_arguments)]
+fn strip_rows<S: Simd, const THEN: bool, const NV: usize, const ROWS: usize>(
     simd: S,
     a: &PackedLhs,
     panels: std::ops::Range<usize>,
@@ -375,46 +426,49 @@ fn strip_panels<S: Simd, const THEN: bool, const NV: usize>(
     (c, ldc, j0): (&mut [f32], usize, usize),
     epilogue: Option<Epilogue<'_>>,
 ) {
+    const { assert!(MR.is_multiple_of(ROWS)) };
     let lanes = lanes::<S>();
     let nr = NV * lanes;
     let depth = k_range.len();
     let size = (a.depth * MR).max(1);
     for (p, full_panel) in a.data.chunks_exact(size).skip(panels.start).take(panels.len()).enumerate() {
         let panel = &full_panel[k_range.start * MR..k_range.end * MR];
-        let c_panel = &mut c[p * MR * ldc..];
-        let mut acc = [[simd.splat_f32s(0.0); NV]; MR];
-        if accumulate {
-            for (i, row_acc) in acc.iter_mut().enumerate() {
-                let row = &c_panel[i * ldc + j0..i * ldc + j0 + nr];
-                for (v, acc) in row_acc.iter_mut().enumerate() {
-                    *acc = load::<S>(&row[v * lanes..(v + 1) * lanes]);
+        for r0 in (0..MR).step_by(ROWS) {
+            let c_block = &mut c[(p * MR + r0) * ldc..];
+            let mut acc = [[simd.splat_f32s(0.0); NV]; ROWS];
+            if accumulate {
+                for (i, row_acc) in acc.iter_mut().enumerate() {
+                    let row = &c_block[i * ldc + j0..i * ldc + j0 + nr];
+                    for (v, acc) in row_acc.iter_mut().enumerate() {
+                        *acc = load::<S>(&row[v * lanes..(v + 1) * lanes]);
+                    }
                 }
             }
-        }
-        for k in 0..depth {
-            let row = &b[k * ldb + jb..k * ldb + jb + nr];
-            let mut bv = [simd.splat_f32s(0.0); NV];
-            for (v, bv) in bv.iter_mut().enumerate() {
-                *bv = load::<S>(&row[v * lanes..(v + 1) * lanes]);
-            }
-            let col = &panel[k * MR..k * MR + MR];
-            for i in 0..MR {
-                let av = simd.splat_f32s(col[i]);
-                for v in 0..NV {
-                    acc[i][v] = simd.mul_add_f32s(av, bv[v], acc[i][v]);
+            for k in 0..depth {
+                let row = &b[k * ldb + jb..k * ldb + jb + nr];
+                let mut bv = [simd.splat_f32s(0.0); NV];
+                for (v, bv) in bv.iter_mut().enumerate() {
+                    *bv = load::<S>(&row[v * lanes..(v + 1) * lanes]);
+                }
+                let col = &panel[k * MR + r0..k * MR + r0 + ROWS];
+                for i in 0..ROWS {
+                    let av = simd.splat_f32s(col[i]);
+                    for v in 0..NV {
+                        acc[i][v] = simd.mul_add_f32s(av, bv[v], acc[i][v]);
+                    }
                 }
             }
-        }
-        for (i, row_acc) in acc.iter().enumerate() {
-            let out = &mut c_panel[i * ldc + j0..i * ldc + j0 + nr];
-            for (v, &acc) in row_acc.iter().enumerate() {
-                store::<S>(&mut out[v * lanes..(v + 1) * lanes], acc);
-            }
-            let Some(Epilogue { bias, clamp }) = epilogue.filter(|_| THEN) else { continue };
-            let Some(&b) = bias.get((panels.start + p) * MR + i) else { continue };
-            match clamp {
-                Some((lo, hi)) => out.iter_mut().for_each(|v| *v = (*v + b).clamp(lo, hi)),
-                None => out.iter_mut().for_each(|v| *v += b),
+            for (i, row_acc) in acc.iter().enumerate() {
+                let out = &mut c_block[i * ldc + j0..i * ldc + j0 + nr];
+                for (v, &acc) in row_acc.iter().enumerate() {
+                    store::<S>(&mut out[v * lanes..(v + 1) * lanes], acc);
+                }
+                let Some(Epilogue { bias, clamp }) = epilogue.filter(|_| THEN) else { continue };
+                let Some(&b) = bias.get((panels.start + p) * MR + r0 + i) else { continue };
+                match clamp {
+                    Some((lo, hi)) => out.iter_mut().for_each(|v| *v = (*v + b).clamp(lo, hi)),
+                    None => out.iter_mut().for_each(|v| *v += b),
+                }
             }
         }
     }
@@ -545,7 +599,8 @@ mod tests {
                 assert!((f64::from(got) - want).abs() <= 1e-5 * (1.0 + want.abs()), "{level}: element {i}");
             }
         };
-        for (rows, depth, ncols) in [(7, 5, 1), (13, 114, 20), (17, 9, 45), (3, 40, 300)] {
+        // Widths whose last AVX2 strip (three vectors, 24 columns) is one or two vectors (20, 45, 300), none (96).
+        for (rows, depth, ncols) in [(7, 5, 1), (13, 114, 20), (17, 9, 45), (3, 40, 300), (9, 70, 96), (16, 3, 64)] {
             let mut s = seed;
             check("scalar", product_on(pulp::Scalar::new(), rows, depth, ncols, &mut s));
             #[cfg(target_arch = "x86_64")]
