@@ -335,9 +335,15 @@ impl WithSimd for GemmOp<'_> {
             let panels = panels.clone();
             // Two copies of each kernel, so that the one without an epilogue is exactly the plain product.
             match (epilogue.is_some(), nv) {
-                (true, 1) => strip_panels::<S, true, 1>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue),
-                (true, 2) => strip_panels::<S, true, 2>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue),
-                (true, _) => strip_panels::<S, true, 3>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue),
+                (true, 1) => {
+                    strip_panels::<S, true, 1>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue)
+                }
+                (true, 2) => {
+                    strip_panels::<S, true, 2>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue)
+                }
+                (true, _) => {
+                    strip_panels::<S, true, 3>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, epilogue)
+                }
                 (false, 1) => strip_panels::<S, false, 1>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, None),
                 (false, 2) => strip_panels::<S, false, 2>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, None),
                 (false, _) => strip_panels::<S, false, 3>(simd, a, panels, &k_range, accumulate, (b, ldb, jb), c, None),
