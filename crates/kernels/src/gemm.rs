@@ -623,6 +623,90 @@ mod tests {
         }
     }
 
+    /// `C0 + A[panels] · B`, then `+ bias[row]` and a clamp to [-0.5, 0.5], on the given SIMD level, beside the
+    /// same in f64 (C's padding rows and columns included).
+    fn fused_on<S: pulp::Simd>(
+        simd: S,
+        (rows, depth, ncols): (usize, usize, usize),
+        panels: std::ops::Range<usize>,
+        seed: &mut u64,
+    ) -> (Vec<f32>, Vec<f64>) {
+        let a: Vec<f32> = (0..rows * depth).map(|_| lcg(seed)).collect();
+        let b: Vec<f32> = (0..depth * ncols).map(|_| lcg(seed)).collect();
+        // Shorter than the padded rows: the rows past its end get no bias.
+        let bias: Vec<f32> = (0..rows).map(|_| lcg(seed)).collect();
+        let packed = PackedLhs::from_fn(rows, depth, |r, k| a[r * depth + k]);
+        let ldc = ncols.div_ceil(COL_ALIGN) * COL_ALIGN;
+        let c0: Vec<f32> = (0..panels.len() * MR * ldc).map(|_| lcg(seed)).collect();
+        let mut c = c0.clone();
+        let epilogue = Some(Epilogue { bias: &bias, clamp: Some((-0.5, 0.5)) });
+        let (b_ref, panels_ref) = (&b, panels.clone());
+        let op = GemmOp {
+            a: &packed,
+            panels,
+            depth: 0..depth,
+            accumulate: true,
+            b: b_ref,
+            ldb: ncols,
+            ncols,
+            c: &mut c,
+            ldc,
+            epilogue,
+            wide: false,
+        };
+        simd.vectorize(op);
+        let want = (0..c0.len())
+            .map(|i| {
+                let (r, j) = (panels_ref.start * MR + i / ldc, i % ldc);
+                let sum = if r < rows && j < ncols {
+                    (0..depth).map(|k| f64::from(a[r * depth + k]) * f64::from(b[k * ncols + j])).sum()
+                } else {
+                    0.0
+                };
+                let v = f64::from(c0[i]) + sum;
+                match bias.get(r) {
+                    Some(&bias) => (v + f64::from(bias)).clamp(-0.5, 0.5),
+                    None => v,
+                }
+            })
+            .collect();
+        (c, want)
+    }
+
+    /// The accumulating product with the bias-and-clamp epilogue on every SIMD level the machine has: AVX2's
+    /// 4-row blocks index C and the bias by block, and its one- and three-vector strips take the epilogue too.
+    #[test]
+    fn every_simd_level_accumulates_and_applies_the_epilogue() {
+        let mut seed = 13;
+        let check = |level: &str, shape, (c, want): (Vec<f32>, Vec<f64>)| {
+            for (i, (&got, &want)) in c.iter().zip(&want).enumerate() {
+                assert!((f64::from(got) - want).abs() <= 1e-5 * (1.0 + want.abs()), "{level} {shape:?}: element {i}");
+            }
+        };
+        let cases = [
+            ((7, 5, 1), 0..1),
+            ((13, 114, 20), 1..2),
+            ((17, 9, 45), 0..3),
+            ((30, 40, 300), 1..4),
+            ((16, 70, 96), 0..2),
+        ];
+        for (shape, panels) in cases {
+            let mut s = seed;
+            check("scalar", shape, fused_on(pulp::Scalar::new(), shape, panels.clone(), &mut s));
+            #[cfg(target_arch = "x86_64")]
+            if let Some(v3) = pulp::x86::V3::try_new() {
+                let mut s = seed;
+                check("AVX2", shape, fused_on(v3, shape, panels.clone(), &mut s));
+            }
+            #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+            if let Some(v4) = pulp::x86::V4::try_new() {
+                let mut s = seed;
+                check("AVX-512", shape, fused_on(v4, shape, panels.clone(), &mut s));
+            }
+            seed = s;
+        }
+    }
+
     #[test]
     fn the_parallel_product_equals_the_serial_one_on_any_pool() {
         let mut seed = 5;
