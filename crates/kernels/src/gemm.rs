@@ -1,8 +1,9 @@
 //! A register-blocked f32 GEMM, `C = A · B`, with the left operand packed once (weights) and the right operand a
 //! plain row-major block of any width (C's rows are padded to a multiple of [`COL_ALIGN`]).
 //!
-//! The inner kernel computes an [`MR`] x `2·lanes` block of C in registers (16 AVX-512 or 8 AVX2 accumulators
-//! of 2 vectors each), with the SIMD width picked at run time by `pulp` (AVX-512, AVX2/FMA or scalar). No
+//! The inner kernel computes a block of C in registers, with the SIMD width picked at run time by `pulp`
+//! (AVX-512, AVX2/FMA or scalar): [`MR`] rows x 2 vectors with AVX-512 (16 accumulators of its 32 registers), 4
+//! rows x 3 vectors with narrower vectors (12 of AVX2's 16; `strip_panels`). No
 //! `unsafe`: loads and stores go through `bytemuck`'s unaligned reads, which compile to plain vector moves.
 
 use pulp::{Simd, WithSimd};

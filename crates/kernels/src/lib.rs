@@ -1,6 +1,7 @@
 //! Framework-free CPU kernels for uwdepth's inference path and the decoder's convolutions in training.
 //!
-//! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar).
+//! * [`gemm`]: a register-blocked f32 matrix product with run-time SIMD dispatch (AVX-512, AVX2/FMA, scalar), its
+//!   register blocks sized for each level's registers.
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3) or F(6x6, 3x3), reading a channel concatenation of
 //!   several tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
 //! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase splits and
