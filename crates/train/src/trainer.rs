@@ -606,12 +606,16 @@ const PRIOR_HOLE_STREAM: u64 = 0x94D0_49BB_1331_11EB;
 /// Salt of the photometric augmentation's streams.
 const PHOTOMETRIC_STREAM: u64 = 0xD1B5_4A32_D192_ED03;
 
+/// The random stream of sample `index` in `epoch` for one augmentation, `salt` telling the augmentations apart.
+fn sample_rng(config: &TrainConfig, salt: u64, epoch: usize, index: usize) -> SplitMix64 {
+    SplitMix64::new(sample_seed(config.seed ^ salt.wrapping_mul(epoch as u64 + 1), index))
+}
+
 /// A sample's network input in `epoch`: augmented (seeded by seed, epoch and sample) unless switched off.
 fn training_input(s: &TrainSample, config: &TrainConfig, epoch: usize) -> Result<TrainInput, TrainError> {
     let mut input = TrainInput::of(&s.sample)?;
     if config.augment {
-        let stream = config.seed ^ AUGMENT_STREAM.wrapping_mul(epoch as u64 + 1);
-        let mut rng = SplitMix64::new(sample_seed(stream, s.index));
+        let mut rng = sample_rng(config, AUGMENT_STREAM, epoch, s.index);
         Augmentation::draw_with_depth_factors(&mut rng, config.depth_factor_range).apply(
             &mut input.rgb,
             &mut input.target,
@@ -619,24 +623,27 @@ fn training_input(s: &TrainSample, config: &TrainConfig, epoch: usize) -> Result
         );
     }
     if config.photometric_augment {
-        let stream = config.seed ^ PHOTOMETRIC_STREAM.wrapping_mul(epoch as u64 + 1);
-        Photometric::draw(&mut SplitMix64::new(sample_seed(stream, s.index))).apply(&mut input.rgb);
+        Photometric::draw(&mut sample_rng(config, PHOTOMETRIC_STREAM, epoch, s.index)).apply(&mut input.rgb);
     }
     Ok(input)
 }
 
-/// Draws the sample's prior subset for `epoch` (or the null prior) and rebuilds its maps.
+/// Draws the sample's prior subset for `epoch` (or the null prior; with prior holes, from the priors outside
+/// them) and rebuilds its maps.
 fn refresh_priors(s: &mut TrainSample, config: &TrainConfig, epoch: usize) -> Result<(), TrainError> {
     let grid = PriorMapConfig::scaled(s.sample.prior_maps.s1_depth_m.width(), s.sample.prior_maps.s1_depth_m.height());
     let points = if config.null_priors {
         Vec::new()
-    } else if config.prior_holes {
-        let stream = config.seed ^ PRIOR_HOLE_STREAM.wrapping_mul(epoch as u64 + 1);
-        let holes = draw_holes(&mut SplitMix64::new(sample_seed(stream, s.index)), grid.height, grid.width);
-        let kept = outside_holes(&s.all_priors, &holes);
-        select_priors(&kept, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
     } else {
-        select_priors(&s.all_priors, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
+        let outside;
+        let pool = if config.prior_holes {
+            let holes = draw_holes(&mut sample_rng(config, PRIOR_HOLE_STREAM, epoch, s.index), grid.height, grid.width);
+            outside = outside_holes(&s.all_priors, &holes);
+            &outside
+        } else {
+            &s.all_priors
+        };
+        select_priors(pool, config.max_priors, sample_seed(config.seed ^ (epoch as u64 + 1), s.index))
     };
     s.sample.prior_maps = prior_maps(&points, &grid)
         .map_err(|e| TrainError::Input { what: "prior maps", reason: format!("{}: {e}", s.sample.stem) })?;

@@ -198,7 +198,6 @@ pub fn run(args: &Args) -> Result<()> {
     Ok(())
 }
 
-/// `WIDTHxHEIGHT`, both positive multiples of 32 (the encoder downsamples 32x).
 /// `LO,HI` with `0 < LO <= HI`, both finite.
 fn parse_factor_range(s: &str) -> Result<(f32, f32), String> {
     let (lo, hi) = s.split_once(',').ok_or_else(|| format!("`{s}`: expected LO,HI, e.g. 0.5,2"))?;
@@ -210,6 +209,7 @@ fn parse_factor_range(s: &str) -> Result<(f32, f32), String> {
     Ok((lo, hi))
 }
 
+/// `WIDTHxHEIGHT`, both positive multiples of 32 (the encoder downsamples 32x).
 fn parse_size(s: &str) -> Result<(usize, usize), String> {
     let (w, h) = s.split_once('x').ok_or_else(|| format!("`{s}`: expected WIDTHxHEIGHT, e.g. 320x256"))?;
     let parse = |v: &str| v.trim().parse::<usize>().map_err(|e| format!("`{s}`: {e}"));
