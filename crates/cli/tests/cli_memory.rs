@@ -10,8 +10,17 @@ use std::process::Command;
 use common::{s, scratch, uwdepth};
 use uwdepth_testkit::peak_rss::run_measuring_peak_rss;
 
-/// The larger run may use at most this much more peak memory (the bound; docs/reliability.md quotes it).
+/// The larger run may use at most this much more peak memory (the bound; docs/reliability.md quotes it)...
 const MAX_GROWTH: f64 = 1.10;
+/// ... plus this much, for the allocator: `priors --poses` peaks at 9-14 MB, where glibc's heap alone varied by
+/// 0.9-1.4 MB between 20 and 160 frames (once 10.4 %, in CI). Keeping each 160x100 frame's image would add at
+/// least 6.7 MB (8-bit RGB) over the 140 more frames, so growth with the data still fails.
+const ALLOCATOR_SLACK_KB: f64 = 2048.0;
+
+/// The larger run's peak is within the bound of the smaller one's (false on NaN).
+fn within_bound(small_kb: f64, large_kb: f64) -> bool {
+    large_kb <= MAX_GROWTH * small_kb + ALLOCATOR_SLACK_KB
+}
 
 fn peak_kb(args: &[&str]) -> Option<u64> {
     let (out, peak) = run_measuring_peak_rss(Command::new(env!("CARGO_BIN_EXE_uwdepth")).args(args));
@@ -68,7 +77,7 @@ fn train_peak_memory_does_not_grow_with_the_data_set() {
         peaks.push(kb);
     }
     let (small, large) = (peaks[0] as f64, peaks[1] as f64);
-    assert!(large <= MAX_GROWTH * small, "8 frames: {small} kB, 80 frames: {large} kB");
+    assert!(within_bound(small, large), "8 frames: {small} kB, 80 frames: {large} kB");
     use std::io::Write;
     let _ = writeln!(std::io::stderr(), "train peak RSS: 8 frames {small} kB, 80 frames {large} kB");
 }
@@ -100,7 +109,7 @@ fn triangulation_priors_peak_memory_does_not_grow_with_the_sequence() {
         peaks.push(kb);
     }
     let (small, large) = (peaks[0] as f64, peaks[1] as f64);
-    assert!(large <= MAX_GROWTH * small, "20 frames: {small} kB, 160 frames: {large} kB");
+    assert!(within_bound(small, large), "20 frames: {small} kB, 160 frames: {large} kB");
     use std::io::Write;
     let _ = writeln!(std::io::stderr(), "priors --poses peak RSS: 20 frames {small} kB, 160 frames {large} kB");
 }

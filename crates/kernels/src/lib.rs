@@ -4,6 +4,7 @@
 //!   register blocks sized for each level's registers.
 //! * [`winograd`]: 3x3 convolution by Winograd F(4x4, 3x3) or F(6x6, 3x3), reading a channel concatenation of
 //!   several tensors without building it ([`conv_input`]: resized ones too), with bias and activation fused.
+//! * `avx2` (x86-64): the F(4x4) transforms' phase split and interleave by 4 in AVX2 registers.
 //! * `avx512` (x86-64 with the `avx512` feature): the Winograd transforms' in-register phase splits and
 //!   interleaves (by 4 and by 6), and the depthwise convolution's split by column parity.
 //! * [`winograd2x2`]: the same convolution by Winograd F(2x2, 3x3), for deep layers on small maps.
@@ -23,6 +24,8 @@
 //!
 //! Every kernel is tested against a plain implementation (`tests/`). Tensors are NCHW `f32`, row-major.
 
+#[cfg(target_arch = "x86_64")]
+mod avx2;
 #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
 mod avx512;
 pub mod batch_norm;

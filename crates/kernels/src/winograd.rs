@@ -38,6 +38,20 @@ pub enum WinogradTile {
     F6x6,
 }
 
+impl WinogradTile {
+    /// Whether F(6x6)'s 21 % fewer products pay for its dearer transforms on this CPU, for the layers where they
+    /// can (shallow ones on large maps): only where it has AVX-512, whose two-source permutes split rows by 6 in
+    /// registers. With AVX2 alone the split by 6 moves one float at a time while F(4x4)'s runs in registers
+    /// (`avx2`), and on an AMD EPYC (Zen 3) F(4x4) was 0-12 % faster on each layer of up3-up5 (BENCHMARKS.md).
+    pub fn six_by_six_pays_off() -> bool {
+        #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
+        if pulp::x86::V4::try_new().is_some() {
+            return true;
+        }
+        false
+    }
+}
+
 /// The activation applied after the bias.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub enum Activation {
@@ -406,7 +420,7 @@ impl TileGrid {
 }
 
 /// [`input_transform`] of one channel's `segments`, with the widest SIMD this CPU has (and AVX-512's in-register
-/// phase split where it has that).
+/// phase split where it has that, AVX2's by 4 where it has that).
 fn transform_channel<W: Tiling>(
     plane: &PlaneRows<'_>,
     grid: &TileGrid,
@@ -421,6 +435,10 @@ fn transform_channel<W: Tiling>(
         return pulp::Simd::vectorize(simd, WithSplit(op, W::v4(simd)));
     }
     let op = ChannelInput::<W> { plane, grid, segments, vc, xi_stride, scratch, tiling: std::marker::PhantomData };
+    #[cfg(target_arch = "x86_64")]
+    if let Some(simd) = pulp::x86::V3::try_new() {
+        return pulp::Simd::vectorize(simd, WithSplit(op, W::v3(simd)));
+    }
     pulp::Arch::new().dispatch(WithSplit(op, W::plain()));
 }
 
@@ -526,11 +544,16 @@ struct OutputChannel<'a, 'o> {
     out: &'a mut [&'o mut [f32]],
 }
 
-/// [`OutputChannel`] with the widest SIMD this CPU has (and AVX-512's in-register interleave where it has that).
+/// [`OutputChannel`] with the widest SIMD this CPU has (and the in-register interleave of AVX-512, or AVX2's by 4,
+/// where it has that).
 fn output_channel<W: Tiling>(op: OutputChannel<'_, '_>) {
     #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
     if let Some(simd) = pulp::x86::V4::try_new() {
         return pulp::Simd::vectorize(simd, WithSplit((op, std::marker::PhantomData::<W>), W::v4(simd)));
+    }
+    #[cfg(target_arch = "x86_64")]
+    if let Some(simd) = pulp::x86::V3::try_new() {
+        return pulp::Simd::vectorize(simd, WithSplit((op, std::marker::PhantomData::<W>), W::v3(simd)));
     }
     pulp::Arch::new().dispatch(WithSplit((op, std::marker::PhantomData::<W>), W::plain()));
 }

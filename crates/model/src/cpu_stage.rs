@@ -24,10 +24,11 @@ use uwdepth_kernels::buffers::recycle;
 /// 15x20 maps gain from them (20 tiles), and streaming them made the layer memory-bound; F(2x2)'s are 16/9.
 const WINOGRAD_MAX_FILTERS: usize = 100_000;
 
-/// Layers with fewer filter pairs than this run by F(6x6, 3x3) instead of F(4x4, 3x3): in this U-Net they are the
-/// shallow decoder layers on the large maps (up3-up5, 60x80 to 240x320, at most 21 696 pairs), where F(6x6)'s
-/// 21 % fewer products and less transformed data pay for its dearer transforms. On up2's 30x40 map (convA 86 400
-/// pairs, convB 36 864) its 6x6 tiles pad the 35 tiles to 64 GEMM columns and it is slower (BENCHMARKS.md).
+/// Layers with fewer filter pairs than this run by F(6x6, 3x3) instead of F(4x4, 3x3) on CPUs where F(6x6) pays
+/// off ([`WinogradTile::six_by_six_pays_off`]: AVX-512): in this U-Net they are the shallow decoder layers on the
+/// large maps (up3-up5, 60x80 to 240x320, at most 21 696 pairs), where F(6x6)'s 21 % fewer products and less
+/// transformed data pay for its dearer transforms. On up2's 30x40 map (convA 86 400 pairs, convB 36 864) its 6x6
+/// tiles pad the 35 tiles to 64 GEMM columns and it is slower (BENCHMARKS.md).
 const WINOGRAD_6X6_MAX_FILTERS: usize = 30_000;
 
 /// One 3x3 convolution on the CPU (also used by training, [`crate::train_ops`]).
@@ -40,13 +41,17 @@ pub(crate) enum Conv3x3 {
 impl Conv3x3 {
     /// From PyTorch's layout (`weight` `[c_out, c_in, 3, 3]`, `bias` `[c_out]`): Winograd F(4x4, 3x3), or
     /// F(2x2, 3x3) for layers with at least [`WINOGRAD_MAX_FILTERS`] filter pairs, or F(6x6, 3x3) for those
-    /// with fewer than [`WINOGRAD_6X6_MAX_FILTERS`].
+    /// with fewer than [`WINOGRAD_6X6_MAX_FILTERS`] where the CPU has AVX-512.
     pub(crate) fn new(c_in: usize, c_out: usize, weight: &[f32], bias: &[f32]) -> Result<Self> {
         let pairs = c_in * c_out;
         if pairs >= WINOGRAD_MAX_FILTERS {
             return Winograd2x2Conv3x3::new(c_in, c_out, weight, bias).map(Self::Winograd2x2).map_err(kernel);
         }
-        let tile = if pairs < WINOGRAD_6X6_MAX_FILTERS { WinogradTile::F6x6 } else { WinogradTile::F4x4 };
+        let tile = if pairs < WINOGRAD_6X6_MAX_FILTERS && WinogradTile::six_by_six_pays_off() {
+            WinogradTile::F6x6
+        } else {
+            WinogradTile::F4x4
+        };
         WinogradConv3x3::with_tile(tile, c_in, c_out, weight, bias).map(Self::Winograd).map_err(kernel)
     }
 
@@ -73,8 +78,8 @@ impl Conv3x3 {
     }
 }
 
-/// `CombinedUpsample`'s convA and convB for the CPU kernels (Winograd F(6x6, 3x3) for up3-up5, F(4x4, 3x3) for
-/// up2, F(2x2, 3x3) for the deepest layers).
+/// `CombinedUpsample`'s convA and convB for the CPU kernels (Winograd F(6x6, 3x3) for up3-up5 with AVX-512,
+/// F(4x4, 3x3) for those without it and for up2, F(2x2, 3x3) for the deepest layers).
 #[derive(Clone, Debug)]
 pub struct CpuStage {
     conv_a: Conv3x3,

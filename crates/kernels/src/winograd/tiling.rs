@@ -30,11 +30,17 @@ pub(super) trait Tiling: Copy + Send + Sync {
     const XI: usize = Self::ALPHA * Self::ALPHA;
     /// The portable phase split.
     type Plain: PhaseSplit;
+    /// The phase split in AVX2 registers (the portable one where there is none).
+    #[cfg(target_arch = "x86_64")]
+    type V3: PhaseSplit;
     /// The phase split in AVX-512 registers.
     #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
     type V4: PhaseSplit;
 
     fn plain() -> Self::Plain;
+
+    #[cfg(target_arch = "x86_64")]
+    fn v3(simd: pulp::x86::V3) -> Self::V3;
 
     #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
     fn v4(simd: pulp::x86::V4) -> Self::V4;
@@ -100,11 +106,18 @@ fn map4(out: &mut [f32], a: &[f32], b: &[f32], c: &[f32], d: &[f32], f: impl Fn(
 impl Tiling for F4 {
     const TILE: usize = 4;
     type Plain = PlainSplit<4>;
+    #[cfg(target_arch = "x86_64")]
+    type V3 = V3Quads;
     #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
     type V4 = V4Quads;
 
     fn plain() -> Self::Plain {
         PlainSplit
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn v3(simd: pulp::x86::V3) -> Self::V3 {
+        V3Quads(simd)
     }
 
     #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
@@ -182,10 +195,19 @@ fn f4_output_rows(m: [&[f32]; 6], out: &mut [f32], out_stride: usize, len: usize
 impl Tiling for F6 {
     const TILE: usize = 6;
     type Plain = PlainSplit<6>;
+    /// No AVX2 split by 6: eight-lane vectors hold a hexad and a third, and gathering each phase from the six
+    /// vectors of 8 hexads takes about as many shuffles as the plain loop moves floats.
+    #[cfg(target_arch = "x86_64")]
+    type V3 = PlainSplit<6>;
     #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
     type V4 = V4Hexads;
 
     fn plain() -> Self::Plain {
+        PlainSplit
+    }
+
+    #[cfg(target_arch = "x86_64")]
+    fn v3(_simd: pulp::x86::V3) -> Self::V3 {
         PlainSplit
     }
 
@@ -324,6 +346,26 @@ impl<const T: usize> PhaseSplit for PlainSplit<T> {
     }
 }
 
+/// The split by 4, 8 quads at a time in AVX2 registers, the rest one float at a time.
+#[cfg(target_arch = "x86_64")]
+#[derive(Clone, Copy)]
+pub(super) struct V3Quads(pulp::x86::V3);
+
+#[cfg(target_arch = "x86_64")]
+impl PhaseSplit for V3Quads {
+    #[inline(always)]
+    fn split(self, row: &[f32], split: &mut [f32], np: usize, ld: usize) {
+        let done = crate::avx2::split_quads(self.0, row, split, np, ld);
+        split_from::<4>(row, split, np, ld, done);
+    }
+
+    #[inline(always)]
+    fn interleave(self, phases: [&[f32]; MAX_TILE], out: &mut [f32]) {
+        let done = crate::avx2::interleave_quads(self.0, [phases[0], phases[1], phases[2], phases[3]], out);
+        interleave_from::<4>(phases, out, done);
+    }
+}
+
 /// The split by 4, 16 quads at a time in AVX-512 registers, the rest one float at a time.
 #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
 #[derive(Clone, Copy)]
@@ -420,6 +462,11 @@ mod tests {
         }
         check::<4>(F4::plain());
         check::<6>(F6::plain());
+        #[cfg(target_arch = "x86_64")]
+        if let Some(simd) = pulp::x86::V3::try_new() {
+            check::<4>(F4::v3(simd));
+            check::<6>(F6::v3(simd));
+        }
         #[cfg(all(target_arch = "x86_64", feature = "avx512"))]
         if let Some(simd) = pulp::x86::V4::try_new() {
             check::<4>(F4::v4(simd));

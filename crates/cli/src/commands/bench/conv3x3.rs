@@ -1,7 +1,8 @@
 //! `uwdepth bench conv3x3`: the decoder's Winograd 3x3 convolutions at their 480x640 shapes on random values
 //! (F(4x4, 3x3) and F(6x6, 3x3) for up2-up5, F(2x2, 3x3) for the deep up0 and up1), each F(4x4) convA also with
 //! its `x` input at half size, resized first (the tensor built) or as the convolution reads it. The model runs
-//! up3-up5 on F(6x6) and up2 on F(4x4) (`uwdepth-model`'s `cpu_stage`).
+//! up3-up5 on F(6x6) where the CPU has AVX-512 and on F(4x4) where not, and up2 on F(4x4) (`uwdepth-model`'s
+//! `cpu_stage`).
 
 use anyhow::Result;
 use uwdepth_core::rng::SplitMix64;
