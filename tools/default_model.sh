@@ -7,8 +7,8 @@
 #   tools/default_model.sh eval [CHECKPOINT]   # both protocols on the 12 real FLSea example frames, beside S1
 #   tools/default_model.sh ship [CHECKPOINT]   # copy (f32) to models/uwdepth-default.safetensors
 #
-# CHECKPOINT defaults to the newest epoch (stage 2's, else stage 1's). The shipped model is stage 1's epoch 0:
-#   EPOCHS=1 tools/default_model.sh train && tools/default_model.sh ship      (docs/default-model.md says why)
+# CHECKPOINT defaults to the newest epoch (stage 2's, else stage 1's). The shipped model is stage 1's epoch 7:
+#   EPOCHS=8 tools/default_model.sh train && tools/default_model.sh ship      (docs/default-model.md says why)
 #
 # ROOT: the run folder, outside the repository (default /var/tmp/uwdepth-runs); UWDEPTH: the binary (default
 # target/release/uwdepth, or $CARGO_TARGET_DIR's); EPOCHS: stage 1's epochs in total (default 20); FINETUNE_EPOCHS
