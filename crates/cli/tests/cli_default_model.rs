@@ -10,8 +10,9 @@ use serde_json::Value;
 use uwdepth_testkit::{examples_dir, project_root};
 
 /// The README's rows and the `eval.json` method each one reports.
-const ROWS: [(&str, &str); 3] = [
+const ROWS: [(&str, &str); 4] = [
     ("UDFNet (bundled model), 200 priors", "udfnet_priors"),
+    ("UDFNet (bundled model) fused with its priors", "udfnet_priors_fused"),
     ("UDFNet (bundled model), null prior", "udfnet_null_prior"),
     ("S1, the priors alone", "prior_only"),
 ];
@@ -49,7 +50,7 @@ fn the_readme_table_is_what_eval_gives_with_the_committed_model() {
     let stderr = String::from_utf8_lossy(&run.stderr);
     assert!(run.status.success(), "{stderr}");
     assert!(stderr.contains("the default model") && stderr.contains("uwdepth-default.safetensors"), "{stderr}");
-    // It says what the committed model reaches: that it does not beat S1 (the table below).
+    // It says what the committed model reaches: the network alone does not beat S1, fused it does (the table below).
     assert!(stderr.contains(uwdepth_pipeline::default_model::COMMITTED_MODEL_CAVEAT), "{stderr}");
     let report: Value = serde_json::from_slice(&std::fs::read(out.join("eval.json")).unwrap()).unwrap();
     assert_eq!(report["frames"]["evaluated"], 12);

@@ -309,3 +309,46 @@ fn without_weights_the_default_model_is_looked_up_and_a_missing_variable_is_a_cl
         (read_depth(&dir.join("c/0000_depth.tif")).unwrap(), read_depth(&dir.join("d/0000_depth.tif")).unwrap());
     assert_eq!(c.as_slice(), d.as_slice());
 }
+
+#[test]
+fn fused_depth_is_the_library_fusion_and_takes_each_prior_on_its_own_pixel() {
+    use uwdepth_pipeline::{DepthEstimator, EstimatorOptions, Priors, default_device};
+    // The committed model: in the repository, so this needs nothing from ../shared.
+    let weights = uwdepth_testkit::project_root().join("models/uwdepth-default.safetensors");
+    let dir = scratch("fuse-priors");
+    let image = examples_dir().join("rgb/0000.tiff");
+    let priors = examples_dir().join("features/0000_features.csv");
+    let run_infer = |out: &std::path::Path, extra: &[&str]| {
+        let mut cmd = vec!["infer", "--weights", s(&weights), "--image", s(&image), "--priors", s(&priors)];
+        cmd.extend(["--uncertainty", "--out", s(out)]);
+        cmd.extend(extra);
+        let run = uwdepth(&cmd);
+        assert!(run.status.success(), "{}", String::from_utf8_lossy(&run.stderr));
+    };
+    let (plain, fused) = (dir.join("plain"), dir.join("fused"));
+    run_infer(&plain, &[]);
+    run_infer(&fused, &["--fuse-priors"]);
+    let (plain_m, fused_m) =
+        (read_depth(&plain.join("0000_depth.tif")).unwrap(), read_depth(&fused.join("0000_depth.tif")).unwrap());
+    let fused_sigma = read_depth(&fused.join("0000_sigma.tif")).unwrap();
+
+    // The library with the same option gives the same depth and σ.
+    let options = EstimatorOptions { fuse_priors: true, ..EstimatorOptions::default() };
+    let (estimator, _) = DepthEstimator::load(&weights, &default_device(), options).unwrap();
+    let points = uwdepth_core::io::prior_csv::read_sparse_priors(&priors).unwrap().points;
+    let input = estimator.prepare(&read_rgb(&image).unwrap(), &Priors::Grid(points), 0).unwrap();
+    let estimate = estimator.estimate_inputs(&[input.as_input()]).unwrap().remove(0);
+    assert_eq!(fused_m.as_slice(), estimate.depth_m.as_slice());
+    assert_eq!(fused_sigma.as_slice(), estimate.sigma_m.as_ref().unwrap().as_slice());
+
+    // On each prior's own pixel (S2 = 1) the fused depth is S1 there and σ is 0; the plain depth is not.
+    let (s1, s2) = (&input.prior_maps.s1_depth_m, &input.prior_maps.s2_proximity);
+    let on_prior: Vec<usize> = (0..s2.as_slice().len()).filter(|&i| s2.as_slice()[i] == 1.0).collect();
+    assert!(on_prior.len() >= 150, "{} prior pixels", on_prior.len());
+    for &i in &on_prior {
+        assert_eq!(fused_m.as_slice()[i], s1.as_slice()[i], "pixel {i}");
+        assert_eq!(fused_sigma.as_slice()[i], 0.0, "pixel {i}");
+    }
+    let moved = on_prior.iter().filter(|&&i| (plain_m.as_slice()[i] - s1.as_slice()[i]).abs() > 0.01).count();
+    assert!(moved > on_prior.len() / 2, "the plain depth misses most priors by > 1 cm: {moved}");
+}

@@ -6,8 +6,10 @@
 //!
 //! The maps are bit-identical with the authors' `get_depth_prior_from_features`, but computed with an exact
 //! integer distance transform ([`nearest`]) in O(H·W) instead of the reference's K x H x W distance stack.
-//! [`select_priors`] picks the seeded random subset of at most `max_priors` points.
+//! [`select_priors`] picks the seeded random subset of at most `max_priors` points. [`fusion`] combines a predicted
+//! depth map with the priors it was made from.
 
+pub mod fusion;
 mod maps;
 pub mod nearest;
 mod subset;

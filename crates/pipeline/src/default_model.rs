@@ -16,11 +16,13 @@ use crate::error::{PipelineError, Result};
 pub const DEFAULT_MODEL_FILE: &str = "uwdepth-default.safetensors";
 /// The environment variable that names the weights to use when none are given.
 pub const MODEL_VAR: &str = "UWDEPTH_MODEL";
-/// What the committed model reaches, said whenever a command falls back to it: trained on synthetic dives only, it
-/// does not beat its own input S1 on the real example frames in every measure (README, "The bundled model").
-pub const COMMITTED_MODEL_CAVEAT: &str = "the bundled model is trained on synthetic dives only and does not beat the \
-     priors alone (S1) on the real example frames in every measure: a demonstration and a starting point for fine-tuning, not a depth \
-     sensor (README, \"The bundled model\"); pass --weights for a model trained on real water";
+/// What the committed model reaches, said whenever a command falls back to it: trained on synthetic dives only, the
+/// network alone does not beat its own input S1 on the real example frames in every measure, fused with its priors
+/// it does (README, "The bundled model").
+pub const COMMITTED_MODEL_CAVEAT: &str = "the bundled model is trained on synthetic dives only; on the real example \
+     frames the network alone does not beat the priors alone (S1) in every measure, fused with its priors \
+     (--fuse-priors) it does: a demonstration and a starting point for fine-tuning, not a depth sensor (README, \
+     \"The bundled model\"); pass --weights for a model trained on real water";
 /// The source tree's model folder, fixed at build time.
 const SOURCE_MODELS_DIR: &str = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models");
 

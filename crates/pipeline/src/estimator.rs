@@ -8,6 +8,7 @@ use uwdepth_core::resize::resize_bilinear_f32;
 use uwdepth_core::{DepthMap, Grid, Mask, RgbImage, SparsePoint};
 use uwdepth_data::{LoadOptions, Sample, network_input};
 use uwdepth_dense_priors::PriorMaps;
+use uwdepth_dense_priors::fusion::fuse_with_priors;
 use uwdepth_model::io::{batch_inputs, depth_grids};
 use uwdepth_model::{Device, LoadReport, UdfNet};
 
@@ -113,11 +114,13 @@ pub struct EstimatorOptions {
     pub load: LoadOptions,
     /// Whether to compute the per-pixel uncertainty σ (an extra pass over the bin probabilities).
     pub uncertainty: bool,
+    /// Whether to fuse each prediction with its priors ([`DepthEstimate::fuse_with_priors`]).
+    pub fuse_priors: bool,
 }
 
 impl Default for EstimatorOptions {
     fn default() -> Self {
-        Self { load: LoadOptions::default(), uncertainty: true }
+        Self { load: LoadOptions::default(), uncertainty: true, fuse_priors: false }
     }
 }
 
@@ -141,6 +144,8 @@ pub struct InputRef<'a> {
     pub rgb: &'a RgbImage,
     /// S1 and S2 at the grid size.
     pub prior_maps: &'a PriorMaps,
+    /// The priors S1 and S2 were made from (grid coordinates), for [`EstimatorOptions::fuse_priors`].
+    pub priors: &'a [SparsePoint],
     /// The camera image's size (width, height).
     pub camera_size: (usize, usize),
 }
@@ -148,14 +153,19 @@ pub struct InputRef<'a> {
 impl NetworkInput {
     /// Borrowed.
     pub fn as_input(&self) -> InputRef<'_> {
-        InputRef { rgb: &self.rgb, prior_maps: &self.prior_maps, camera_size: self.camera_size }
+        InputRef { rgb: &self.rgb, prior_maps: &self.prior_maps, priors: &self.priors, camera_size: self.camera_size }
     }
 }
 
 impl<'a> From<&'a Sample> for InputRef<'a> {
     /// A sample loaded from files ([`uwdepth_data::load_sample`]).
     fn from(sample: &'a Sample) -> Self {
-        Self { rgb: &sample.rgb, prior_maps: &sample.prior_maps, camera_size: sample.original_size }
+        Self {
+            rgb: &sample.rgb,
+            prior_maps: &sample.prior_maps,
+            priors: &sample.priors,
+            camera_size: sample.original_size,
+        }
     }
 }
 
@@ -183,6 +193,13 @@ impl DepthEstimate {
     pub fn depth_at_camera_m(&self) -> Result<DepthMap> {
         let (w, h) = self.camera_size;
         Ok(resize_bilinear_f32(&self.depth_m, w, h)?)
+    }
+
+    /// Fuses depth and σ with the priors the network got (`priors` in grid coordinates, `maps` their S1/S2):
+    /// [`uwdepth_dense_priors::fusion`]'s alignment towards them, then the blend with S1 by S2. Returns whether
+    /// any prior was usable (without one the estimate is left as it is).
+    pub fn fuse_with_priors(&mut self, priors: &[SparsePoint], maps: &PriorMaps) -> Result<bool> {
+        Ok(fuse_with_priors(&mut self.depth_m, self.sigma_m.as_mut(), priors, maps)?)
     }
 
     /// σ at the camera's resolution, as [`depth_at_camera_m`](Self::depth_at_camera_m).
@@ -276,7 +293,11 @@ impl DepthEstimator {
             .map(|(depth_m, input)| {
                 let sigma_m = sigma.as_mut().and_then(Iterator::next);
                 let valid = valid_mask(&depth_m)?;
-                Ok(DepthEstimate { depth_m, sigma_m, valid, camera_size: input.camera_size })
+                let mut estimate = DepthEstimate { depth_m, sigma_m, valid, camera_size: input.camera_size };
+                if self.options.fuse_priors {
+                    estimate.fuse_with_priors(input.priors, input.prior_maps)?;
+                }
+                Ok(estimate)
             })
             .collect()
     }

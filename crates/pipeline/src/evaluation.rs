@@ -20,6 +20,8 @@ use crate::estimator::{DepthEstimate, DepthEstimator, InputRef};
 pub enum Method {
     /// The model with the seeded prior subset (the paper's UDFNet row).
     Priors,
+    /// That prediction fused with the same priors ([`uwdepth_dense_priors::fusion`]; `infer --fuse-priors`).
+    PriorsFused,
     /// The model with the all-zero null prior (the RGB-only row).
     Null,
     /// S1, the nearest-prior depth map, as the prediction (the paper's Table II "Prior" row).
@@ -31,6 +33,7 @@ impl Method {
     pub fn key(self) -> &'static str {
         match self {
             Self::Priors => "udfnet_priors",
+            Self::PriorsFused => "udfnet_priors_fused",
             Self::Null => "udfnet_null_prior",
             Self::PriorOnly => "prior_only",
         }
@@ -40,6 +43,7 @@ impl Method {
     pub fn label(self, max_priors: usize) -> String {
         match self {
             Self::Priors => format!("UDFNet ({max_priors} priors)"),
+            Self::PriorsFused => format!("UDFNet fused with its priors ({max_priors} priors)"),
             Self::Null => "UDFNet (null prior)".to_string(),
             Self::PriorOnly => format!("prior only (S1, {max_priors} priors)"),
         }
@@ -108,6 +112,19 @@ pub fn load_eval_frame(
         }
     }
     Ok(EvalFrame { index, sample, truth, all_priors })
+}
+
+/// The predictions of `chunk` fused with the priors each was made from (unchanged where none is usable).
+fn fused(predictions: &[DepthEstimate], chunk: &[EvalFrame]) -> Result<Vec<DepthEstimate>> {
+    predictions
+        .iter()
+        .zip(chunk)
+        .map(|(p, l)| {
+            let mut p = p.clone();
+            p.fuse_with_priors(&l.sample.priors, &l.sample.prior_maps)?;
+            Ok(p)
+        })
+        .collect()
 }
 
 /// One point of the sweep while it accumulates.
@@ -195,7 +212,13 @@ impl Evaluation {
         let model = if null_model { self.null.as_ref().unwrap_or(&self.main) } else { &self.main };
         let refs: Vec<InputRef<'_>> = inputs
             .iter()
-            .map(|(rgb, prior_maps)| InputRef { rgb, prior_maps, camera_size: (rgb.width(), rgb.height()) })
+            // Method::PriorsFused fuses after the fact, so the priors are not needed here.
+            .map(|(rgb, prior_maps)| InputRef {
+                rgb,
+                prior_maps,
+                priors: &[],
+                camera_size: (rgb.width(), rgb.height()),
+            })
             .collect();
         model.estimate_inputs(&refs)
     }
@@ -210,15 +233,21 @@ impl Evaluation {
         let null_maps = prior_maps(&[], &self.options.prior)?;
         let with_priors: Vec<_> = chunk.iter().map(|l| (&l.sample.rgb, &l.sample.prior_maps)).collect();
         let with_null: Vec<_> = chunk.iter().map(|l| (&l.sample.rgb, &null_maps)).collect();
-        let need_priors_pred = self.order.contains(&Method::Priors) || !self.sweep.is_empty();
+        let need_priors_pred =
+            self.order.iter().any(|m| matches!(m, Method::Priors | Method::PriorsFused)) || !self.sweep.is_empty();
         let need_null_pred = self.order.contains(&Method::Null) || self.sweep.iter().any(|s| s.count.0 == Some(0));
         let pred_priors = if need_priors_pred { Some(self.predict(false, &with_priors)?) } else { None };
         let pred_null = if need_null_pred { Some(self.predict(true, &with_null)?) } else { None };
+        let pred_fused = match (&pred_priors, self.order.contains(&Method::PriorsFused)) {
+            (Some(p), true) => Some(fused(p, chunk)?),
+            _ => None,
+        };
 
         for (&m, acc) in self.methods.iter_mut() {
             for (k, l) in chunk.iter().enumerate() {
                 let pred = match m {
                     Method::Priors => pred_priors.as_ref().map(|p| &p[k]),
+                    Method::PriorsFused => pred_fused.as_ref().map(|p| &p[k]),
                     Method::Null => pred_null.as_ref().map(|p| &p[k]),
                     Method::PriorOnly => None,
                 };

@@ -76,6 +76,11 @@ pub struct Args {
     /// At most this many priors per image (seeded subset).
     #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
+    /// Fuse each depth map (and σ) with its priors: align it to them with a smooth factor field, then blend it
+    /// with S1 by S2, so that it keeps the network's shape and takes the priors' depth where they are
+    /// (docs/cli.md#fusing-depth-with-the-priors).
+    #[arg(long)]
+    fuse_priors: bool,
     #[arg(long, value_name = "FILE.rrd", help = crate::recording::RERUN_HELP)]
     rerun: Option<PathBuf>,
     #[command(flatten)]
@@ -172,7 +177,8 @@ pub fn run(args: &Args) -> Result<()> {
     let model = load_model(weights, &device, false)?;
     let load = LoadOptions { max_priors: args.max_priors, ..LoadOptions::default() };
     let uncertainty = options.frame.sigma || options.frame.cloud.is_some();
-    let estimator = DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty });
+    let estimator =
+        DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty, fuse_priors: args.fuse_priors });
     let mut recorder = Recorder::open(args.rerun.as_deref(), "uwdepth bag")?;
     let mut record_error = None;
     let mut recorded = 0usize;

@@ -29,6 +29,8 @@ use crate::recording::{Recorder, network_inputs};
 pub enum MethodArg {
     /// The model with the seeded prior subset (the paper's UDFNet row).
     Priors,
+    /// That prediction fused with the same priors, as `infer --fuse-priors` makes it.
+    PriorsFused,
     /// The model with the all-zero null prior (the RGB-only row; see --null-weights).
     Null,
     /// S1, the nearest-prior depth map, as the prediction (the paper's Table II "Prior" row).
@@ -39,6 +41,7 @@ impl From<MethodArg> for Method {
     fn from(m: MethodArg) -> Self {
         match m {
             MethodArg::Priors => Self::Priors,
+            MethodArg::PriorsFused => Self::PriorsFused,
             MethodArg::Null => Self::Null,
             MethodArg::PriorOnly => Self::PriorOnly,
         }
@@ -58,7 +61,7 @@ pub struct Args {
     #[arg(long, value_name = "FILE")]
     null_weights: Option<PathBuf>,
     /// Methods, comma-separated, in table order.
-    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [MethodArg::Priors, MethodArg::Null, MethodArg::PriorOnly])]
+    #[arg(long, value_enum, value_delimiter = ',', default_values_t = [MethodArg::Priors, MethodArg::PriorsFused, MethodArg::Null, MethodArg::PriorOnly])]
     methods: Vec<MethodArg>,
     /// Priors per frame (seeded subset of the CSV; fewer are all used).
     #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
@@ -126,7 +129,7 @@ pub fn run(args: &Args) -> Result<()> {
         bail!("--batch-size and --panel-columns must be at least 1");
     }
     if args.methods.is_empty() {
-        bail!("--methods: give at least one of priors, null, prior-only");
+        bail!("--methods: give at least one of priors, priors-fused, null, prior-only");
     }
     let counts: Vec<SweepCount> = if args.prior_counts.iter().any(|c| c.trim() == "none") {
         Vec::new()
@@ -142,7 +145,11 @@ pub fn run(args: &Args) -> Result<()> {
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     let estimator = |path: &Path| -> Result<DepthEstimator> {
         let model = load_model(path, &device, false)?;
-        Ok(DepthEstimator::new(model, device.clone(), EstimatorOptions { load: options, uncertainty: true }))
+        Ok(DepthEstimator::new(
+            model,
+            device.clone(),
+            EstimatorOptions { load: options, uncertainty: true, fuse_priors: false },
+        ))
     };
     let weights = crate::weights::resolve(args.weights.as_deref())?;
     let main = estimator(&weights)?;

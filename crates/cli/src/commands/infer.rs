@@ -97,6 +97,11 @@ pub struct Args {
     /// At most this many priors per image (seeded subset; fewer are kept in file order).
     #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
+    /// Fuse each depth map (and σ) with its priors: align it to them with a smooth factor field, then blend it
+    /// with S1 by S2, so that it keeps the network's shape and takes the priors' depth where they are
+    /// (docs/cli.md#fusing-depth-with-the-priors).
+    #[arg(long)]
+    fuse_priors: bool,
     /// Seed of the prior subsets.
     #[arg(long, default_value_t = 0)]
     seed: u64,
@@ -260,7 +265,11 @@ pub fn run(args: &Args) -> Result<()> {
     let options = LoadOptions { max_priors: args.max_priors, seed: args.seed, ..LoadOptions::default() };
     // Recordings show σ too.
     let uncertainty = args.uncertainty || args.point_cloud || args.rerun.is_some();
-    let estimator = DepthEstimator::new(model, device, EstimatorOptions { load: options, uncertainty });
+    let estimator = DepthEstimator::new(
+        model,
+        device,
+        EstimatorOptions { load: options, uncertainty, fuse_priors: args.fuse_priors },
+    );
     std::fs::create_dir_all(&args.out).with_context(|| format!("creating {}", args.out.display()))?;
     let run_start = Instant::now();
     let bar = progress::bar(index.samples.len(), "infer");

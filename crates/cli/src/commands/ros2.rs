@@ -70,6 +70,11 @@ pub struct Args {
     /// At most this many priors per image (seeded subset).
     #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
+    /// Fuse each depth map (and σ) with its priors: align it to them with a smooth factor field, then blend it
+    /// with S1 by S2, so that it keeps the network's shape and takes the priors' depth where they are
+    /// (docs/cli.md#fusing-depth-with-the-priors).
+    #[arg(long)]
+    fuse_priors: bool,
     #[command(flatten)]
     compute: ComputeArgs,
 }
@@ -105,7 +110,8 @@ pub fn run(args: &Args) -> Result<()> {
     };
     let model = load_model(&crate::weights::resolve(args.weights.as_deref())?, &device, false)?;
     let load = LoadOptions { max_priors: args.max_priors, ..LoadOptions::default() };
-    let estimator = DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty: true });
+    let estimator =
+        DepthEstimator::new(model, device, EstimatorOptions { load, uncertainty: true, fuse_priors: args.fuse_priors });
     let stop = Arc::new(AtomicBool::new(false));
     let flag = Arc::clone(&stop);
     ctrlc::set_handler(move || flag.store(true, Ordering::Relaxed)).context("installing the Ctrl-C handler")?;
