@@ -74,7 +74,8 @@ case "${1:-}" in
     # Stage 2 at the reference's 640x480, so that the network sees the scale it runs at.
     exec "$bin" train --dataset dm-data/train.csv --val-dataset synth/val-structures-s9/dataset.csv \
       --weights "$(ls "$run"/checkpoints/epoch_*.safetensors | sort -V | tail -1)" --batch-size 4 --lr 3e-5 \
-      --epochs "${FINETUNE_EPOCHS:-1}" --checkpoint-every 50 --keep-step-checkpoints 2 --seed 2 \
+      --epochs "${FINETUNE_EPOCHS:-1}" --photometric-augment --prior-holes --depth-factor-range 0.5,1.5 \
+      --checkpoint-every 50 --keep-step-checkpoints 2 --seed 2 \
       --threads "$threads" --out "$fine"
     ;;
   eval)
