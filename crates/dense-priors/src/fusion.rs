@@ -22,6 +22,7 @@
 use uwdepth_core::{Grid, SparsePoint};
 
 use crate::PriorMaps;
+use crate::maps::{grid_coordinate, is_placeable};
 
 /// How many of the nearest priors are averaged at a node.
 pub const NEIGHBOURS: usize = 16;
@@ -122,16 +123,16 @@ pub fn apply_factors(values: &mut Grid<f32>, factors: &Grid<f32>) -> uwdepth_cor
     Ok(())
 }
 
-/// The usable priors with their clamped log-ratio to the prediction.
+/// The usable priors with their clamped log-ratio to the prediction at the pixel S1 places them on.
 fn anchors(depth_m: &Grid<f32>, priors: &[SparsePoint]) -> Vec<Anchor> {
     let max_log = MAX_RATIO.ln();
     priors
         .iter()
-        .filter(|p| p.has_usable_depth() && p.row.is_finite() && p.col.is_finite())
+        .filter(|p| is_placeable(p))
         .filter_map(|p| {
-            let (row, col) = (p.row.round_ties_even(), p.col.round_ties_even());
-            let inside = row >= 0.0 && col >= 0.0 && row < depth_m.height() as f64 && col < depth_m.width() as f64;
-            let predicted = f64::from(inside.then(|| depth_m.get(row as usize, col as usize)).flatten()?);
+            let row = usize::try_from(grid_coordinate(p.row)).ok()?;
+            let col = usize::try_from(grid_coordinate(p.col)).ok()?;
+            let predicted = f64::from(depth_m.get(row, col)?);
             (predicted.is_finite() && predicted > 0.0).then(|| Anchor {
                 row: p.row,
                 col: p.col,

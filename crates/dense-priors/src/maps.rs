@@ -74,8 +74,7 @@ impl PriorMaps {
 /// all-zero null prior (check [`PriorMaps::is_null`] to warn). A zero-sized grid is an error.
 pub fn prior_maps(points: &[SparsePoint], config: &PriorMapConfig) -> uwdepth_core::Result<PriorMaps> {
     let (h, w) = (config.height, config.width);
-    let used: Vec<&SparsePoint> =
-        points.iter().filter(|p| p.has_usable_depth() && p.row.is_finite() && p.col.is_finite()).collect();
+    let used: Vec<&SparsePoint> = points.iter().filter(|p| is_placeable(p)).collect();
     if used.is_empty() {
         return Ok(PriorMaps {
             s1_depth_m: Grid::filled(w, h, 0.0)?,
@@ -99,8 +98,13 @@ const MAX_MEMO_DIST2: usize = 1 << 20;
 /// off the grid only matters when every point is, and then only its direction does.
 pub const MAX_COORDINATE_PX: f64 = (1u64 << 24) as f64;
 
-/// `torch.round` (half to even) of a coordinate, clamped to ±[`MAX_COORDINATE_PX`].
-fn grid_coordinate(v: f64) -> i64 {
+/// Whether a point goes into the maps: a usable depth ([`SparsePoint::has_usable_depth`]) and finite coordinates.
+pub(crate) fn is_placeable(p: &SparsePoint) -> bool {
+    p.has_usable_depth() && p.row.is_finite() && p.col.is_finite()
+}
+
+/// `torch.round` (half to even) of a coordinate, clamped to ±[`MAX_COORDINATE_PX`]: the pixel a point sits on.
+pub(crate) fn grid_coordinate(v: f64) -> i64 {
     v.round_ties_even().clamp(-MAX_COORDINATE_PX, MAX_COORDINATE_PX) as i64
 }
 

@@ -76,10 +76,7 @@ pub struct Args {
     /// At most this many priors per image (seeded subset).
     #[arg(long, default_value_t = DEFAULT_MAX_PRIORS, value_parser = crate::counts::parse_count)]
     max_priors: usize,
-    /// Fuse each depth map (and σ) with its priors: align it to them with a smooth factor field, then blend it
-    /// with S1 by S2, so that it keeps the network's shape and takes the priors' depth where they are
-    /// (docs/cli.md#fusing-depth-with-the-priors).
-    #[arg(long)]
+    #[arg(long, help = super::FUSE_PRIORS_HELP)]
     fuse_priors: bool,
     #[arg(long, value_name = "FILE.rrd", help = crate::recording::RERUN_HELP)]
     rerun: Option<PathBuf>,
